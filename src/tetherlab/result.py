@@ -1,0 +1,362 @@
+"""Result: the common output of every method (design.md, docs/results.md).
+
+Fields live on the output times (nt,) and a normalised arc-length grid σ ∈ [0, 1] (ns,),
+with s = σ ℓ(t) and s = 0 at the vehicle. Internal loads are in the material frame
+(tangent t, normal n, bi-normal b; :mod:`tetherlab.frames`). A quantity a method does not
+model is NaN and listed in ``meta["not_modelled"]``; any other NaN is an error.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from tetherlab.frames import to_geometric_frame, unit
+
+FloatArray = NDArray[np.float64]
+
+#: the six internal loads, in the material frame, N and N·m
+LOAD_FIELDS: tuple[str, ...] = (
+    "tension",
+    "shear_normal",
+    "shear_binormal",
+    "moment_torsion",
+    "moment_normal",
+    "moment_binormal",
+)
+#: all (nt, ns) fields; ``twist`` (rad) is the material-frame angle γ
+PROFILE_FIELDS: tuple[str, ...] = LOAD_FIELDS + ("twist",)
+#: all (nt,) fields
+SERIES_FIELDS: tuple[str, ...] = ("time", "length", "wet_length", "entry_angle")
+#: fields that may be NaN without being "not modelled" (no waterline crossing: entry_angle)
+_MAY_BE_NAN: tuple[str, ...] = ("entry_angle",)
+
+
+@dataclass
+class Result:
+    """Output of one method on one scenario.
+
+    Attributes
+    ----------
+    time : ndarray, shape (nt,)
+        Output times, s.
+    length : ndarray, shape (nt,)
+        Deployed unstretched length ℓ(t), m.
+    wet_length : ndarray, shape (nt,)
+        Unstretched length in water ℓ1 (s of the first waterline crossing from the vehicle), m.
+    entry_angle : ndarray, shape (nt,)
+        Elevation of the tangent at the water-entry point, rad (NaN without a crossing).
+    sigma : ndarray, shape (ns,)
+        Normalised arc length s/ℓ(t).
+    position : ndarray, shape (nt, ns, 3)
+        Node positions, m.
+    tension, shear_normal, shear_binormal : ndarray, shape (nt, ns)
+        Internal force components T, S_n, S_b, N.
+    moment_torsion, moment_normal, moment_binormal : ndarray, shape (nt, ns)
+        Internal moment components M_t, M_n, M_b, N·m.
+    twist : ndarray, shape (nt, ns)
+        Twist angle γ of the material frame, rad.
+    meta : dict
+        JSON-serialisable: method, variant, scenario, scenario_file, settings, wall_time_s,
+        not_modelled (list of field names), step_stats, and method-specific diagnostics.
+    """
+
+    time: FloatArray
+    length: FloatArray
+    wet_length: FloatArray
+    entry_angle: FloatArray
+    sigma: FloatArray
+    position: FloatArray
+    tension: FloatArray
+    shear_normal: FloatArray
+    shear_binormal: FloatArray
+    moment_torsion: FloatArray
+    moment_normal: FloatArray
+    moment_binormal: FloatArray
+    twist: FloatArray
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    # -- checks ------------------------------------------------------------------------
+    def __post_init__(self) -> None:
+        nt = np.asarray(self.time).shape[0]
+        ns = np.asarray(self.sigma).shape[0]
+        for name in SERIES_FIELDS:
+            arr = np.asarray(getattr(self, name), dtype=float)
+            if arr.shape != (nt,):
+                raise ValueError(f"Result.{name} has shape {arr.shape}, expected ({nt},)")
+            setattr(self, name, arr)
+        self.sigma = np.asarray(self.sigma, dtype=float)
+        pos = np.asarray(self.position, dtype=float)
+        if pos.shape != (nt, ns, 3):
+            raise ValueError(f"Result.position has shape {pos.shape}, expected ({nt}, {ns}, 3)")
+        self.position = pos
+        for name in PROFILE_FIELDS:
+            arr = np.asarray(getattr(self, name), dtype=float)
+            if arr.shape != (nt, ns):
+                raise ValueError(f"Result.{name} has shape {arr.shape}, expected ({nt}, {ns})")
+            setattr(self, name, arr)
+        self.meta.setdefault("not_modelled", [])
+
+    @property
+    def not_modelled(self) -> list[str]:
+        """Fields this method does not model (NaN by design)."""
+        return list(self.meta.get("not_modelled", []))
+
+    def check_finite(self) -> None:
+        """Raise ``ValueError`` if a modelled field holds NaN or inf."""
+        skip = set(self.not_modelled) | set(_MAY_BE_NAN)
+        for name in ("position", "length", "wet_length") + PROFILE_FIELDS:
+            if name in skip:
+                continue
+            arr = getattr(self, name)
+            bad = ~np.isfinite(arr)
+            if np.any(bad):
+                k = int(np.argwhere(bad)[0][0])
+                raise ValueError(f"Result.{name} is not finite at t = {self.time[k]:.6g} s (method {self.meta.get('method')})")
+
+    # -- derived views -----------------------------------------------------------------
+    @property
+    def method(self) -> str:
+        """Method name with variant, e.g. ``lumped[published]``."""
+        m = str(self.meta.get("method", "?"))
+        v = self.meta.get("variant")
+        return f"{m}[{v}]" if v else m
+
+    def arc_length(self) -> FloatArray:
+        """Unstretched arc length s = σ ℓ(t), m; shape (nt, ns)."""
+        return np.outer(self.length, self.sigma)
+
+    def force_magnitude(self) -> FloatArray:
+        """Resultant internal force |F| = √(T² + S_n² + S_b²), N; shape (nt, ns)."""
+        sn = np.nan_to_num(self.shear_normal)
+        sb = np.nan_to_num(self.shear_binormal)
+        return np.sqrt(self.tension**2 + sn**2 + sb**2)
+
+    def geometric_frame_loads(self) -> dict[str, FloatArray]:
+        """Shears and bending moments in the zero-twist frame (n0, b0); each (nt, ns)."""
+        g = np.nan_to_num(self.twist)
+        sn0, sb0 = to_geometric_frame(self.shear_normal, self.shear_binormal, g)
+        mn0, mb0 = to_geometric_frame(self.moment_normal, self.moment_binormal, g)
+        return {"shear_normal": sn0, "shear_binormal": sb0, "moment_normal": mn0, "moment_binormal": mb0}
+
+    def at_arc_length(self, name: str, s: float, from_end: str = "lower") -> FloatArray:
+        """Time series of a profile field at a fixed unstretched distance from one end.
+
+        Parameters
+        ----------
+        name : str
+            A field of shape (nt, ns) (or ``"force_magnitude"``).
+        s : float
+            Distance along the cable, m.
+        from_end : {"lower", "upper"}
+            Measured from the lower end (s = 0) or from the winch (s = ℓ).
+
+        Returns
+        -------
+        ndarray, shape (nt,)
+        """
+        data = self.force_magnitude() if name == "force_magnitude" else getattr(self, name)
+        out = np.empty(self.time.shape[0])
+        for k, ell in enumerate(self.length):
+            sig = s / ell if from_end == "lower" else 1.0 - s / ell
+            out[k] = np.interp(sig, self.sigma, data[k])
+        return out
+
+    def end_values(self, name: str) -> tuple[FloatArray, FloatArray]:
+        """(lower-end, upper-end) time series of a profile field; each (nt,)."""
+        data = getattr(self, name)
+        return data[:, 0], data[:, -1]
+
+    # -- I/O ---------------------------------------------------------------------------
+    def to_arrays(self) -> dict[str, Any]:
+        """The npz payload: every field plus ``meta`` as a JSON string."""
+        out: dict[str, Any] = {name: getattr(self, name) for name in SERIES_FIELDS + PROFILE_FIELDS}
+        out["sigma"] = self.sigma
+        out["position"] = self.position
+        out["meta"] = np.array(json.dumps(_jsonable(self.meta)))
+        return out
+
+    def save(self, path: str | Path) -> Path:
+        """Write the Result as ``.npz`` atomically (temporary file in the same folder, then rename).
+
+        Returns
+        -------
+        Path
+            The path written.
+        """
+        path = Path(path)
+        if path.suffix != ".npz":
+            path = path.with_suffix(".npz")
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".npz.tmp", dir=path.parent)
+        try:
+            with os.fdopen(fd, "wb") as fh:
+                np.savez_compressed(fh, **self.to_arrays())
+            os.replace(tmp, path)
+        except BaseException:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+            raise
+        return path
+
+
+def load_result(path: str | Path) -> Result:
+    """Read a Result written by :meth:`Result.save`.
+
+    Raises
+    ------
+    ValueError
+        If a field is missing or has the wrong shape (the message names the file and field).
+    """
+    path = Path(path)
+    with np.load(path, allow_pickle=False) as data:
+        missing = [k for k in SERIES_FIELDS + PROFILE_FIELDS + ("sigma", "position", "meta") if k not in data.files]
+        if missing:
+            raise ValueError(f"{path}: not a tetherlab Result (missing {missing})")
+        kwargs = {k: np.array(data[k]) for k in SERIES_FIELDS + PROFILE_FIELDS + ("sigma", "position")}
+        meta = json.loads(str(data["meta"]))
+    try:
+        return Result(meta=meta, **kwargs)
+    except ValueError as exc:
+        raise ValueError(f"{path}: {exc}") from None
+
+
+def _jsonable(obj: Any) -> Any:
+    if isinstance(obj, dict):
+        return {str(k): _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return _jsonable(obj.tolist())
+    if isinstance(obj, (np.floating,)):
+        return _jsonable(float(obj))
+    if isinstance(obj, (np.integer,)):
+        return int(obj)
+    if isinstance(obj, float) and not np.isfinite(obj):
+        return None
+    if isinstance(obj, Path):
+        return str(obj)
+    return obj
+
+
+# ---------------------------------------------------------------------------------------
+# helpers shared by the methods to fill a Result
+# ---------------------------------------------------------------------------------------
+
+
+def waterline_crossing(s: FloatArray, position: FloatArray) -> tuple[float, float]:
+    """Wet length and entry angle from a discretised shape (first crossing from the vehicle).
+
+    Parameters
+    ----------
+    s : ndarray, shape (n,)
+        Unstretched arc length of the nodes, m, increasing from the vehicle.
+    position : ndarray, shape (n, 3)
+
+    Returns
+    -------
+    wet_length : float
+        s at the first sign change of z (linear interpolation); s[-1] if all wet, 0 if all dry.
+    entry_angle : float
+        Elevation of the chord of the crossing segment, rad (NaN without a crossing).
+    """
+    z = position[:, 2]
+    below = z < 0.0
+    if np.all(below):
+        return float(s[-1]), float("nan")
+    if not below[0]:
+        return 0.0, float("nan")
+    k = int(np.argmax(~below))  # first node at or above the surface
+    z0, z1 = z[k - 1], z[k]
+    frac = z0 / (z0 - z1) if z1 != z0 else 0.0
+    seg = position[k] - position[k - 1]
+    t = unit(seg)
+    return float(s[k - 1] + frac * (s[k] - s[k - 1])), float(np.arcsin(np.clip(t[2], -1.0, 1.0)))
+
+
+class ResultRecorder:
+    """Collects snapshots on a method's own nodes and interpolates them onto the σ grid.
+
+    Parameters
+    ----------
+    sigma : ndarray, shape (ns,)
+        The Result's normalised grid (``scenario.sigma()``).
+    """
+
+    def __init__(self, sigma: FloatArray) -> None:
+        self.sigma = np.asarray(sigma, dtype=float)
+        self.rows: list[dict[str, Any]] = []
+
+    def record(
+        self,
+        t: float,
+        length: float,
+        s: FloatArray,
+        position: FloatArray,
+        loads: dict[str, FloatArray],
+        twist: FloatArray | None = None,
+        wet_length: float | None = None,
+        entry_angle: float | None = None,
+        load_s: FloatArray | None = None,
+    ) -> None:
+        """Store one output time.
+
+        Parameters
+        ----------
+        t, length : float
+            Time (s) and ℓ (m).
+        s : ndarray, shape (n,)
+            Unstretched arc length of the nodes (0 … ℓ), m.
+        position : ndarray, shape (n, 3)
+        loads : dict of ndarray, each shape (m,)
+            Any of the six load fields; missing ones are NaN. Sampled at ``load_s``
+            (defaults to ``s``), e.g. segment midpoints for a lumped model.
+        twist : ndarray, shape (n,), optional
+            γ at the nodes, rad (zeros if omitted).
+        wet_length, entry_angle : float, optional
+            Computed from the shape if omitted.
+        load_s : ndarray, shape (m,), optional
+        """
+        s = np.asarray(s, dtype=float)
+        position = np.asarray(position, dtype=float)
+        if wet_length is None or entry_angle is None:
+            wl, ea = waterline_crossing(s, position)
+            wet_length = wl if wet_length is None else wet_length
+            entry_angle = ea if entry_angle is None else entry_angle
+        q = self.sigma * length
+        row: dict[str, Any] = {
+            "time": t,
+            "length": length,
+            "wet_length": wet_length,
+            "entry_angle": entry_angle,
+            "position": np.stack([np.interp(q, s, position[:, k]) for k in range(3)], axis=1),
+            "twist": np.interp(q, s, twist) if twist is not None else np.zeros_like(q),
+        }
+        ls = s if load_s is None else np.asarray(load_s, dtype=float)
+        for name in LOAD_FIELDS:
+            if name in loads and loads[name] is not None:
+                row[name] = np.interp(q, ls, np.asarray(loads[name], dtype=float))
+            else:
+                row[name] = np.full_like(q, np.nan)
+        self.rows.append(row)
+
+    def build(self, meta: dict[str, Any]) -> Result:
+        """Assemble the Result; ``meta['not_modelled']`` lists the NaN fields."""
+        if not self.rows:
+            raise ValueError("no output recorded")
+        kw = {name: np.array([r[name] for r in self.rows]) for name in SERIES_FIELDS + PROFILE_FIELDS}
+        kw["position"] = np.array([r["position"] for r in self.rows])
+        meta = dict(meta)
+        nm = set(meta.get("not_modelled", []))
+        for name in LOAD_FIELDS:
+            if np.all(np.isnan(kw[name])):
+                nm.add(name)
+        meta["not_modelled"] = sorted(nm)
+        return Result(sigma=self.sigma, meta=meta, **kw)

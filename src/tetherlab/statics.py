@@ -1,0 +1,701 @@
+"""The initial static state, solved once and handed to every method.
+
+The static equilibrium (all ∂/∂t dropped, the current at ``t_start`` acting on a cable at
+rest) is solved in global vectors with the arc length s measured from the lower end:
+
+    r' = (1+ε) t,   F' = −f(r, t),   M' = −(1+ε) t × F,   t' = (M/EI) × t,   ε = F·t/EA,
+
+with f the shared distributed load (:mod:`tetherlab.loads`). In the flexible limit
+(EI = 0) the state is (r, F) with t = F/|F|. The medium switches exactly at z = 0 through
+an integration event (sharp switch, as in the shooting method).
+
+Both ends are pinned in the static problem: a clamped end is clamped at the static tangent
+(physics.md §2.5 note 2), so the initial state of every method is the pinned–pinned
+equilibrium. A free lower end (tank test) hangs straight down in still water.
+
+Solved by shooting from the lower end (damped Newton, forward-difference Jacobian), or by
+multiple shooting when the bending boundary layer makes single shooting ill-conditioned.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import math
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.integrate import solve_ivp
+from scipy.optimize import brentq
+
+from tetherlab.frames import geometric_frame, project_loads, unit
+from tetherlab.scenario import Scenario
+
+FloatArray = NDArray[np.float64]
+log = logging.getLogger(__name__)
+
+
+class StaticsError(RuntimeError):
+    """The static equilibrium could not be found (names the scenario, residual and reason)."""
+
+
+@dataclass(frozen=True)
+class StaticState:
+    """Static equilibrium sampled along the cable.
+
+    Attributes
+    ----------
+    s : ndarray, shape (n,)
+        Unstretched arc length from the lower end, m.
+    position, tangent : ndarray, shape (n, 3)
+    force, moment : ndarray, shape (n, 3)
+        Internal force F and moment M (global vectors), N and N·m.
+    wet_length : float
+        s of the waterline crossing (ℓ if all in water, 0 if all in air), m.
+    entry_angle : float
+        Elevation of the tangent at the crossing, rad (NaN without a crossing).
+    length : float
+        ℓ at ``t_start``, m.
+    info : dict
+        Solver statistics: method (single/multiple shooting, analytic), iterations, residual.
+    """
+
+    s: FloatArray
+    position: FloatArray
+    tangent: FloatArray
+    force: FloatArray
+    moment: FloatArray
+    wet_length: float
+    entry_angle: float
+    length: float
+    info: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def tension(self) -> FloatArray:
+        """Axial tension T = F·t, N; shape (n,)."""
+        return np.sum(self.force * self.tangent, axis=1)
+
+    def loads(self) -> dict[str, FloatArray]:
+        """The six material-frame loads (zero twist); each shape (n,)."""
+        return project_loads(self.force, self.moment, self.tangent, 0.0)
+
+    def interpolate(self, s: FloatArray) -> dict[str, FloatArray]:
+        """Linear interpolation of position, tangent, force and moment at arc lengths s.
+
+        Parameters
+        ----------
+        s : ndarray, shape (m,)
+
+        Returns
+        -------
+        dict with ``position``, ``tangent`` (renormalised), ``force``, ``moment``: (m, 3)
+        """
+        s = np.asarray(s, dtype=float)
+        out = {}
+        for name in ("position", "tangent", "force", "moment"):
+            arr = getattr(self, name)
+            out[name] = np.stack([np.interp(s, self.s, arr[:, k]) for k in range(3)], axis=1)
+        out["tangent"] = unit(out["tangent"])
+        return out
+
+    @property
+    def lower_tangent(self) -> FloatArray:
+        """Tangent at s = 0; shape (3,)."""
+        return self.tangent[0].copy()
+
+    @property
+    def upper_tangent(self) -> FloatArray:
+        """Tangent at s = ℓ (the fairlead clamp direction); shape (3,)."""
+        return self.tangent[-1].copy()
+
+
+# ---------------------------------------------------------------------------------------
+# piecewise integration with the waterline event (shared with the shooting method)
+# ---------------------------------------------------------------------------------------
+
+
+def integrate_across_waterline(
+    rhs: Callable[[float, FloatArray, float], FloatArray],
+    y0: FloatArray,
+    s_span: tuple[float, float],
+    z_index: int = 2,
+    *,
+    rtol: float = 1e-10,
+    atol: float = 1e-12,
+    dense: bool = False,
+    max_crossings: int = 8,
+) -> tuple[FloatArray, list[float], list[Any]]:
+    """Integrate y' = rhs(s, y, wet) in s, switching the medium where z = y[z_index] crosses 0.
+
+    Parameters
+    ----------
+    rhs : callable
+        ``rhs(s, y, wet) -> dy/ds`` with wet = 1 (water) or 0 (air).
+    y0 : ndarray, shape (k,)
+    s_span : (float, float)
+    z_index : int
+        Index of z in the state.
+    rtol, atol : float
+        DOP853 tolerances.
+    dense : bool
+        Keep dense output of every piece.
+    max_crossings : int
+        Refuse more crossings than this (a cable folding about the surface).
+
+    Returns
+    -------
+    y_end : ndarray, shape (k,)
+    crossings : list of float
+        Arc lengths of the waterline crossings.
+    pieces : list
+        (s0, s1, wet, OdeSolution or None) for each piece.
+    """
+    s0, s1 = s_span
+    y = np.asarray(y0, dtype=float)
+    z0 = y[z_index]
+    if z0 < 0.0:
+        wet = 1.0
+    elif z0 > 0.0:
+        wet = 0.0
+    else:  # on the surface: the medium the cable is heading into
+        dz = rhs(s0, y, 1.0)[z_index]
+        wet = 1.0 if dz < 0.0 else 0.0
+    crossings: list[float] = []
+    pieces: list[Any] = []
+    s = s0
+    while True:
+        def event(_s: float, yy: FloatArray) -> float:
+            return float(yy[z_index])
+
+        event.terminal = True  # type: ignore[attr-defined]
+        event.direction = 1.0 if wet == 1.0 else -1.0  # type: ignore[attr-defined]
+        w = wet
+        sol = solve_ivp(
+            lambda ss, yy: rhs(ss, yy, w),
+            (s, s1),
+            y,
+            method="DOP853",
+            rtol=rtol,
+            atol=atol,
+            events=event,
+            dense_output=dense,
+        )
+        if sol.status < 0:
+            raise FloatingPointError(f"integration failed at s = {sol.t[-1]:.6g} m: {sol.message}")
+        if sol.status == 1 and sol.t_events[0].size:
+            s_ev = float(sol.t_events[0][0])
+            pieces.append((s, s_ev, wet, sol.sol))
+            y = np.array(sol.y_events[0][0], dtype=float)
+            y[z_index] = 0.0
+            s = s_ev
+            crossings.append(s_ev)
+            wet = 1.0 - wet
+            if len(crossings) > max_crossings:
+                raise FloatingPointError(f"more than {max_crossings} waterline crossings")
+            if s >= s1:
+                return y, crossings, pieces
+            continue
+        pieces.append((s, s1, wet, sol.sol))
+        yend = sol.y[:, -1]
+        if not np.all(np.isfinite(yend)):
+            raise FloatingPointError("non-finite state")
+        return yend, crossings, pieces
+
+
+# ---------------------------------------------------------------------------------------
+# the static ODEs
+# ---------------------------------------------------------------------------------------
+
+
+class _StaticProblem:
+    def __init__(self, scenario: Scenario) -> None:
+        self.sc = scenario
+        self.loads = scenario.loads
+        self.EA = scenario.cable.EA
+        self.EI = scenario.cable.EI
+        self.t0 = scenario.t_start
+        self.uc = scenario.environment.current.at(self.t0)
+        self.has_current = bool(np.any(self.uc != 0.0))
+        self.zero = np.zeros((1, 3))
+
+    def load(self, t: FloatArray, wet: float, eps: float) -> FloatArray:
+        w = np.array([wet])
+        f = self.loads.weight_force(w)[0]
+        if self.has_current and wet > 0.0:
+            f = f + self.loads.drag(self.t0, w, t[None, :], self.zero, np.array([eps]))[0]
+        return f
+
+    def rhs_flexible(self, s: float, y: FloatArray, wet: float) -> FloatArray:
+        F = y[3:6]
+        T = math.sqrt(F @ F)
+        t = F / T
+        eps = T / self.EA
+        dy = np.empty(6)
+        dy[0:3] = (1.0 + eps) * t
+        dy[3:6] = -self.load(t, wet, eps)
+        return dy
+
+    def rhs_bending(self, s: float, y: FloatArray, wet: float) -> FloatArray:
+        t = y[3:6]
+        F = y[6:9]
+        M = y[9:12]
+        eps = float(F @ t) / self.EA
+        dy = np.empty(12)
+        dy[0:3] = (1.0 + eps) * t
+        dy[3:6] = np.cross(M / self.EI, t)
+        dy[6:9] = -self.load(t, wet, eps)
+        dy[9:12] = -(1.0 + eps) * np.cross(t, F)
+        return dy
+
+
+def _newton(
+    residual: Callable[[FloatArray], FloatArray],
+    p0: FloatArray,
+    *,
+    tol: float,
+    max_iter: int,
+    scale: FloatArray,
+    what: str,
+    max_step: FloatArray | None = None,
+) -> tuple[FloatArray, int, float]:
+    """Damped Newton with a forward-difference Jacobian, a step limit and backtracking.
+
+    ``max_step`` (same shape as p) caps each component of a Newton step, which keeps the
+    iteration on the branch it starts from (a pinned stiff cable also has compressed,
+    buckled equilibria).
+    """
+    p = np.asarray(p0, dtype=float).copy()
+    r = residual(p)
+    norm = float(np.max(np.abs(r)))
+    for it in range(1, max_iter + 1):
+        if norm < tol:
+            return p, it - 1, norm
+        J = np.empty((r.size, p.size))
+        for k in range(p.size):
+            h = 1e-7 * max(abs(p[k]), scale[k])
+            dp = p.copy()
+            dp[k] += h
+            J[:, k] = (residual(dp) - r) / h
+        try:
+            step = np.linalg.solve(J, -r)
+        except np.linalg.LinAlgError:
+            raise StaticsError(f"{what}: singular Jacobian at iteration {it} (residual {norm:.3e})") from None
+        if max_step is not None:
+            ratio = float(np.max(np.abs(step) / max_step))
+            if ratio > 1.0:
+                step = step / ratio
+        lam = 1.0
+        while lam > 1e-4:
+            try:
+                r_new = residual(p + lam * step)
+                n_new = float(np.max(np.abs(r_new)))
+            except FloatingPointError:
+                n_new = math.inf
+            if np.isfinite(n_new) and n_new < norm * (1.0 - 1e-4 * lam) or n_new < tol:
+                break
+            lam *= 0.5
+        else:
+            raise StaticsError(f"{what}: line search failed at iteration {it} (residual {norm:.3e})")
+        p = p + lam * step
+        r, norm = r_new, n_new
+    if norm < tol:
+        return p, max_iter, norm
+    raise StaticsError(f"{what}: no convergence in {max_iter} iterations (residual {norm:.3e})")
+
+
+def catenary_guess(
+    chord: FloatArray, length: float, load: FloatArray
+) -> FloatArray:
+    """Inextensible-catenary estimate of the internal force at the lower end, N; shape (3,).
+
+    The cable is treated as a catenary in the plane of the chord and the (uniform) load
+    ``load`` (N/m, global), which gives a robust initial guess for shooting.
+
+    Parameters
+    ----------
+    chord : ndarray, shape (3,)
+        Vector from the lower end to the upper end, m.
+    length : float
+        Unstretched length, m.
+    load : ndarray, shape (3,)
+        Distributed load per unit length (e.g. net weight), N/m.
+    """
+    wmag = float(np.linalg.norm(load))
+    e_down = load / wmag
+    e_up = -e_down
+    b = float(chord @ e_up)
+    horiz = chord - b * e_up
+    a = float(np.linalg.norm(horiz))
+    L = max(length, math.hypot(a, b) * (1 + 1e-9))
+    if a < 1e-9 * L:
+        # chord along the load: hanging straight, tension of the part below
+        return e_up * wmag * L * 0.5 + 1e-3 * np.cross(e_up, [1.0, 0.0, 0.0])
+    e_a = horiz / a
+    target = math.sqrt(max(L**2 - b**2, a**2 * (1 + 1e-12)))
+
+    def f(c: float) -> float:
+        return 2.0 * c * math.sinh(min(a / (2.0 * c), 700.0)) - target
+
+    lo, hi = a / 1400.0, 1e3 * L
+    while f(hi) > 0 and hi < 1e12 * L:
+        hi *= 10.0
+    c = brentq(f, lo, hi, xtol=1e-12 * L, maxiter=500)
+    v = math.atanh(np.clip(b / L, -1 + 1e-15, 1 - 1e-15)) - a / (2.0 * c)
+    H = c * wmag
+    return H * (e_a + math.sinh(v) * e_up)
+
+
+def _sample(pieces: list[Any], n: int, ell: float, dim: int) -> tuple[FloatArray, FloatArray]:
+    s_grid = np.linspace(0.0, ell, n)
+    knots = sorted({p[0] for p in pieces} | {p[1] for p in pieces})
+    s_all = np.unique(np.concatenate([s_grid, np.asarray(knots)]))
+    y = np.empty((s_all.size, dim))
+    for k, s in enumerate(s_all):
+        for s0, s1, _wet, sol in pieces:
+            if s0 - 1e-12 <= s <= s1 + 1e-12:
+                y[k] = sol(s)
+                break
+    return s_all, y
+
+
+# ---------------------------------------------------------------------------------------
+# public entry point
+# ---------------------------------------------------------------------------------------
+
+_CACHE: dict[str, StaticState] = {}
+
+
+def _key(scenario: Scenario) -> str:
+    relevant = {k: scenario.raw.get(k) for k in ("cable", "environment", "winch", "lower_end")}
+    relevant["prerun"] = scenario.simulation.prerun
+    return hashlib.sha1(json.dumps(relevant, sort_keys=True, default=str).encode()).hexdigest()
+
+
+def static_state(scenario: Scenario, n_samples: int = 401) -> StaticState:
+    """The pinned–pinned static equilibrium at ``t_start`` (cached per scenario content).
+
+    Parameters
+    ----------
+    scenario : Scenario
+    n_samples : int
+        Number of samples along s (the waterline crossing is added as a knot).
+
+    Raises
+    ------
+    StaticsError
+        If no equilibrium is found.
+    """
+    key = f"{_key(scenario)}:{n_samples}"
+    if key not in _CACHE:
+        _CACHE[key] = _solve(scenario, n_samples)
+    return _CACHE[key]
+
+
+def _solve(scenario: Scenario, n_samples: int) -> StaticState:
+    pb = _StaticProblem(scenario)
+    ell = float(scenario.motion.length(scenario.t_start))
+    rw = np.asarray(scenario.winch.position, dtype=float)
+    if scenario.lower_end_free:
+        return _free_hanging(scenario, pb, ell, rw, n_samples)
+    rv = np.asarray(scenario.motion.vehicle_position(scenario.t_start), dtype=float)
+    chord = rw - rv
+    if abs(np.linalg.norm(chord) - ell) < 1e-12 * ell:
+        raise StaticsError(f"{scenario.name}: the cable is exactly taut; a static state needs slack or elasticity")
+    w_mid = pb.load(unit(chord), 1.0 if (rv[2] + rw[2]) < 0 else 0.0, 0.0)
+    if np.linalg.norm(w_mid) < 1e-9:
+        w_mid = np.array([0.0, 0.0, -1e-3])
+    F0 = catenary_guess(chord, ell, w_mid)
+    tol = 1e-10 * max(1.0, ell)
+
+    def res_flex(p: FloatArray) -> FloatArray:
+        y0 = np.concatenate([rv, p])
+        yend, _, _ = integrate_across_waterline(pb.rhs_flexible, y0, (0.0, ell))
+        return yend[0:3] - rw
+
+    scale_f = np.full(3, max(1.0, float(np.linalg.norm(F0))))
+    F0, it_flex, res = _newton(res_flex, F0, tol=tol, max_iter=60, scale=scale_f, what=f"{scenario.name}: flexible statics")
+    info: dict[str, Any] = {"flexible_iterations": it_flex, "residual_m": res}
+
+    if scenario.cable.EI == 0.0:
+        y0 = np.concatenate([rv, F0])
+        _, crossings, pieces = integrate_across_waterline(pb.rhs_flexible, y0, (0.0, ell), dense=True)
+        s_all, y = _sample(pieces, n_samples, ell, 6)
+        tangent = unit(y[:, 3:6])
+        info["method"] = "single shooting (flexible)"
+        return _state(s_all, y[:, 0:3], tangent, y[:, 3:6], np.zeros_like(tangent), crossings, ell, info)
+
+    # bending: unknowns F(0) and the tangent angles at s = 0
+    EI = scenario.cable.EI
+
+    def y0_of(p: FloatArray) -> FloatArray:
+        th, ph = p[3], p[4]
+        t0 = np.array([-math.cos(ph) * math.sin(th), math.cos(ph) * math.cos(th), math.sin(ph)])
+        return np.concatenate([rv, t0, p[0:3], np.zeros(3)])
+
+    def end_residual(yend: FloatArray) -> FloatArray:
+        n0, b0 = geometric_frame(yend[3:6])
+        M = yend[9:12]
+        return np.concatenate([yend[0:3] - rw, [float(M @ n0) * ell / EI, float(M @ b0) * ell / EI]])
+
+    T_est = float(np.linalg.norm(F0))
+    info["kappa_l"] = math.sqrt(max(T_est, 1e-9) / EI) * ell
+    y0 = np.concatenate([rv, F0])
+    _, crossings, pieces = integrate_across_waterline(pb.rhs_flexible, y0, (0.0, ell), dense=True)
+    s_f, y_f = _sample(pieces, n_samples, ell, 6)
+    s_all, y, crossings, col_info = _collocation(pb, s_f, y_f, crossings, rv, rw, ell, scenario.name)
+    info.update(col_info)
+    return _state(s_all, y[:, 0:3], unit(y[:, 3:6]), y[:, 6:9], y[:, 9:12], crossings, ell, info)
+
+
+def _rhs_bending_vec(pb: "_StaticProblem", y: FloatArray, wet: float) -> FloatArray:
+    """Vectorised static rod equations, y shape (12, m) → dy/ds shape (12, m)."""
+    t = y[3:6].T
+    F = y[6:9].T
+    M = y[9:12].T
+    eps = np.sum(F * t, axis=1) / pb.EA
+    m = t.shape[0]
+    wetv = np.full(m, wet)
+    f = pb.loads.weight_force(wetv)
+    if pb.has_current and wet > 0.0:
+        f = f + pb.loads.drag(pb.t0, wetv, t, np.zeros((m, 3)), eps)
+    dy = np.empty_like(y)
+    dy[0:3] = ((1.0 + eps)[:, None] * t).T
+    dy[3:6] = np.cross(M / pb.EI, t).T
+    dy[6:9] = -f.T
+    dy[9:12] = (-(1.0 + eps)[:, None] * np.cross(t, F)).T
+    return dy
+
+
+def _collocation(
+    pb: "_StaticProblem",
+    s_f: FloatArray,
+    y_f: FloatArray,
+    crossings: list[float],
+    rv: FloatArray,
+    rw: FloatArray,
+    ell: float,
+    name: str,
+) -> tuple[FloatArray, FloatArray, list[float], dict[str, Any]]:
+    """Pinned–pinned rod statics by collocation (``solve_bvp``), started from the flexible shape.
+
+    With one waterline crossing the cable is split into a wet and a dry sub-domain, each
+    mapped to x ∈ [0, 1], joined at the unknown s_P with z(s_P) = 0 (physics.md §2.6), so the
+    medium switch stays sharp. EI is raised by continuation from a value where the flexible
+    shape is a good guess.
+    """
+    from scipy.integrate import solve_bvp
+
+    EI_target = pb.EI
+    t_f = unit(y_f[:, 3:6])
+    F_f = y_f[:, 3:6]
+    dt_ds = np.gradient(t_f, s_f, axis=0)
+
+    def guess_at(s: FloatArray, ei: float) -> FloatArray:
+        r = np.stack([np.interp(s, s_f, y_f[:, k]) for k in range(3)])
+        t = unit(np.stack([np.interp(s, s_f, t_f[:, k]) for k in range(3)]).T).T
+        F = np.stack([np.interp(s, s_f, F_f[:, k]) for k in range(3)])
+        kap = np.stack([np.interp(s, s_f, dt_ds[:, k]) for k in range(3)])
+        M = ei * np.cross(t.T, kap.T).T
+        return np.vstack([r, t, F, M])
+
+    split = len(crossings) == 1
+    sP0 = crossings[0] if split else None
+    if len(crossings) > 1:
+        raise StaticsError(f"{name}: the static cable crosses the waterline {len(crossings)} times; not supported")
+    wet_lower = 1.0 if rv[2] < 0.0 else 0.0
+    x = np.linspace(0.0, 1.0, 41)
+
+    def end_bc(ya: FloatArray, yb: FloatArray) -> list[FloatArray]:
+        n0, b0 = geometric_frame(yb[3:6])
+        Mb = yb[9:12]
+        scaleM = ell / EI_target
+        return [
+            ya[0:3] - rv,
+            ya[9:12] * scaleM,
+            np.array([ya[3:6] @ ya[3:6] - 1.0]),
+            yb[0:3] - rw,
+            np.array([Mb @ n0 * scaleM, Mb @ b0 * scaleM]),
+        ]
+
+    if split:
+        def fun(xx: FloatArray, Y: FloatArray, p: FloatArray) -> FloatArray:
+            sP = p[0]
+            dw = sP * _rhs_bending_vec(pb, Y[:12], 1.0 if wet_lower else 0.0)
+            da = (ell - sP) * _rhs_bending_vec(pb, Y[12:], 0.0 if wet_lower else 1.0)
+            return np.vstack([dw, da])
+
+        def bc(ya: FloatArray, yb: FloatArray, p: FloatArray) -> FloatArray:
+            lo = end_bc(ya[:12], yb[12:])
+            return np.concatenate(lo + [yb[:12] - ya[12:], [yb[2]]])
+
+        def guess(ei: float, sP: float) -> FloatArray:
+            return np.vstack([guess_at(sP * x, ei), guess_at(sP + (ell - sP) * x, ei)])
+
+        params: FloatArray | None = np.array([sP0])
+    else:
+        def fun(xx: FloatArray, Y: FloatArray, p: FloatArray | None = None) -> FloatArray:
+            return ell * _rhs_bending_vec(pb, Y, wet_lower)
+
+        def bc(ya: FloatArray, yb: FloatArray, p: FloatArray | None = None) -> FloatArray:
+            return np.concatenate(end_bc(ya, yb))
+
+        def guess(ei: float, sP: float) -> FloatArray:
+            return guess_at(ell * x, ei)
+
+        params = None
+
+    T_est = float(np.max(np.linalg.norm(F_f, axis=1)))
+    ei_start = min(EI_target, max(T_est, 1e-9) * ell**2 / 400.0)
+    n_stages = int(np.clip(math.ceil(math.log10(EI_target / ei_start) * 3), 1, 30)) if EI_target > ei_start else 1
+    stages = np.geomspace(ei_start, EI_target, n_stages)
+    Y = guess(float(stages[0]), sP0 if split else 0.0)
+    xs = x
+    sol = None
+    for ei in stages:
+        pb.EI = float(ei)
+        kw = {"p": params} if split else {}
+        sol = solve_bvp(fun if split else (lambda xx, YY: fun(xx, YY)),
+                        bc if split else (lambda ya, yb: bc(ya, yb)),
+                        xs, Y, tol=1e-6, max_nodes=5000, **kw)
+        log.debug("stage EI=%g status=%s nodes=%d T0=%s", ei, sol.status, sol.x.size, sol.y[6:9, 0] @ sol.y[3:6, 0])
+        if sol.status != 0:
+            pb.EI = EI_target
+            raise StaticsError(f"{name}: static collocation failed at EI = {ei:.4g} N·m²: {sol.message}")
+        xs, Y = sol.x, sol.y
+        if split:
+            params = sol.p
+    pb.EI = EI_target
+    assert sol is not None
+    # sample on a uniform s grid plus the crossing
+    if split:
+        sP = float(params[0])  # type: ignore[index]
+        n_half = max(len(s_f) // 2, 50)
+        xw = np.linspace(0.0, 1.0, max(int(len(s_f) * sP / ell), 20))
+        xa = np.linspace(0.0, 1.0, max(int(len(s_f) * (ell - sP) / ell), 20))
+        yw = sol.sol(xw)[:12]
+        ya = sol.sol(xa)[12:]
+        s_all = np.concatenate([sP * xw, sP + (ell - sP) * xa[1:]])
+        y = np.hstack([yw, ya[:, 1:]]).T
+        out_cross = [sP]
+        del n_half
+    else:
+        xx = np.linspace(0.0, 1.0, len(s_f))
+        s_all = ell * xx
+        y = sol.sol(xx).T
+        out_cross = []
+    return s_all, y, out_cross, {
+        "method": "collocation (solve_bvp" + (", two sub-domains" if split else "") + ")",
+        "continuation_stages": len(stages),
+        "mesh_nodes": int(sol.x.size),
+        "residual": float(np.max(sol.rms_residuals)),
+    }
+
+
+def _multiple_shooting(
+    pb: _StaticProblem,
+    y0_of: Callable[[FloatArray], FloatArray],
+    p0: FloatArray,
+    scale: FloatArray,
+    end_residual: Callable[[FloatArray], FloatArray],
+    ell: float,
+    kappa_l: float,
+    n_samples: int,
+    name: str,
+) -> tuple[FloatArray, FloatArray, list[float], dict[str, Any]]:
+    """Multiple shooting with K segments of length ≲ 8/κ; unknowns p0 and interior states."""
+    K = max(2, int(math.ceil(kappa_l / 8.0)))
+    nodes = np.linspace(0.0, ell, K + 1)
+    # initial guess of interior states from a single (possibly inaccurate) sweep of the flexible-like guess
+    guess = []
+    y = y0_of(p0)
+    for j in range(K - 1):
+        try:
+            y, _, _ = integrate_across_waterline(pb.rhs_bending, y, (nodes[j], nodes[j + 1]))
+        except FloatingPointError:
+            pass
+        guess.append(y.copy())
+    x0 = np.concatenate([p0] + guess)
+    xscale = np.concatenate([scale] + [np.concatenate([np.full(3, ell), np.ones(3), np.full(3, scale[0]), np.full(3, scale[0])])] * (K - 1))
+
+    def residual(x: FloatArray) -> FloatArray:
+        starts = [y0_of(x[:5])] + [x[5 + 12 * j: 17 + 12 * j] for j in range(K - 1)]
+        out = []
+        for j in range(K):
+            yend, _, _ = integrate_across_waterline(pb.rhs_bending, starts[j], (nodes[j], nodes[j + 1]))
+            if j < K - 1:
+                d = yend - starts[j + 1]
+                out.append(np.concatenate([d[0:3] / ell, d[3:6], d[6:9] / scale[0], d[9:12] / (scale[0] * ell)]))
+            else:
+                out.append(end_residual(yend))
+        return np.concatenate(out)
+
+    x, it, res = _newton(residual, x0, tol=1e-10, max_iter=80, scale=xscale, what=f"{name}: statics (multiple shooting, K={K})")
+    starts = [y0_of(x[:5])] + [x[5 + 12 * j: 17 + 12 * j] for j in range(K - 1)]
+    pieces_all: list[Any] = []
+    crossings_all: list[float] = []
+    for j in range(K):
+        _, cr, pieces = integrate_across_waterline(pb.rhs_bending, starts[j], (nodes[j], nodes[j + 1]), dense=True)
+        pieces_all += pieces
+        crossings_all += cr
+    s_all, y = _sample(pieces_all, n_samples, ell, 12)
+    return s_all, y, crossings_all, {"method": f"multiple shooting (K={K})", "iterations": it, "residual": res}
+
+
+def _free_hanging(scenario: Scenario, pb: _StaticProblem, ell: float, rw: FloatArray, n: int) -> StaticState:
+    if pb.has_current:
+        raise StaticsError(
+            f"{scenario.name}: a free lower end starts hanging in still water; ramp the current from rest "
+            "([environment.current] ramp_time > 0)"
+        )
+    s = np.linspace(0.0, ell, n)
+    z_top = rw[2]
+    # hanging straight down: z(s) = z_top − (ℓ − s)(stretch neglected in the position, < 1e-6 here)
+    pos = np.tile(rw, (n, 1))
+    pos[:, 2] = z_top - (ell - s)
+    wet = (pos[:, 2] < 0.0).astype(float)
+    # tension of the part below s: ∫0^s W ds'
+    W = pb.loads.net_weight(wet)
+    Wmid = 0.5 * (W[1:] + W[:-1])
+    T = np.concatenate([[0.0], np.cumsum(Wmid * np.diff(s))])
+    # exact integral across the waterline
+    crossings: list[float] = []
+    if pos[0, 2] < 0.0 < z_top:
+        sP = ell - z_top
+        crossings.append(sP)
+        Ww, Wa = pb.loads.net_weight(np.array([1.0, 0.0]))
+        T = np.where(s <= sP, Ww * s, Ww * sP + Wa * (s - sP))
+    elif pos[0, 2] >= 0.0:
+        T = pb.loads.net_weight(np.array([0.0]))[0] * s
+    else:
+        T = pb.loads.net_weight(np.array([1.0]))[0] * s
+    tangent = np.tile([0.0, 0.0, 1.0], (n, 1))
+    force = T[:, None] * tangent
+    info = {"method": "analytic (free hanging, still water)", "iterations": 0, "residual": 0.0}
+    return _state(s, pos, tangent, force, np.zeros_like(force), crossings, ell, info)
+
+
+def _state(
+    s: FloatArray,
+    pos: FloatArray,
+    tangent: FloatArray,
+    force: FloatArray,
+    moment: FloatArray,
+    crossings: list[float],
+    ell: float,
+    info: dict[str, Any],
+) -> StaticState:
+    if crossings:
+        sP = crossings[0]
+        k = int(np.searchsorted(s, sP))
+        k = min(max(k, 0), s.size - 1)
+        tP = unit(np.array([np.interp(sP, s, tangent[:, j]) for j in range(3)]))
+        wet_length, entry = sP, float(math.asin(np.clip(tP[2], -1, 1)))
+    else:
+        wet_length = ell if pos[0, 2] < 0 else 0.0
+        entry = float("nan")
+    info["crossings"] = list(crossings)
+    return StaticState(s=s, position=pos, tangent=tangent, force=force, moment=moment,
+                       wet_length=float(wet_length), entry_angle=entry, length=ell, info=info)
