@@ -1,0 +1,127 @@
+"""The Result contract: shapes, NaN policy, atomic save/load round trip, and the frames."""
+
+from __future__ import annotations
+
+import json
+import os
+
+import numpy as np
+import pytest
+
+from tetherlab.frames import euler_angles, geometric_frame, material_frame, project_loads, tangent_from_angles
+from tetherlab.result import LOAD_FIELDS, Result, ResultRecorder, load_result, waterline_crossing
+
+
+def _make_result(nt: int = 4, ns: int = 5, not_modelled: list[str] | None = None) -> Result:
+    rng = np.random.default_rng(0)
+    sigma = np.linspace(0.0, 1.0, ns)
+    rec = ResultRecorder(sigma)
+    for k in range(nt):
+        s = np.linspace(0.0, 10.0 + k, 11)
+        pos = np.stack([np.zeros_like(s), s, s - 5.0], axis=1)
+        loads = {name: rng.normal(size=s.size) for name in LOAD_FIELDS if name not in (not_modelled or [])}
+        rec.record(0.5 * k, 10.0 + k, s, pos, loads, twist=np.linspace(0, 0.1 * k, s.size))
+    return rec.build({"method": "test", "not_modelled": not_modelled or []})
+
+
+def test_shapes_and_wrong_shape_rejected() -> None:
+    res = _make_result()
+    assert res.position.shape == (4, 5, 3)
+    assert res.tension.shape == (4, 5)
+    with pytest.raises(ValueError, match="tension"):
+        Result(
+            time=res.time, length=res.length, wet_length=res.wet_length, entry_angle=res.entry_angle,
+            sigma=res.sigma, position=res.position, tension=res.tension[:, :3],
+            shear_normal=res.shear_normal, shear_binormal=res.shear_binormal,
+            moment_torsion=res.moment_torsion, moment_normal=res.moment_normal,
+            moment_binormal=res.moment_binormal, twist=res.twist,
+        )
+
+
+def test_unmodelled_fields_are_nan_and_listed() -> None:
+    res = _make_result(not_modelled=["shear_normal", "moment_torsion"])
+    assert set(res.not_modelled) >= {"shear_normal", "moment_torsion"}
+    assert np.all(np.isnan(res.shear_normal))
+    res.check_finite()  # NaN only where listed: fine
+
+
+def test_nan_in_a_modelled_field_is_an_error() -> None:
+    res = _make_result()
+    res.tension[2, 1] = np.nan
+    with pytest.raises(ValueError, match=r"tension is not finite at t = 1 s"):
+        res.check_finite()
+
+
+def test_save_load_round_trip_is_atomic(tmp_path) -> None:
+    res = _make_result()
+    path = res.save(tmp_path / "sub" / "r.npz")
+    assert [p.name for p in path.parent.iterdir()] == ["r.npz"]  # no temp file left
+    back = load_result(path)
+    for name in ("time", "length", "sigma", "position", "tension", "twist"):
+        np.testing.assert_array_equal(getattr(back, name), getattr(res, name))
+    assert back.meta["method"] == "test"
+
+
+def test_failed_save_leaves_nothing(tmp_path, monkeypatch) -> None:
+    res = _make_result()
+
+    def boom(*a, **k):
+        raise OSError("disk full")
+
+    monkeypatch.setattr(np, "savez_compressed", boom)
+    with pytest.raises(OSError):
+        res.save(tmp_path / "r.npz")
+    assert os.listdir(tmp_path) == []
+
+
+def test_load_rejects_foreign_npz(tmp_path) -> None:
+    np.savez(tmp_path / "x.npz", a=np.zeros(3))
+    with pytest.raises(ValueError, match=r"x\.npz: not a tetherlab Result"):
+        load_result(tmp_path / "x.npz")
+
+
+def test_meta_is_json(tmp_path) -> None:
+    res = _make_result()
+    res.meta["step_stats"] = {"iterations": np.arange(3), "nan": float("nan")}
+    path = res.save(tmp_path / "r.npz")
+    with np.load(path) as data:
+        meta = json.loads(str(data["meta"]))
+    assert meta["step_stats"]["iterations"] == [0, 1, 2]
+    assert meta["step_stats"]["nan"] is None
+
+
+def test_waterline_crossing_linear_interpolation() -> None:
+    s = np.array([0.0, 1.0, 2.0, 3.0])
+    pos = np.array([[0, 0, -2.0], [0, 1, -1.0], [0, 2, 1.0], [0, 3, 2.0]])
+    wet, angle = waterline_crossing(s, pos)
+    assert wet == pytest.approx(1.5)
+    assert angle == pytest.approx(np.arctan2(2.0, 1.0))
+
+
+def test_frames_orthonormal_and_right_handed() -> None:
+    rng = np.random.default_rng(1)
+    theta = rng.uniform(-np.pi, np.pi, 50)
+    phi = rng.uniform(-1.4, 1.4, 50)
+    gamma = rng.uniform(-np.pi, np.pi, 50)
+    t = tangent_from_angles(theta, phi)
+    th2, ph2 = euler_angles(t)
+    np.testing.assert_allclose(th2, theta, atol=1e-12)
+    np.testing.assert_allclose(ph2, phi, atol=1e-12)
+    n, b = material_frame(t, gamma)
+    np.testing.assert_allclose(np.sum(n * t, axis=1), 0.0, atol=1e-12)
+    np.testing.assert_allclose(np.sum(n * b, axis=1), 0.0, atol=1e-12)
+    np.testing.assert_allclose(np.cross(t, n), b, atol=1e-12)  # t × n = b
+    n0, _ = geometric_frame(t)
+    assert np.all(n0[:, 2] >= 0.0)  # the zero-twist normal points "up"
+
+
+def test_projection_under_twist_exchanges_shears() -> None:
+    """Physics.md §7.2 B: under roll, S_n → S_n0 cos γ and S_b → −S_n0 sin γ."""
+    t = tangent_from_angles(0.0, 0.3)
+    n0, b0 = geometric_frame(t)
+    F = 50.0 * t + 10.0 * n0
+    for gamma in (0.0, 0.4, np.pi / 2):
+        loads = project_loads(F, np.zeros(3), t, gamma)
+        assert loads["tension"] == pytest.approx(50.0)
+        assert loads["shear_normal"] == pytest.approx(10.0 * np.cos(gamma))
+        assert loads["shear_binormal"] == pytest.approx(-10.0 * np.sin(gamma))
