@@ -218,14 +218,15 @@ def elastic_catenary(length: float, span: float, height: float, weight: float, E
     H0, V0 = _catenary_guess(length, span, height, weight)
     scale = max(H0, abs(V0), 1e-9)
 
+    # H = scale·exp(p0) keeps the root on the physical branch H > 0 (x(s) is nearly even in H)
     def res(p: FloatArray) -> FloatArray:
-        H, V = p * scale
+        H, V = scale * math.exp(p[0]), p[1] * scale
         x, z = catenary_piece(np.array([length]), H, V, weight, EA)
         return np.array([x[0] - span, z[0] - height]) / length
 
-    sol = root(res, np.array([H0, V0]) / scale, method="hybr", tol=1e-15)
-    H, V = sol.x * scale
-    if not sol.success and float(np.max(np.abs(res(sol.x)))) > 1e-11:
+    sol = root(res, np.array([math.log(H0 / scale), V0 / scale]), method="hybr", tol=1e-15)
+    H, V = scale * math.exp(sol.x[0]), sol.x[1] * scale
+    if float(np.max(np.abs(res(sol.x)))) > 1e-11:
         raise RuntimeError(f"elastic catenary did not converge: {sol.message}")
     return Catenary(H=float(H), V_A=float(V), length=length, weights=(weight,), EA=EA)
 
@@ -283,16 +284,16 @@ def two_media_catenary(
     scale = max(one.H, abs(one.V_A), 1e-9)
 
     def res(p: FloatArray) -> FloatArray:
-        H, V = p[0] * scale, p[1] * scale
+        H, V = scale * math.exp(p[0]), p[1] * scale
         sP = p[2] * length
         cat = Catenary(H=H, V_A=V, length=length, weights=(weight_lower, weight_upper), EA=EA, s_P=sP)
         x, z = cat.shape(np.array([sP, length]))
         return np.array([(z[0] + z_lower) / length, (x[1] - span) / length, (z[1] - height) / length])
 
-    sol = root(res, np.array([one.H / scale, one.V_A / scale, sP0 / length]), method="hybr", tol=1e-15)
-    if float(np.max(np.abs(res(sol.x)))) > 1e-11:
+    sol = root(res, np.array([math.log(one.H / scale), one.V_A / scale, sP0 / length]), method="hybr", tol=1e-15)
+    if float(np.max(np.abs(res(sol.x)))) > 1e-11 or not 0.0 < sol.x[2] < 1.0:
         raise RuntimeError(f"two-media catenary did not converge: {sol.message}")
-    H, V, sP = sol.x[0] * scale, sol.x[1] * scale, sol.x[2] * length
+    H, V, sP = scale * math.exp(sol.x[0]), sol.x[1] * scale, sol.x[2] * length
     return Catenary(H=float(H), V_A=float(V), length=length, weights=(weight_lower, weight_upper), EA=EA,
                     s_P=float(sP), z_A=z_lower)
 
