@@ -1,0 +1,913 @@
+"""M1, the paper's method: backward differences in time, shooting in arc length.
+
+At each time node t_i the rod equations become an ODE in s (physics.md §2.4, Form B:
+positions are states, V^i = 𝒟r^i and a^i = 𝒟V^i with BDF1 on the first step and BDF2
+after, the history r^{i-1}, r^{i-2}, V^{i-1}, V^{i-2} interpolated in s by cubic splines).
+The ODE is integrated from the vehicle end (s = 0) to the winch (s = ℓ) by a compiled
+fixed-step RK4 (:mod:`tetherlab.solvers._shooting_kernel`) in global vectors (r, t, F, M and
+the material normal d), which avoids the Euler-angle gimbal lock at a vertical tangent; the
+medium switches sharply at z = 0 inside the step that crosses the surface.
+
+The unknowns at s = 0 (physics.md §2.6) are found by damped Newton on the winch-end
+residuals (position, tangent or moments, twist or torsion), with a forward-difference
+Jacobian that is reused across steps while it keeps converging, a linear predictor from the
+two previous steps and residuals scaled by their tolerances. Implicit inertia makes single
+shooting ill-conditioned when κℓ is large (EI κ⁴ − T κ² − c μ_n/Δt² = 0); multiple shooting
+(segments ≲ 12/κ, full states at the interior nodes, continuity residuals) is used then,
+chosen per step by the κℓ rule (option ``shooting``).
+
+Start-up: the pinned–pinned static state from :func:`tetherlab.statics.static_state` is the
+initial guess of M1's own static solve (same shooting, ∂/∂t dropped); the history starts at
+rest (r^{-1} = r^{-2} = r^0, V = 0). New material paid out at the winch gets the virtual
+history r^j(s) = r_w + (s − ℓ^j)(1+ε_w) t_w (physics.md §3).
+
+Boundary conditions (physics.md §2.5): vehicle pinned (M⊥ = 0, tangent unknown) or clamped
+(tangent fixed at the static one, moments unknown), twist γ(0) = γ_v(t); or a free lower
+end (F = M = 0, position unknown). Winch clamped at the static tangent or pinned; torsion
+fixed (γ = 0) or swivel (M_t = 0). Flexible limit (EI = GJ = 0): state (r, F), t = F/|F|.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time as _time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.interpolate import CubicSpline
+
+from tetherlab.frames import geometric_frame, project_loads, unit
+from tetherlab.result import Result, ResultRecorder
+from tetherlab.scenario import Scenario, ScenarioError
+from tetherlab.solvers import SolverError
+from tetherlab.solvers import _shooting_kernel as K
+from tetherlab.statics import static_state
+
+FloatArray = NDArray[np.float64]
+log = logging.getLogger(__name__)
+
+VARIANTS: tuple[str, ...] = ("default",)
+METHOD = "shooting"
+
+#: option name -> (default, description)
+OPTIONS: dict[str, tuple[Any, str]] = {
+    "shooting": ("auto", "auto | single | multiple: shooting variant (auto: the κℓ rule)"),
+    "kappa_l_max": (15.0, "auto rule: single shooting while κℓ ≤ this"),
+    "segment_kappa": (8.0, "multiple shooting: segments of length ≲ segment_kappa/κ"),
+    "ms_segments": (0, "number of multiple-shooting segments (0: from segment_kappa)"),
+    "ds": (0.25, "largest RK4 step in s, m"),
+    "min_steps": (40, "fewest RK4 steps along the cable"),
+    "tol_position": (1e-8, "Newton tolerance on the winch position residual, m"),
+    "tol_angle": (1e-9, "Newton tolerance on angle residuals (and moments × ℓ/EI), rad"),
+    "tol_continuity": (1e-10, "multiple shooting: tolerance on scaled continuity residuals"),
+    "max_newton": (30, "largest number of Newton iterations per time step"),
+    "fd_step": (1e-8, "relative step of the forward-difference Jacobian"),
+    "reuse_jacobian": (True, "reuse the previous Jacobian while Newton keeps converging"),
+    "inertia": (True, "false: the quasi-steady sub-case (drag kept, inertia dropped)"),
+}
+
+
+def _check_options(scenario: Scenario, options: dict[str, Any] | None) -> dict[str, Any]:
+    opts = {k: v[0] for k, v in OPTIONS.items()}
+    for key, value in (options or {}).items():
+        if key not in OPTIONS:
+            raise ScenarioError(scenario.source, f"[methods.shooting] {key}", value,
+                                f"one of the shooting options {sorted(OPTIONS)}")
+        default = OPTIONS[key][0]
+        if isinstance(default, bool):
+            if not isinstance(value, bool):
+                raise ScenarioError(scenario.source, f"[methods.shooting] {key}", value, "true or false")
+        elif isinstance(default, str):
+            if value not in ("auto", "single", "multiple"):
+                raise ScenarioError(scenario.source, f"[methods.shooting] {key}", value, "auto, single or multiple")
+        elif isinstance(default, int):
+            if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+                raise ScenarioError(scenario.source, f"[methods.shooting] {key}", value, "a non-negative integer")
+        else:
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0:
+                raise ScenarioError(scenario.source, f"[methods.shooting] {key}", value, "a positive number")
+            value = float(value)
+        opts[key] = value
+    return opts
+
+
+class _NewtonFailure(Exception):
+    def __init__(self, reason: str, residual: float) -> None:
+        super().__init__(reason)
+        self.reason = reason
+        self.residual = residual
+
+
+def _perp_basis(t: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Two unit vectors orthogonal to the unit vector t (continuous away from t ≈ ±x)."""
+    a = np.array([1.0, 0.0, 0.0]) if abs(t[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    e1 = unit(a - (a @ t) * t)
+    e2 = np.cross(t, e1)
+    return e1, e2
+
+
+def _twist_of(t: FloatArray, d: FloatArray) -> FloatArray:
+    """Twist γ of the material normal d from the geometric normal n0, rad; t, d (n, 3) → (n,)."""
+    n0, b0 = geometric_frame(t)
+    return np.arctan2(np.sum(d * b0, axis=-1), np.sum(d * n0, axis=-1))
+
+
+# ---------------------------------------------------------------------------------------
+# boundary data of one time node
+# ---------------------------------------------------------------------------------------
+
+
+@dataclass
+class NodeProblem:
+    """Boundary data and parameters of the ODE in s at one time node.
+
+    Parameters
+    ----------
+    length : float
+        ℓ, m.
+    n_steps : int
+        RK4 steps along [0, ℓ].
+    lower : {"pinned", "clamped", "free"}
+    upper_bending : {"clamped", "pinned"}
+    upper_torsion : {"fixed", "swivel"}
+    flexible : bool
+        EI = GJ = 0 (state r, F).
+    r_lower : ndarray, shape (3,)
+        Vehicle position (ignored for a free end), m.
+    r_upper : ndarray, shape (3,)
+        Winch position, m.
+    t_lower_ref : ndarray, shape (3,)
+        Reference (pinned) or clamp (clamped) tangent at s = 0.
+    t_upper : ndarray, shape (3,)
+        Clamp tangent at s = ℓ.
+    twist_lower : float
+        γ_v, rad.
+    par : ndarray, shape (N_PAR,)
+        Kernel parameters (BDF coefficients, current, material).
+    coef : ndarray, shape (n_steps, 4, 6)
+        History coefficients.
+    """
+
+    length: float
+    n_steps: int
+    lower: str
+    upper_bending: str
+    upper_torsion: str
+    flexible: bool
+    r_lower: FloatArray
+    r_upper: FloatArray
+    t_lower_ref: FloatArray
+    t_upper: FloatArray
+    twist_lower: float
+    par: FloatArray
+    coef: FloatArray
+    EI: float
+    GJ: float
+    force_scale: float
+    tol_position: float
+    tol_angle: float
+    tol_continuity: float
+    e_lower: tuple[FloatArray, FloatArray] = field(init=False)
+    e_upper: tuple[FloatArray, FloatArray] = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.e_lower = _perp_basis(self.t_lower_ref)
+        self.e_upper = _perp_basis(self.t_upper)
+
+    @property
+    def h(self) -> float:
+        return self.length / self.n_steps
+
+    @property
+    def ny(self) -> int:
+        return 6 if self.flexible else 15
+
+    @property
+    def n_unknowns(self) -> int:
+        if self.flexible:
+            return 3
+        if self.lower == "free" and self.upper_torsion == "swivel":
+            return 5
+        return 6
+
+    # -- unknowns at s = 0 ----------------------------------------------------------------
+    def p_scale(self) -> FloatArray:
+        """Typical size of each unknown (Jacobian steps, Newton step limits)."""
+        ell, Fs = self.length, self.force_scale
+        if self.flexible:
+            return np.full(3, Fs)
+        Ms = max(self.EI / ell, 1e-12)
+        if self.lower == "pinned":
+            return np.array([Fs, Fs, Fs, max(self.GJ / ell, 1e-12), 1.0, 1.0])
+        if self.lower == "clamped":
+            return np.array([Fs, Fs, Fs, Ms, Ms, Ms])
+        return np.array([ell, ell, ell, 1.0, 1.0, 1.0])[: self.n_unknowns]
+
+    def tangent_lower(self, a: float, b: float) -> FloatArray:
+        e1, e2 = self.e_lower
+        return unit(self.t_lower_ref + a * e1 + b * e2)
+
+    def lower_state(self, p: FloatArray) -> FloatArray:
+        """The state at s = 0 from the unknowns p; shape (ny,)."""
+        if self.flexible:
+            return np.concatenate([self.r_lower, p[0:3]])
+        if self.lower == "pinned":
+            t = self.tangent_lower(p[4], p[5])
+            r, F, M, gam = self.r_lower, p[0:3], p[3] * t, self.twist_lower
+        elif self.lower == "clamped":
+            t = self.t_lower_ref
+            r, F, M, gam = self.r_lower, p[0:3], p[3:6], self.twist_lower
+        else:
+            t = self.tangent_lower(p[3], p[4])
+            r, F, M = p[0:3], np.zeros(3), np.zeros(3)
+            gam = p[5] if self.n_unknowns == 6 else 0.0
+        n0, b0 = geometric_frame(t)
+        d = math.cos(gam) * n0 + math.sin(gam) * b0
+        return np.concatenate([r, t, F, M, d])
+
+    def p_of_state(self, y: FloatArray) -> FloatArray:
+        """Inverse of :meth:`lower_state` (a guess from a full state at s = 0)."""
+        if self.flexible:
+            return y[3:6].copy()
+        t = unit(y[3:6])
+        e1, e2 = self.e_lower
+        c = t @ self.t_lower_ref
+        a, b = (t @ e1) / c, (t @ e2) / c
+        if self.lower == "pinned":
+            return np.array([y[6], y[7], y[8], y[9:12] @ t, a, b])
+        if self.lower == "clamped":
+            return y[6:12].copy()
+        gam = float(_twist_of(t[None, :], y[12:15][None, :])[0])
+        return np.array([y[0], y[1], y[2], a, b, gam])[: self.n_unknowns]
+
+    # -- residuals at s = ℓ ---------------------------------------------------------------
+    def end_residual(self, y: FloatArray) -> FloatArray:
+        """Winch-end residuals divided by their tolerances (converged when all |·| ≤ 1)."""
+        dr = (y[0:3] - self.r_upper) / self.tol_position
+        if self.flexible:
+            return dr
+        t = y[3:6]
+        tn = t / math.sqrt(t @ t)
+        M = y[9:12]
+        ell = self.length
+        if self.upper_bending == "clamped":
+            e1, e2 = self.e_upper
+            bend = np.array([tn @ e1, tn @ e2])
+        else:
+            n0, b0 = geometric_frame(tn)
+            bend = np.array([M @ n0, M @ b0]) * ell / self.EI
+        out = [dr, bend / self.tol_angle]
+        if self.n_unknowns == 6:
+            if self.upper_torsion == "fixed":
+                n0, b0 = geometric_frame(tn)
+                d = y[12:15]
+                tors = math.atan2(float(d @ b0), float(d @ n0))
+            else:
+                tors = float(M @ tn) * ell / max(self.GJ, 1e-300)
+            out.append(np.array([tors / self.tol_angle]))
+        return np.concatenate(out)
+
+    def state_scale(self) -> FloatArray:
+        """Scale of each state component (multiple-shooting unknowns and continuity)."""
+        ell, Fs = self.length, self.force_scale
+        if self.flexible:
+            return np.array([ell] * 3 + [Fs] * 3)
+        Ms = max(self.EI / ell, Fs * ell * 1e-3)
+        return np.array([ell] * 3 + [1.0] * 3 + [Fs] * 3 + [Ms] * 3 + [1.0] * 3)
+
+
+@dataclass
+class NodeSolution:
+    """Converged solution at one time node.
+
+    Attributes
+    ----------
+    s : ndarray, shape (n,)
+        Node arc lengths, m.
+    y : ndarray, shape (n, ny)
+        States at the nodes (see :mod:`tetherlab.solvers._shooting_kernel`).
+    p : ndarray
+        Unknowns at s = 0.
+    wet_length : float
+        s of the first waterline crossing (ℓ all wet, 0 all dry), m.
+    entry_angle : float
+        Elevation of the tangent at the crossing, rad (NaN without one).
+    iterations, jacobians : int
+    residual : float
+        Largest residual / tolerance at convergence.
+    segments : int
+        1 for single shooting, K for multiple shooting.
+    """
+
+    s: FloatArray
+    y: FloatArray
+    p: FloatArray
+    wet_length: float
+    entry_angle: float
+    iterations: int
+    jacobians: int
+    residual: float
+    segments: int
+    flexible: bool
+
+    @property
+    def position(self) -> FloatArray:
+        return self.y[:, 0:3]
+
+    @property
+    def tangent(self) -> FloatArray:
+        return unit(self.y[:, 3:6])
+
+    @property
+    def force(self) -> FloatArray:
+        return self.y[:, 3:6] if self.flexible else self.y[:, 6:9]
+
+    @property
+    def moment(self) -> FloatArray:
+        return np.zeros((self.y.shape[0], 3)) if self.flexible else self.y[:, 9:12]
+
+    def twist(self) -> FloatArray:
+        """γ at the nodes, rad; zeros in the flexible limit."""
+        if self.flexible:
+            return np.zeros(self.y.shape[0])
+        return _twist_of(self.tangent, self.y[:, 12:15])
+
+    def loads(self, twist: FloatArray | None = None) -> dict[str, FloatArray]:
+        """The six material-frame loads at the nodes; each shape (n,)."""
+        return project_loads(self.force, self.moment, self.tangent, self.twist() if twist is None else twist)
+
+
+# ---------------------------------------------------------------------------------------
+# the shooting solve at one time node
+# ---------------------------------------------------------------------------------------
+
+
+class _Shooter:
+    """Single or multiple shooting with damped Newton and a (reusable) FD Jacobian."""
+
+    def __init__(self, opts: dict[str, Any]) -> None:
+        self.opts = opts
+        self.J: FloatArray | None = None
+        self.J_key: tuple[Any, ...] | None = None
+        self.cross = np.zeros(4)
+
+    def _integrate(self, pb: NodeProblem, y0: FloatArray, i0: int, i1: int, rec: FloatArray | None = None) -> FloatArray:
+        record = 1 if rec is not None else 0
+        buf = rec if rec is not None else np.empty((1, pb.ny))
+        return K.integrate(y0, i0, i1, pb.h, 1 if pb.flexible else 0, pb.par, pb.coef, buf, record, self.cross)
+
+    def solve(self, pb: NodeProblem, x0: FloatArray, segments: int) -> tuple[FloatArray, int, int, float]:
+        """Newton on the unknowns x (p, then the interior states for segments > 1).
+
+        Returns
+        -------
+        x, iterations, jacobian evaluations, final residual (max |R|/tol)
+        """
+        N = pb.n_steps
+        Kseg = max(1, min(segments, N // 4))
+        nodes = np.round(np.linspace(0, N, Kseg + 1)).astype(int)
+        npar = pb.n_unknowns
+        ny = pb.ny
+        sc = pb.state_scale()
+        xs = np.concatenate([pb.p_scale()] + [sc] * (Kseg - 1))
+        n_end = npar
+
+        def starts(x: FloatArray) -> list[FloatArray]:
+            return [pb.lower_state(x[:npar])] + [x[npar + ny * j: npar + ny * (j + 1)] for j in range(Kseg - 1)]
+
+        def seg_res(j: int, yend: FloatArray, x: FloatArray) -> FloatArray:
+            if j < Kseg - 1:
+                nxt = x[npar + ny * j: npar + ny * (j + 1)]
+                return (yend - nxt) / sc / pb.tol_continuity
+            return pb.end_residual(yend)
+
+        def residual(x: FloatArray) -> tuple[FloatArray, list[FloatArray]]:
+            st = starts(x)
+            ends = []
+            out = []
+            for j in range(Kseg):
+                ye = self._integrate(pb, st[j], nodes[j], nodes[j + 1])
+                if not np.all(np.isfinite(ye)):
+                    raise FloatingPointError("non-finite state in the s-integration")
+                ends.append(ye)
+                out.append(seg_res(j, ye, x))
+            return np.concatenate(out), ends
+
+        def row_block(j: int) -> slice:
+            return slice(ny * j, ny * (j + 1)) if j < Kseg - 1 else slice(ny * (Kseg - 1), ny * (Kseg - 1) + n_end)
+
+        def jacobian(x: FloatArray, r: FloatArray, ends: list[FloatArray]) -> FloatArray:
+            n = x.size
+            J = np.zeros((r.size, n))
+            st = starts(x)
+            fd = self.opts["fd_step"]
+            for k in range(n):
+                hk = fd * max(abs(x[k]), xs[k])
+                xp = x.copy()
+                xp[k] += hk
+                j = 0 if k < npar else 1 + (k - npar) // ny
+                s0 = pb.lower_state(xp[:npar]) if j == 0 else xp[npar + ny * (j - 1): npar + ny * j]
+                ye = self._integrate(pb, s0, nodes[j], nodes[j + 1])
+                rb = row_block(j)
+                J[rb, k] = (seg_res(j, ye, xp) - r[rb]) / hk
+                if j >= 1:  # the continuity residual of the previous segment
+                    rp = row_block(j - 1)
+                    J[rp, k] = (seg_res(j - 1, ends[j - 1], xp) - r[rp]) / hk
+            return J
+
+        x = np.asarray(x0, dtype=float).copy()
+        try:
+            r, ends = residual(x)
+        except FloatingPointError as exc:
+            raise _NewtonFailure(f"predictor: {exc}", math.inf) from None
+        norm = float(np.max(np.abs(r)))
+        key = (Kseg, x.size, pb.flexible, pb.lower)
+        J = self.J if (self.opts["reuse_jacobian"] and self.J_key == key) else None
+        fresh = False
+        n_jac = 0
+        max_step = xs * np.where(np.arange(x.size) < npar, 0.5, 0.5)
+        if not pb.flexible and pb.lower in ("pinned", "free"):
+            ang = [4, 5] if pb.lower == "pinned" else [3, 4]
+            max_step[ang] = 0.3
+        it = 0
+        while norm > 1.0:
+            if it >= self.opts["max_newton"]:
+                raise _NewtonFailure(f"no convergence in {it} Newton iterations", norm)
+            if J is None:
+                J = jacobian(x, r, ends)
+                n_jac += 1
+                fresh = True
+            it += 1
+            try:
+                with np.errstate(all="ignore"):
+                    step = np.linalg.solve(J, -r)
+                if not np.all(np.isfinite(step)):
+                    raise np.linalg.LinAlgError
+            except np.linalg.LinAlgError:
+                raise _NewtonFailure("singular shooting Jacobian", norm) from None
+            ratio = float(np.max(np.abs(step) / max_step))
+            if ratio > 1.0:
+                step = step / ratio
+            lam = 1.0
+            accepted = False
+            while lam > 1e-3:
+                try:
+                    r_new, ends_new = residual(x + lam * step)
+                    n_new = float(np.max(np.abs(r_new)))
+                except FloatingPointError:
+                    n_new = math.inf
+                if np.isfinite(n_new) and (n_new < (0.5 if not fresh else 1.0 - 1e-4 * lam) * norm or n_new <= 1.0):
+                    accepted = True
+                    break
+                if not fresh:
+                    break
+                lam *= 0.5
+            if not accepted:
+                if not fresh:
+                    J = None  # stale Jacobian: recompute here and retry
+                    continue
+                raise _NewtonFailure(f"line search failed at Newton iteration {it}", norm)
+            dx = lam * step
+            if self.opts["reuse_jacobian"]:
+                # Broyden's rank-one update keeps the reused Jacobian close to the current one
+                J = J + np.outer((r_new - r) - J @ dx, dx) / float(dx @ dx)
+            x = x + dx
+            r, ends, norm = r_new, ends_new, n_new
+            fresh = False
+        self.J, self.J_key = J, key
+        return x, it, n_jac, norm
+
+    def finish(self, pb: NodeProblem, x: FloatArray, segments: int) -> NodeSolution:
+        """Integrate the converged unknowns once more, recording every node."""
+        N = pb.n_steps
+        Kseg = max(1, min(segments, N // 4))
+        nodes = np.round(np.linspace(0, N, Kseg + 1)).astype(int)
+        npar, ny = pb.n_unknowns, pb.ny
+        rec = np.empty((N + 1, ny))
+        first_cross = math.nan
+        tz = math.nan
+        for j in range(Kseg):
+            y0 = pb.lower_state(x[:npar]) if j == 0 else x[npar + ny * (j - 1): npar + ny * j]
+            self._integrate(pb, y0, nodes[j], nodes[j + 1], rec)
+            if self.cross[0] > 0 and not np.isfinite(first_cross):
+                first_cross, tz = float(self.cross[1]), float(self.cross[2])
+        s = np.linspace(0.0, pb.length, N + 1)
+        if np.isfinite(first_cross):
+            wet, entry = first_cross, math.asin(max(-1.0, min(1.0, tz)))
+        else:
+            wet, entry = (pb.length if rec[0, 2] < 0 else 0.0), math.nan
+        return NodeSolution(s=s, y=rec, p=x[:npar].copy(), wet_length=wet, entry_angle=entry, iterations=0,
+                            jacobians=0, residual=0.0, segments=Kseg, flexible=pb.flexible)
+
+
+# ---------------------------------------------------------------------------------------
+# scenario → kernel parameters
+# ---------------------------------------------------------------------------------------
+
+
+def _base_par(scenario: Scenario, opts: dict[str, Any]) -> FloatArray:
+    c = scenario.cable
+    env = scenario.environment
+    ld = scenario.loads
+    Ww, Wa = ld.net_weight(np.array([1.0, 0.0]))
+    mun_w, mun_a = ld.normal_inertia(np.array([1.0, 0.0]))
+    par = np.zeros(K.N_PAR)
+    par[K.P_EA] = c.EA
+    par[K.P_EI] = c.EI
+    par[K.P_GJ] = c.GJ
+    par[K.P_M] = c.mass_per_length
+    par[K.P_MUN_W] = mun_w
+    par[K.P_MUN_A] = mun_a
+    par[K.P_W_W] = Ww
+    par[K.P_W_A] = Wa
+    par[K.P_RHO_W] = env.water_density
+    par[K.P_RHO_A] = env.air_density
+    par[K.P_D] = c.diameter
+    par[K.P_CN] = c.drag_normal
+    par[K.P_CB] = c.drag_binormal
+    par[K.P_CTL] = c.drag_tangential * c.tangential_drag_length
+    par[K.P_ANISO] = 1.0 if (c.drag_binormal != c.drag_normal or c.drag_law == "componentwise") else 0.0
+    par[K.P_COMPWISE] = 1.0 if c.drag_law == "componentwise" else 0.0
+    par[K.P_INERTIA] = 1.0 if opts["inertia"] else 0.0
+    return par
+
+
+def kappa_length(EI: float, T: float, mu_n: float, dt: float, c: float, ell: float) -> float:
+    """κℓ of the modified Helmholtz operator of one implicit step (physics.md §2.6).
+
+    EI κ⁴ − T κ² − c μ_n/Δt² = 0 (c = 1 BDF1, 9/4 BDF2); flexible: κ² = c μ_n/(T Δt²);
+    static (dt = inf): κ² = T/EI.
+    """
+    T = max(T, 1e-9)
+    q = 0.0 if not math.isfinite(dt) else c * mu_n / dt**2
+    if EI > 0.0:
+        k2 = (T + math.sqrt(T * T + 4.0 * EI * q)) / (2.0 * EI)
+    else:
+        k2 = q / T
+    return math.sqrt(k2) * ell
+
+
+# ---------------------------------------------------------------------------------------
+# the time loop
+# ---------------------------------------------------------------------------------------
+
+
+@dataclass
+class _History:
+    length: float
+    spline: CubicSpline  # columns r (0:3), V (3:6) over [0, length]
+    r_end: FloatArray
+    dr_end: FloatArray  # r' at the winch (virtual extension direction × stretch)
+    v_end: FloatArray
+
+    def at(self, s: FloatArray) -> FloatArray:
+        """(r, V) at arc lengths s, with the virtual extension beyond ℓ^j; shape (n, 6)."""
+        out = self.spline(np.minimum(s, self.length))
+        beyond = s > self.length
+        if np.any(beyond):
+            ds = (s[beyond] - self.length)[:, None]
+            out[beyond, 0:3] = self.r_end + ds * self.dr_end
+            out[beyond, 3:6] = self.v_end
+        return out
+
+
+def _history_of(sol: NodeSolution, V: FloatArray) -> _History:
+    y = sol.y
+    if sol.flexible:
+        F = y[-1, 3:6]
+        T = float(np.linalg.norm(F))
+        dr = F / T  # stretch neglected here is below 1e-5 for the cables in use
+    else:
+        dr = unit(y[-1, 3:6])
+    return _History(length=float(sol.s[-1]), spline=CubicSpline(sol.s, np.hstack([y[:, 0:3], V]), axis=0),
+                    r_end=y[-1, 0:3].copy(), dr_end=dr, v_end=V[-1].copy())
+
+
+def _coef(s: FloatArray, values: FloatArray) -> FloatArray:
+    """Piecewise-cubic coefficients (n−1, 4, 6) of values (n, 6) on the uniform grid s."""
+    cs = CubicSpline(s, values, axis=0)
+    return np.ascontiguousarray(np.transpose(cs.c, (1, 0, 2)))
+
+
+def _problem(scenario: Scenario, opts: dict[str, Any], par: FloatArray, t: float, ell: float, n_steps: int,
+             coef: FloatArray, t_lower_ref: FloatArray, t_upper: FloatArray, static: bool,
+             force_scale: float) -> NodeProblem:
+    c = scenario.cable
+    flexible = c.EI == 0.0
+    if scenario.lower_end_free:
+        lower = "free"
+    else:
+        lower = "pinned" if static else scenario.lower_end.bending
+    return NodeProblem(
+        length=ell, n_steps=n_steps, lower=lower,
+        upper_bending="pinned" if static else scenario.winch.bending,
+        upper_torsion=scenario.winch.torsion, flexible=flexible,
+        r_lower=np.zeros(3) if scenario.lower_end_free else np.asarray(scenario.motion.vehicle_position(t), dtype=float),
+        r_upper=np.asarray(scenario.winch.position, dtype=float),
+        t_lower_ref=t_lower_ref, t_upper=t_upper,
+        twist_lower=0.0 if scenario.lower_end_free else float(scenario.motion.roll_angle(t)),
+        par=par, coef=coef, EI=c.EI, GJ=c.GJ, force_scale=force_scale,
+        tol_position=opts["tol_position"], tol_angle=opts["tol_angle"], tol_continuity=opts["tol_continuity"],
+    )
+
+
+def _validate(scenario: Scenario) -> None:
+    c = scenario.cable
+    if c.EI == 0.0 and scenario.lower_end_free:
+        raise ScenarioError(scenario.source, "[cable] bending_stiffness", 0.0,
+                            "EI > 0 with a free lower end (the flexible limit is singular at T = 0)")
+    if c.EI > 0.0 and c.GJ == 0.0 and not scenario.lower_end_free and scenario.winch.torsion == "fixed":
+        raise ScenarioError(scenario.source, "[cable] torsional_stiffness", 0.0,
+                            "GJ > 0 with a torsion-fixed winch, or [winch] torsion = \"swivel\"")
+    if c.EI == 0.0 and (c.drag_binormal != c.drag_normal or c.drag_law == "componentwise"):
+        raise ScenarioError(scenario.source, "[cable] drag_binormal", c.drag_binormal,
+                            "drag_binormal = drag_normal and the cross-flow law in the flexible limit (no material frame)")
+
+
+def static_solve(scenario: Scenario, options: dict[str, Any] | None = None, *,
+                 upper_tangent: FloatArray | None = None, upper_bending: str | None = None,
+                 lower_twist: float | None = None, guess: dict[str, FloatArray] | None = None,
+                 n_steps: int | None = None) -> NodeSolution:
+    """M1's own static solve at ``scenario.t_start`` (the shooting at one node with ∂/∂t dropped).
+
+    By default pinned–pinned, started from :func:`tetherlab.statics.static_state`. The
+    keywords give other boundary data for tests (e.g. a horizontally clamped cantilever).
+
+    Parameters
+    ----------
+    scenario : Scenario
+    options : dict, optional
+        Shooting options (see :data:`OPTIONS`).
+    upper_tangent : ndarray, shape (3,), optional
+        Clamp tangent at s = ℓ (implies ``upper_bending = "clamped"`` unless given).
+    upper_bending : {"clamped", "pinned"}, optional
+    lower_twist : float, optional
+        γ at the vehicle, rad (default γ_v(t_start)).
+    guess : dict, optional
+        ``p`` (unknowns at s = 0) and/or ``lower_tangent``: replaces the statics guess.
+    n_steps : int, optional
+        RK4 steps along the cable (default from the options ``ds`` and ``min_steps``).
+
+    Returns
+    -------
+    NodeSolution
+    """
+    _validate(scenario)
+    opts = _check_options(scenario, options)
+    par = _base_par(scenario, opts)
+    par[K.P_UX:K.P_UZ + 1] = scenario.environment.current.at(scenario.t_start)
+    t0 = scenario.t_start
+    ell = float(scenario.motion.length(t0))
+    if n_steps is None:
+        n_steps = max(int(opts["min_steps"]), int(math.ceil(ell / opts["ds"])))
+    coef = np.zeros((n_steps, 4, 6))
+    if guess is None or "p" not in guess:
+        st = static_state(scenario)
+        y_low = np.concatenate([st.position[0], st.tangent[0], st.force[0], st.moment[0], np.zeros(3)])
+        t_ref = unit(st.tangent[0])
+        Fs = max(float(np.max(np.linalg.norm(st.force, axis=1))), 1e-6)
+        t_up = unit(st.tangent[-1])
+    else:
+        st = None
+        y_low = None
+        t_ref = unit(np.asarray(guess.get("lower_tangent", upper_tangent if upper_tangent is not None else [0, 1, 0]), dtype=float))
+        Fs = max(abs(scenario.loads.net_weight(np.array([1.0]))[0]) * ell, 1e-6)
+        t_up = t_ref
+    if upper_tangent is not None:
+        t_up = unit(np.asarray(upper_tangent, dtype=float))
+    pb = _problem(scenario, opts, par, t0, ell, n_steps, coef, t_ref, t_up, True, Fs)
+    if upper_tangent is not None or upper_bending is not None:
+        pb.upper_bending = upper_bending or "clamped"
+    if lower_twist is not None:
+        pb.twist_lower = float(lower_twist)
+    if guess is not None and "p" in guess:
+        p0 = np.asarray(guess["p"], dtype=float)
+    elif pb.flexible:
+        p0 = st.force[0].copy()
+    else:
+        p0 = pb.p_of_state(y_low)
+    T_est = Fs
+    kl = kappa_length(pb.EI, T_est, par[K.P_MUN_W], math.inf, 1.0, ell)
+    sh = _Shooter(opts)
+    segments = 1
+    if opts["shooting"] == "multiple" or (opts["shooting"] == "auto" and kl > opts["kappa_l_max"]):
+        segments = opts["ms_segments"] or max(2, int(math.ceil(kl / opts["segment_kappa"])))
+    x0 = p0
+    if segments > 1:
+        x0 = _interior_guess_from_static(pb, p0, st, segments)
+    try:
+        x, it, nj, res = sh.solve(pb, x0, segments)
+    except _NewtonFailure as exc:
+        raise SolverError(METHOD, f"static start-up: {exc.reason}", time=t0, step=0, residual=exc.residual) from None
+    sol = sh.finish(pb, x, segments)
+    sol.iterations, sol.jacobians, sol.residual = it, nj, res
+    return sol
+
+
+def _interior_guess_from_static(pb: NodeProblem, p0: FloatArray, st: Any, segments: int) -> FloatArray:
+    N = pb.n_steps
+    Kseg = max(1, min(segments, N // 4))
+    nodes = np.round(np.linspace(0, N, Kseg + 1)).astype(int)
+    parts = [p0]
+    for j in range(1, Kseg):
+        s = nodes[j] * pb.h
+        if st is None:
+            raise ScenarioError(None, "[methods.shooting] shooting", "multiple", "single shooting with a custom guess")
+        g = st.interpolate(np.array([s]))
+        t = g["tangent"][0]
+        n0, _ = geometric_frame(t)
+        y = np.concatenate([g["position"][0], t, g["force"][0], g["moment"][0], n0])
+        parts.append(y[:pb.ny] if not pb.flexible else np.concatenate([g["position"][0], g["force"][0]]))
+    return np.concatenate(parts)
+
+
+def solve(scenario: Scenario, *, variant: str | None = None, options: dict[str, Any] | None = None,
+          progress: bool = False) -> Result:
+    """Run M1 on a scenario (the solver contract of :mod:`tetherlab.solvers`).
+
+    Parameters
+    ----------
+    scenario : Scenario
+    variant : str, optional
+        Only ``"default"``.
+    options : dict, optional
+        See :data:`OPTIONS`; unknown keys raise ScenarioError.
+    progress : bool
+        tqdm progress bar.
+
+    Returns
+    -------
+    Result
+        Outputs at ``scenario.output_times()``; meta["step_stats"] holds per step the time,
+        Newton iterations, Jacobian evaluations, residual (max |R|/tol), κℓ and the
+        shooting variant used.
+
+    Raises
+    ------
+    SolverError
+        No convergence, singular Jacobian or a non-finite state, naming step, time, residual.
+    ScenarioError
+        Unknown or invalid options; output times off the time grid.
+    """
+    if variant not in (None, "default"):
+        raise KeyError(f"method 'shooting' has no variant {variant!r}; it offers {list(VARIANTS)}")
+    wall0 = _time.perf_counter()
+    opts = _check_options(scenario, options)
+    _validate(scenario)
+    sim = scenario.simulation
+    dt = sim.dt
+    t_start = scenario.t_start
+    n_time = int(round((sim.duration + sim.prerun) / dt))
+    times = t_start + dt * np.arange(n_time + 1)
+    out_times = scenario.output_times()
+    out_steps = np.round((out_times - t_start) / dt).astype(int)
+    off = np.abs(times[np.clip(out_steps, 0, n_time)] - out_times)
+    if np.any(off > 1e-6 * dt) or np.any(out_steps > n_time):
+        raise ScenarioError(scenario.source, "[simulation] output_interval", sim.output_interval,
+                            f"a multiple of dt = {dt} s (M1 outputs at its time nodes)")
+    want = {int(k): float(tt) for k, tt in zip(out_steps, out_times)}
+
+    lengths = np.asarray(scenario.motion.length(times), dtype=float)
+    ell_max = float(np.max(lengths))
+    n_steps = max(int(opts["min_steps"]), int(math.ceil(ell_max / opts["ds"])))
+
+    # static start-up (M1's own solve from the shared static state)
+    sol0 = static_solve(scenario, options, n_steps=n_steps)
+    recorder = ResultRecorder(scenario.sigma())
+    stats: dict[str, list[Any]] = {"time": [], "iterations": [], "jacobians": [], "residual": [], "kappa_l": [],
+                                   "shooting": []}
+
+    def record(i: int, sol: NodeSolution) -> None:
+        if i not in want:
+            return
+        gam = sol.twist()
+        if scenario.lower_end_free:
+            gam = gam - gam[-1] if scenario.winch.torsion == "fixed" else gam
+        recorder.record(want[i], float(sol.s[-1]), sol.s, sol.position, sol.loads(gam), twist=gam,
+                        wet_length=sol.wet_length, entry_angle=sol.entry_angle)
+
+    record(0, sol0)
+    t_up = sol0.tangent[-1].copy()
+    t_low = sol0.tangent[0].copy()
+    par0 = _base_par(scenario, opts)
+    par0[K.P_DYN] = 1.0
+    mu_n_w = float(par0[K.P_MUN_W])
+    hist: list[_History] = [_history_of(sol0, np.zeros((sol0.s.size, 3)))]
+    sols: list[NodeSolution] = [sol0]
+    shooter = _Shooter(opts)
+    Fs = max(float(np.max(np.linalg.norm(sol0.force, axis=1))), 1e-6)
+    iterator: Any = range(1, n_time + 1)
+    if progress:
+        from tqdm import tqdm
+
+        iterator = tqdm(iterator, desc=f"shooting {scenario.name}", unit="step", leave=False)
+    for i in iterator:
+        t = float(times[i])
+        ell = float(lengths[i])
+        s = np.linspace(0.0, ell, n_steps + 1)
+        bdf2 = i >= 2
+        h1 = hist[-1].at(s)
+        if bdf2:
+            h2 = hist[-2].at(s)
+            cv = 1.5 / dt
+            hv = (-4.0 * h1[:, 0:3] + h2[:, 0:3]) / (2.0 * dt)
+            ha = (-4.0 * h1[:, 3:6] + h2[:, 3:6]) / (2.0 * dt)
+        else:
+            cv = 1.0 / dt
+            hv = -h1[:, 0:3] / dt
+            ha = -h1[:, 3:6] / dt
+        hvals = np.hstack([hv, ha])
+        par = par0.copy()
+        par[K.P_CV] = cv
+        par[K.P_CA] = cv
+        par[K.P_UX:K.P_UZ + 1] = scenario.environment.current.at(t)
+        pb = _problem(scenario, opts, par, t, ell, n_steps, _coef(s, hvals), t_low, t_up, False, Fs)
+
+        # shooting variant by the κℓ rule
+        T_max = float(np.max(np.linalg.norm(sols[-1].force, axis=1)))
+        kl = kappa_length(pb.EI, T_max, mu_n_w, dt, 2.25 if bdf2 else 1.0, ell)
+        mode = opts["shooting"]
+        if mode == "auto":
+            mode = "single" if kl <= opts["kappa_l_max"] else "multiple"
+        segments = 1 if mode == "single" else (opts["ms_segments"] or max(2, int(math.ceil(kl / opts["segment_kappa"]))))
+        x0 = _predict(pb, sols, segments)
+        try:
+            x, it, nj, res = _solve_with_fallback(shooter, pb, sols, segments, kl, opts)
+        except _NewtonFailure as exc:
+            raise SolverError(METHOD, f"{exc.reason} ({'single' if segments == 1 else f'multiple shooting, {segments} segments'}, κℓ = {kl:.3g})",
+                              time=t, step=i, residual=exc.residual) from None
+        sol = shooter.finish(pb, x, segments)
+        sol.iterations, sol.jacobians, sol.residual = it, nj, res
+        if not np.all(np.isfinite(sol.y)):
+            raise SolverError(METHOD, "non-finite state after convergence", time=t, step=i, residual=res)
+        V = cv * sol.position + hv
+        hist.append(_history_of(sol, V))
+        if len(hist) > 2:
+            hist.pop(0)
+        sols.append(sol)
+        if len(sols) > 3:
+            sols.pop(0)
+        for key, val in (("time", t), ("iterations", it), ("jacobians", nj), ("residual", res), ("kappa_l", kl),
+                         ("shooting", "single" if sol.segments == 1 else f"multiple:{sol.segments}")):
+            stats[key].append(val)
+        record(i, sol)
+    meta = {
+        "method": METHOD,
+        "scheme": "Form B, BDF1 then BDF2 in time, RK4 in s with a sharp waterline switch",
+        "rk4_steps": n_steps,
+        "static_start": {"iterations": sol0.iterations, "residual": sol0.residual, "segments": sol0.segments},
+        "step_stats": stats,
+        "shooting_used": sorted(set(stats["shooting"])),
+        "kappa_l_max": max(stats["kappa_l"]) if stats["kappa_l"] else None,
+        "newton_iterations_total": int(sum(stats["iterations"])),
+        "jacobians_total": int(sum(stats["jacobians"])),
+        "solve_wall_time_s": _time.perf_counter() - wall0,
+        "flexible": scenario.cable.EI == 0.0,
+    }
+    return recorder.build(meta)
+
+
+def _solve_with_fallback(shooter: _Shooter, pb: NodeProblem, sols: list[NodeSolution], segments: int, kl: float,
+                         opts: dict[str, Any]) -> tuple[FloatArray, int, int, float]:
+    """Solve one step; in ``auto`` mode a failure is retried with more segments (twice at most)."""
+    tries = [segments]
+    if opts["shooting"] == "auto" and not opts["ms_segments"]:
+        k = max(2, int(math.ceil(kl / opts["segment_kappa"]))) if segments == 1 else segments
+        tries += [2 * k if segments > 1 else k, 4 * k if segments > 1 else 2 * k]
+    its = 0
+    njs = 0
+    for n, seg in enumerate(tries):
+        try:
+            x, it, nj, res = shooter.solve(pb, _predict(pb, sols, seg), seg)
+            return x, it + its, nj + njs, res
+        except _NewtonFailure:
+            shooter.J = None
+            if n == len(tries) - 1:
+                raise
+            log.info("step at t = %.6g s: %s shooting failed, retrying with %d segments", 0.0, seg, tries[n + 1])
+    raise AssertionError("unreachable")
+
+
+def _predict(pb: NodeProblem, sols: list[NodeSolution], segments: int) -> FloatArray:
+    """Linear predictor 2x^{i-1} − x^{i-2} for p and the interior states (node-index aligned)."""
+    N = pb.n_steps
+    Kseg = max(1, min(segments, N // 4))
+    nodes = np.round(np.linspace(0, N, Kseg + 1)).astype(int)
+    last = sols[-1]
+    prev = sols[-2] if len(sols) >= 2 else None
+
+    def ext(a: FloatArray, b: FloatArray | None) -> FloatArray:
+        return a if b is None else 2.0 * a - b
+
+    def at(sol: NodeSolution, s: float) -> FloatArray:
+        return np.array([np.interp(s, sol.s, sol.y[:, c]) for c in range(sol.y.shape[1])])
+
+    p = ext(pb.p_of_state(last.y[0]), pb.p_of_state(prev.y[0]) if prev is not None else None)
+    parts = [p]
+    for j in range(1, Kseg):
+        s = nodes[j] * pb.h
+        parts.append(ext(at(last, s), at(prev, s) if prev is not None else None))
+    return np.concatenate(parts)
