@@ -229,6 +229,8 @@ def end_loads_comparison(
             if reference is not None and name in reference:
                 t, lo, up = reference[name]
                 ax.plot(t, lo if idx == 0 else up, "k--", lw=1.0, label="reference")
+            if not ax.lines:
+                _not_modelled(ax, name)
             ax.set_ylabel(f"${sym}$ ({unit})")
             if row == 0:
                 ax.set_title(end_label)

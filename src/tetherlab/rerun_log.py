@@ -149,12 +149,9 @@ def default_observation_points(scenario: Scenario) -> list[float]:
     """The tank test's observation points for a free lower end (m from it), none otherwise."""
     if not scenario.lower_end_free:
         return []
-    try:
-        from tetherlab.reference import OBSERVATION_POINTS  # type: ignore[attr-defined]
+    from tetherlab.reference import TANK_OBSERVATION_POINTS
 
-        pts = [float(s) for s in OBSERVATION_POINTS]
-    except (ImportError, AttributeError):
-        pts = [0.30, 0.85, 1.40, 1.95]  # physics.md §7.2 C
+    pts = [float(s) for s in TANK_OBSERVATION_POINTS]
     return [s for s in pts if s < scenario.cable.length]
 
 

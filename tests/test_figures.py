@@ -1,0 +1,78 @@
+"""tetherlab.figures: the paper's Fig. 4/5 panels and the comparison figures are written,
+non-empty and not blank, atomically (no temporary files left)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from matplotlib.image import imread
+
+from tetherlab import figures
+from tetherlab.reference import TANK_OBSERVATION_POINTS, reference_for
+from tetherlab.result import LOAD_FIELDS, ResultRecorder
+from tetherlab.scenario import load_scenario
+from tetherlab.statics import static_state
+
+SCENARIOS = Path(__file__).resolve().parents[1] / "comparisons" / "scenarios"
+#: a written PNG must be at least this large, bytes
+MIN_PNG_BYTES = 10_000
+
+
+def _assert_png(path: Path) -> None:
+    assert path.is_file() and path.suffix == ".png"
+    assert path.stat().st_size > MIN_PNG_BYTES, path
+    img = imread(path)
+    assert img.ndim == 3 and img.shape[0] > 200 and img.shape[1] > 200
+    assert float(np.std(img[..., :3])) > 0.01, f"{path} is blank"
+    assert not list(path.parent.glob("*.tmp"))
+
+
+def _static_result(scenario, label="static"):
+    """The shared static state of a scenario held over its output times, all six loads."""
+    st = static_state(scenario)
+    rec = ResultRecorder(scenario.sigma())
+    loads = st.loads()
+    for t in scenario.output_times():
+        rec.record(float(t), st.length, st.s, st.position, {k: loads[k] * (1 + 0.002 * t) for k in LOAD_FIELDS})
+    return rec.build({"method": label, "scenario": scenario.name})
+
+
+def test_paper_figures_written(tmp_path):
+    sc = load_scenario(SCENARIOS / "paper_acceleration.toml")
+    res = _static_result(sc)
+    paths = figures.paper_figures(res, tmp_path)
+    assert [p.name for p in paths] == ["paper_acceleration_static_end_loads.png", "paper_acceleration_static_shapes.png"]
+    for p in paths:
+        _assert_png(p)
+
+
+def test_comparison_figures_written(tmp_path):
+    sc = load_scenario(SCENARIOS / "catenary_two_media.toml")
+    a = _static_result(sc, "a")
+    b = _static_result(sc, "b")
+    b.tension *= 1.01
+    ref = reference_for(sc)
+    s = a.sigma * a.length[0]
+    _assert_png(figures.end_loads_comparison([a, b], tmp_path / "ends.png", title="t"))
+    _assert_png(figures.shape_snapshots([a, b], tmp_path / "shapes.png"))
+    _assert_png(figures.reference_difference({"a": (s, a.tension[-1] - ref.tension(s)), "b": (s, b.tension[-1] - ref.tension(s))},
+                                             tmp_path / "diff.png"))
+
+
+def test_observation_figure_written(tmp_path):
+    sc = load_scenario(SCENARIOS / "tank_pinned.toml")
+    ref = reference_for(sc)
+    t = sc.output_times()
+    pts = np.array(TANK_OBSERVATION_POINTS)
+    vals = np.outer(np.minimum(t / 10.0, 1.0), ref.tension(pts))
+    path = figures.observation_series({"m": (t, vals)}, pts, list(ref.tension(pts)), tmp_path / "fig9.png", window=(20.0, 30.0))
+    _assert_png(path)
+
+
+def test_horizontal_axis_vertical_cable_falls_back():
+    sc = load_scenario(SCENARIOS / "tank_pinned.toml")
+    res = _static_result(sc)  # hangs straight down: no chord direction
+    ax = figures.horizontal_axis(res)
+    assert np.linalg.norm(ax) == pytest.approx(1.0) and ax[2] == 0.0
