@@ -146,3 +146,19 @@ def test_free_hanging_still_water(load_named):
     W = sc.cable.net_weight(sc.environment.water_density, sc.environment.gravity)
     assert np.max(np.abs(st.tension - W * st.s)) < 1e-9
     assert rel(st.tension[-1], 8.107) < 1e-3  # §6.6 still-water row
+
+
+def test_two_media_with_the_lower_end_in_air(load_named):
+    # the supports of catenary_two_media swapped: the lower end in air, the winch under water
+    sc = load_named("catenary_two_media")
+    a = np.array(sc.motion.vehicle_position(sc.t_start), dtype=float)
+    b = np.array(sc.winch.position, dtype=float)
+    sw = sc.override({"winch": {"position": a.tolist()}, "lower_end": {"position": b.tolist()}})
+    ref = R.reference_for(sw)
+    assert ref is not None and ref.case == "two_media_catenary"
+    st = static_state(sw)
+    assert np.max(np.abs(st.tension / ref.tension(st.s) - 1.0)) < TWO_MEDIA_REL
+    assert np.max(np.linalg.norm(st.position - ref.position(st.s), axis=1)) < TWO_MEDIA_REL * st.length
+    # the crossing is the same material point seen from the other end
+    orig = R.reference_for(sc)
+    assert orig is not None and rel(ref.scalars["s_P"], sc.cable.length - orig.scalars["s_P"]) < 1e-9
