@@ -162,3 +162,16 @@ def test_two_media_with_the_lower_end_in_air(load_named):
     # the crossing is the same material point seen from the other end
     orig = R.reference_for(sc)
     assert orig is not None and rel(ref.scalars["s_P"], sc.cable.length - orig.scalars["s_P"]) < 1e-9
+
+
+def test_two_point_current_with_weight_against_collocation(load_named):
+    # §6.5 "with weight": no closed form; the reference is the steady flexible BVP (solve_bvp)
+    sc = load_named("current_two_point").override({"cable": {"mass_per_length": 0.95, "drag_tangential": 0.15}})
+    ref = R.reference_for(sc)
+    assert ref is not None and ref.case == "steady_current_bvp"
+    st = static_state(sc)
+    assert np.max(np.abs(st.tension / ref.tension(st.s) - 1.0)) < CURRENT_REL
+    assert np.max(np.linalg.norm(st.position - ref.position(st.s), axis=1)) < CURRENT_REL * st.length
+    # weight makes the two end tensions differ by about the cable's wet weight
+    W = sc.cable.net_weight(sc.environment.water_density, sc.environment.gravity)
+    assert ref.scalars["tension_upper"] - ref.scalars["tension_lower"] > 0.5 * W * sc.cable.length

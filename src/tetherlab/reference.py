@@ -730,8 +730,8 @@ class Reference:
     Attributes
     ----------
     case : str
-        "catenary", "two_media_catenary", "two_point_current", "free_hanging_current" or
-        "clamped_rod_current".
+        "catenary", "two_media_catenary", "two_point_current", "steady_current_bvp",
+        "free_hanging_current" or "clamped_rod_current".
     description : str
     length : float
         Unstretched length the reference is for, m.
@@ -787,7 +787,8 @@ def reference_for(scenario: "Scenario") -> Reference | None:
       catenary in one medium (both ends and the whole cable on one side of z = 0) or two media
       (ends on opposite sides, one crossing);
     * flexible, fully submerged, at rest, a uniform current present from the start with zero wet
-      weight and C_t = 0: the two-point closed form (§6.5);
+      weight and C_t = 0: the two-point closed form (§6.5); with weight or C_t ≠ 0 the steady
+      flexible BVP solved by collocation (``case = "steady_current_bvp"``), if it stays submerged;
     * a free lower end under water in a horizontal current: the straight line at the terminal
       angle for a pinned top (any EI, §6.6), the stiff-rod resultant for a clamped top when the
       rod's tip deflection is below 1 % of its length.
@@ -861,7 +862,7 @@ def reference_for(scenario: "Scenario") -> Reference | None:
     if env.current.ramp_time > 0.0 or ra[2] >= 0.0 or rw[2] >= 0.0:
         return None
     if abs(wet_W) > 1e-9 or cab.drag_tangential != 0.0:
-        return None
+        return _steady_current_bvp_reference(sc, ra, rw, ell, wet_W, uc_full, window)
     chord = rw - ra
     Hs = float(np.linalg.norm(chord))
     e_l = chord / Hs
@@ -884,6 +885,33 @@ def reference_for(scenario: "Scenario") -> Reference | None:
         window=window,
         scalars={"tension": tp.tension, "end_angle": tp.end_angle, "max_deflection": tp.max_deflection, "q0": q0},
         fields={"tension": lambda s: np.full(np.shape(s), tp.tension), "position": pos_tp},
+    )
+
+
+def _steady_current_bvp_reference(
+    sc: "Scenario", ra: FloatArray, rw: FloatArray, ell: float, W: float, uc: FloatArray, window: tuple[float, float]
+) -> Reference | None:
+    """§6.5 "with weight": the steady flexible two-point cable by collocation, if it stays submerged."""
+    cab = sc.cable
+    env = sc.environment
+    try:
+        bvp = steady_cable_bvp(ra, rw, ell, np.array([0.0, 0.0, -W]), uc, density=env.water_density,
+                               diameter=cab.diameter, drag_normal=cab.drag_normal,
+                               drag_tangential_length=cab.drag_tangential * cab.tangential_drag_length, EA=cab.EA,
+                               tol=1e-9)
+    except RuntimeError:
+        return None
+    if np.max(bvp.position[:, 2]) >= 0.0 or np.min(bvp.position[:, 2]) < -env.water_depth:
+        return None
+    T = bvp.tension(np.array([0.0, ell]))
+    return Reference(
+        case="steady_current_bvp",
+        description="steady two-point cable in a uniform current with weight, solve_bvp (physics.md §6.5)",
+        length=ell,
+        window=window,
+        scalars={"tension_lower": float(T[0]), "tension_upper": float(T[1]),
+                 "max_deflection": float(np.max(np.abs((bvp.position - ra) @ (uc / np.linalg.norm(uc)))))},
+        fields={"tension": bvp.tension, "position": bvp.positions},
     )
 
 
