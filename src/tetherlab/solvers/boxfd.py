@@ -88,6 +88,8 @@ DEFAULT_OPTIONS: dict[str, Any] = {
 }
 #: a scaled residual this small counts as converged even if the line search stalls (round-off)
 _RESIDUAL_FLOOR = 1e-11
+#: Newton iterations allowed for the one-off static refinement (``max_newton`` is per time step)
+_STATIC_MAX_NEWTON = 30
 #: top-cell rule (physics.md §3, as M2): insert a node when l_N ≥ INSERT_FACTOR·l0, remove one when
 #: l_N < MERGE_FACTOR·l0
 INSERT_FACTOR = 1.5
@@ -353,7 +355,8 @@ def _newton(
     if not np.all(np.isfinite(R)):
         raise SolverError(METHOD, f"non-finite residual of the {what} at the predictor", time=time, step=step)
     rnorm = float(np.max(np.abs(R)))
-    for it in range(1, int(pb.opts["max_newton"]) + 1):
+    max_it = max(_STATIC_MAX_NEWTON, int(pb.opts["max_newton"])) if static else int(pb.opts["max_newton"])
+    for it in range(1, max_it + 1):
         ab = K.banded_jacobian(X, R, xsc, Xo, ds_n, ds_o, cmove, r_old, prm, vec, flg, rsc)
         try:
             dx = solve_banded((kl, ku), ab, -R, check_finite=False)
@@ -385,7 +388,7 @@ def _newton(
         dnorm = float(np.max(np.abs(lam * dx / xsc_full)))
         if dnorm < tol:
             return X, it, rnorm
-    raise SolverError(METHOD, f"Newton iteration on the {what} did not converge in {pb.opts['max_newton']} iterations "
+    raise SolverError(METHOD, f"Newton iteration on the {what} did not converge in {max_it} iterations "
                       f"(last scaled step {dnorm:.3e}, tolerance {tol:.1e})", time=time, step=step, residual=rnorm)
 
 

@@ -1,0 +1,231 @@
+"""Tests of M3, the Ablow–Schechter box scheme (``tetherlab.solvers.boxfd``).
+
+Closed forms come from :mod:`tetherlab.reference`; the scenarios are the committed ones in
+``comparisons/scenarios``. Every tolerance is a named constant below.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Callable
+
+import numpy as np
+import pytest
+
+from tetherlab.reference import reference_for
+from tetherlab.result import Result
+from tetherlab.scenario import Scenario, ScenarioError
+from tetherlab.solvers import SolverError, run
+from tetherlab.solvers import boxfd
+
+#: relative error of the tension profile and of the shape against the elastic catenary (N ≥ 40)
+TOL_CATENARY = 0.005
+#: relative error against the two-point cable in a uniform current (tension, deflection)
+TOL_CURRENT = 0.01
+#: terminal angle of the free-hanging cable in a current, degrees
+TOL_TERMINAL_DEG = 0.5
+#: relative error of the free-hanging tension against the straight-line closed form
+TOL_FREE_HANGING_TENSION = 0.01
+#: smallest accepted observed order in Δs where the scheme is second order
+MIN_ORDER = 1.5
+#: end tensions within this fraction of M1's over the whole paper_acceleration run
+TOL_M1_END_TENSION = 0.05
+#: the static initial state must stay put when nothing moves: relative tension change
+TOL_AT_REST = 1e-8
+#: segments used for the closed-form comparisons (the task asks for N ≥ 40)
+N_CLOSED_FORM = 40
+
+
+def _static(sc: Scenario, segments: int, duration: float = 0.0) -> Scenario:
+    return sc.override({"simulation": {"duration": duration, "segments": segments, "output_points": segments + 1}})
+
+
+def _rel_profile_error(res: Result, ref, k: int) -> tuple[float, float]:
+    """(max |T − T_ref| / max T_ref, max |r − r_ref| / ℓ) at output time index k."""
+    s = res.sigma * res.length[k]
+    t_ref = ref.tension(s)
+    e_t = float(np.max(np.abs(res.tension[k] - t_ref)) / np.max(t_ref))
+    e_r = float(np.max(np.linalg.norm(res.position[k] - ref.position(s), axis=1)) / res.length[k])
+    return e_t, e_r
+
+
+def _order(ns: list[int], errors: list[float]) -> float:
+    """Least-squares slope of log(error) against log(1/N)."""
+    return float(-np.polyfit(np.log(ns), np.log(errors), 1)[0])
+
+
+# ---------------------------------------------------------------------------------------
+# closed forms
+# ---------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("name", ["catenary_air", "catenary_two_media"])
+def test_catenary_static_and_at_rest(load_named: Callable[[str], Scenario], name: str) -> None:
+    """Published (flexible) variant: the elastic catenary (one and two media), static and over 1 s at rest."""
+    sc = _static(load_named(name), N_CLOSED_FORM, duration=1.0)
+    ref = reference_for(sc)
+    assert ref is not None and ref.case in ("catenary", "two_media_catenary")
+    res = run(sc, "boxfd", variant="published")
+    for k in range(res.time.size):
+        e_t, e_r = _rel_profile_error(res, ref, k)
+        assert e_t < TOL_CATENARY, f"t = {res.time[k]}: tension error {e_t:.2e}"
+        assert e_r < TOL_CATENARY, f"t = {res.time[k]}: shape error {e_r:.2e}"
+    # nothing moves: the refined static state is an exact discrete equilibrium
+    drift = np.max(np.abs(res.tension[-1] - res.tension[0])) / np.max(res.tension[0])
+    assert drift < TOL_AT_REST
+    if ref.case == "two_media_catenary":
+        assert abs(res.wet_length[0] - ref.scalars["s_P"]) / ref.scalars["s_P"] < TOL_CATENARY
+    assert set(res.not_modelled) >= {"shear_normal", "moment_binormal", "twist"}
+
+
+def test_two_point_cable_in_current(load_named: Callable[[str], Scenario]) -> None:
+    """Flexible cable between two points across a uniform current (closed form §6.5).
+
+    The chord is vertical, so the cable passes through φ = 90°: this also exercises the
+    parametrization frame (the Euler angles are measured in a frame with z_P across the flow).
+    """
+    sc = _static(load_named("current_two_point"), N_CLOSED_FORM, duration=0.5)
+    ref = reference_for(sc)
+    assert ref is not None and ref.case == "two_point_current"
+    res = run(sc, "boxfd", variant="published")
+    assert not np.allclose(res.meta["parametrization_frame"], np.eye(3))
+    T_ref = ref.scalars["tension"]
+    for k in range(res.time.size):
+        assert np.max(np.abs(res.tension[k] - T_ref)) / T_ref < TOL_CURRENT
+        deflection = float(np.max(res.position[k, :, 0]))  # along the flow (+x)
+        assert abs(deflection - ref.scalars["max_deflection"]) / ref.scalars["max_deflection"] < TOL_CURRENT
+
+
+def test_terminal_angle_free_hanging(load_named: Callable[[str], Scenario]) -> None:
+    """Tank case, pinned top, free lower end, like-for-like: the straight line at the terminal angle.
+
+    The cable starts vertical (gimbal lock of the global Euler angles) and swings out as the
+    current ramps up; averaged over the reference window its angle from the vertical and its
+    tension match §6.6.
+    """
+    sc = load_named("tank_pinned").override({"simulation": {"segments": 10, "output_points": 11}})
+    ref = reference_for(sc)
+    assert ref is not None and ref.case == "free_hanging_current"
+    res = run(sc, "boxfd", variant="like-for-like")
+    lo, hi = ref.window
+    w = (res.time >= lo) & (res.time <= hi)
+    assert np.count_nonzero(w) > 10
+    chord = res.position[w, -1, :] - res.position[w, 0, :]
+    beta = np.degrees(np.arctan2(np.hypot(chord[:, 0], chord[:, 1]), chord[:, 2]))
+    assert abs(float(np.mean(beta)) - math.degrees(ref.scalars["beta"])) < TOL_TERMINAL_DEG
+    s = res.sigma * res.length[0]
+    t_mean = res.tension[w].mean(axis=0)
+    t_ref = ref.tension(s)
+    assert np.max(np.abs(t_mean - t_ref)) / np.max(t_ref) < TOL_FREE_HANGING_TENSION
+    # the free end carries no load
+    assert np.max(np.abs(res.tension[:, 0])) < 1e-9 * np.max(t_ref)
+
+
+# ---------------------------------------------------------------------------------------
+# observed order in Δs
+# ---------------------------------------------------------------------------------------
+
+
+def test_order_of_convergence_two_media(load_named: Callable[[str], Scenario]) -> None:
+    """Observed order in Δs on the two-media catenary.
+
+    physics.md §6.1 expects first order near the waterline point P. Measured here it is
+    second order: the cell containing P uses its exact submerged fraction F_j, so the load
+    integral over that cell is exact and only an O(Δs²) local error remains; the order
+    fluctuates (1.8–2.2 between successive N) as P moves relative to the grid, so it is
+    asserted on the least-squares slope over N = 20…160, for the end tensions, the nodal
+    tension profile, the shape and the wet length s_P. (Linear interpolation of the nodal
+    tension across the kink at P onto the Result's σ grid is first order; that is the output
+    grid, not the scheme, and is avoided here by putting the output grid on the nodes.)
+    """
+    base = load_named("catenary_two_media")
+    ref = reference_for(_static(base, 20))
+    assert ref is not None and ref.case == "two_media_catenary"
+    ns = [20, 40, 80, 160]
+    e_end, e_field, e_shape, e_wet = [], [], [], []
+    for n in ns:
+        res = boxfd.solve(_static(base, n), variant="published")
+        s = res.sigma * res.length[0]
+        t_ref = ref.tension(s)
+        e_end.append(max(abs(res.tension[0, 0] - t_ref[0]), abs(res.tension[0, -1] - t_ref[-1])))
+        e_field.append(float(np.max(np.abs(res.tension[0] - t_ref))))
+        e_shape.append(float(np.max(np.linalg.norm(res.position[0] - ref.position(s), axis=1))))
+        e_wet.append(abs(res.wet_length[0] - ref.scalars["s_P"]))
+    for what, e in (("end tension", e_end), ("tension profile", e_field), ("shape", e_shape), ("wet length", e_wet)):
+        assert _order(ns, e) >= MIN_ORDER, f"{what}: errors {e}"
+
+
+def test_order_of_convergence_air(load_named: Callable[[str], Scenario]) -> None:
+    """One medium: the centred box scheme is second order everywhere (measured 2.00)."""
+    base = load_named("catenary_air")
+    ref = reference_for(_static(base, 20))
+    ns = [20, 40, 80]
+    e = []
+    for n in ns:
+        res = boxfd.solve(_static(base, n), variant="published")
+        s = res.sigma * res.length[0]
+        e.append(float(np.max(np.abs(res.tension[0] - ref.tension(s)))))
+    assert _order(ns, e) >= MIN_ORDER
+
+
+# ---------------------------------------------------------------------------------------
+# failure discipline and options
+# ---------------------------------------------------------------------------------------
+
+
+def test_newton_failure_raises_solver_error(load_named: Callable[[str], Scenario]) -> None:
+    """One Newton iteration per step cannot reach the 1e-10 scaled step once the cable moves."""
+    sc = load_named("paper_acceleration").override({"simulation": {"duration": 2.0, "segments": 20}})
+    with pytest.raises(SolverError) as info:
+        boxfd.solve(sc, options={"max_newton": 1})
+    err = info.value
+    assert err.method == "boxfd"
+    assert err.step is not None and err.step >= 1
+    assert err.time is not None and sc.t_start < err.time <= 2.0
+    assert err.residual is not None and np.isfinite(err.residual)
+    assert "did not converge" in err.reason
+
+
+def test_bad_options_are_refused(load_named: Callable[[str], Scenario]) -> None:
+    sc = load_named("catenary_air")
+    with pytest.raises(ScenarioError, match="theta_t"):
+        boxfd.solve(sc, variant="published", options={"theta_t": 0.3})
+    with pytest.raises(ScenarioError, match="no_such_option"):
+        boxfd.solve(sc, variant="published", options={"no_such_option": 1})
+    with pytest.raises(SolverError, match="EI > 0"):
+        boxfd.solve(sc, variant="like-for-like")
+
+
+def test_payout_inserts_nodes_and_keeps_winch_closed(load_named: Callable[[str], Scenario]) -> None:
+    """Paper acceleration, 20 s: the top-cell rule inserts nodes; the shape still closes on the winch."""
+    sc = load_named("paper_acceleration").override({"simulation": {"duration": 20.0, "segments": 30}})
+    res = run(sc, "boxfd", variant="like-for-like")
+    ell = sc.motion.length(np.array([0.0, 20.0]))
+    l0 = ell[0] / 30
+    # each insertion takes l0 out of the top cell, which stays within [0.5, 1.5) l0
+    expected = math.floor((ell[1] - ell[0]) / l0 + 0.5)
+    assert res.meta["nodes_inserted"] == expected
+    assert res.meta["shape_closure_m"] < 1e-3 * ell[1]
+    assert res.meta["winch_drift_m"] < 1e-3 * ell[1]
+    assert np.allclose(res.position[:, 0, :], sc.motion.vehicle_position(res.time), atol=1e-6)
+
+
+# ---------------------------------------------------------------------------------------
+# cross-check with M1 (shooting)
+# ---------------------------------------------------------------------------------------
+
+
+def test_end_tensions_agree_with_shooting(load_named: Callable[[str], Scenario]) -> None:
+    """Like-for-like on paper_acceleration: end tensions within 5 % of M1 over the whole run."""
+    try:
+        import tetherlab.solvers.shooting  # noqa: F401
+    except ImportError as exc:
+        pytest.skip(f"M1 (tetherlab.solvers.shooting) cannot be imported yet: {exc}")
+    sc = load_named("paper_acceleration")
+    box = run(sc, "boxfd", variant="like-for-like")
+    m1 = run(sc, "shooting")
+    assert np.allclose(box.time, m1.time)
+    for idx, end in ((0, "vehicle"), (-1, "winch")):
+        tb, ts = box.tension[:, idx], m1.tension[:, idx]
+        rel = np.max(np.abs(tb - ts) / np.abs(ts))
+        assert rel < TOL_M1_END_TENSION, f"{end} end: largest relative difference {rel:.3f}"
