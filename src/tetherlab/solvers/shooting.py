@@ -189,7 +189,8 @@ class NodeProblem:
     def n_unknowns(self) -> int:
         if self.flexible:
             return 3
-        if self.lower == "free" and self.upper_torsion == "swivel":
+        if self.lower == "free":
+            # F = M = 0 at a free end: M_t ≡ 0, the twist is a rigid rotation fixed after the solve
             return 5
         return 6
 
@@ -204,7 +205,7 @@ class NodeProblem:
             return np.array([Fs, Fs, Fs, max(self.GJ / ell, 1e-12), 1.0, 1.0])
         if self.lower == "clamped":
             return np.array([Fs, Fs, Fs, Ms, Ms, Ms])
-        return np.array([ell, ell, ell, 1.0, 1.0, 1.0])[: self.n_unknowns]
+        return np.array([ell, ell, ell, 1.0, 1.0])
 
     def tangent_lower(self, a: float, b: float) -> FloatArray:
         e1, e2 = self.e_lower
@@ -222,8 +223,8 @@ class NodeProblem:
             r, F, M, gam = self.r_lower, p[0:3], p[3:6], self.twist_lower
         else:
             t = self.tangent_lower(p[3], p[4])
-            r, F, M = p[0:3], np.zeros(3), np.zeros(3)
-            gam = p[5] if self.n_unknowns == 6 else 0.0
+            d = _perp_basis(t)[0]  # continuous through a vertical tangent
+            return np.concatenate([p[0:3], t, np.zeros(3), np.zeros(3), d])
         n0, b0 = geometric_frame(t)
         d = math.cos(gam) * n0 + math.sin(gam) * b0
         return np.concatenate([r, t, F, M, d])
@@ -240,8 +241,7 @@ class NodeProblem:
             return np.array([y[6], y[7], y[8], y[9:12] @ t, a, b])
         if self.lower == "clamped":
             return y[6:12].copy()
-        gam = float(_twist_of(t[None, :], y[12:15][None, :])[0])
-        return np.array([y[0], y[1], y[2], a, b, gam])[: self.n_unknowns]
+        return np.array([y[0], y[1], y[2], a, b])
 
     # -- residuals at s = ℓ ---------------------------------------------------------------
     def end_residual(self, y: FloatArray) -> FloatArray:
@@ -257,8 +257,10 @@ class NodeProblem:
             e1, e2 = self.e_upper
             bend = np.array([tn @ e1, tn @ e2])
         else:
-            n0, b0 = geometric_frame(tn)
-            bend = np.array([M @ n0, M @ b0]) * ell / self.EI
+            # M⊥ in a basis fixed by the reference winch tangent (continuous through vertical)
+            e1, e2 = self.e_upper
+            Mp = M - (M @ tn) * tn
+            bend = np.array([Mp @ e1, Mp @ e2]) * ell / self.EI
         out = [dr, bend / self.tol_angle]
         if self.n_unknowns == 6:
             if self.upper_torsion == "fixed":
@@ -494,6 +496,13 @@ class _Shooter:
             self._integrate(pb, y0, nodes[j], nodes[j + 1], rec)
             if self.cross[0] > 0 and not np.isfinite(first_cross):
                 first_cross, tz = float(self.cross[1]), float(self.cross[2])
+        if pb.lower == "free" and not pb.flexible:
+            # M_t ≡ 0: the material frame is fixed up to a rigid turn; choose γ(ℓ) = 0
+            t = unit(rec[:, 3:6])
+            d = rec[:, 12:15]
+            g_top = float(_twist_of(t[-1:], d[-1:])[0])
+            c, sn = math.cos(-g_top), math.sin(-g_top)
+            rec[:, 12:15] = c * d + sn * np.cross(t, d)
         s = np.linspace(0.0, pb.length, N + 1)
         if np.isfinite(first_cross):
             wet, entry = first_cross, math.asin(max(-1.0, min(1.0, tz)))
@@ -674,7 +683,7 @@ def static_solve(scenario: Scenario, options: dict[str, Any] | None = None, *,
         st = None
         y_low = None
         t_ref = unit(np.asarray(guess.get("lower_tangent", upper_tangent if upper_tangent is not None else [0, 1, 0]), dtype=float))
-        Fs = max(abs(scenario.loads.net_weight(np.array([1.0]))[0]) * ell, 1e-6)
+        Fs = max(abs(scenario.loads.net_weight(np.array([1.0]))[0]) * ell, scenario.cable.EI / ell**2, 1e-3)
         t_up = t_ref
     if upper_tangent is not None:
         t_up = unit(np.asarray(upper_tangent, dtype=float))
@@ -685,6 +694,8 @@ def static_solve(scenario: Scenario, options: dict[str, Any] | None = None, *,
         pb.twist_lower = float(lower_twist)
     if guess is not None and "p" in guess:
         p0 = np.asarray(guess["p"], dtype=float)
+        if pb.lower != "free":
+            pb.force_scale = max(pb.force_scale, float(np.linalg.norm(p0[0:3])))
     elif pb.flexible:
         p0 = st.force[0].copy()
     else:
@@ -701,7 +712,7 @@ def static_solve(scenario: Scenario, options: dict[str, Any] | None = None, *,
     try:
         x, it, nj, res = sh.solve(pb, x0, segments)
     except _NewtonFailure as exc:
-        raise SolverError(METHOD, f"static start-up: {exc.reason}", time=t0, step=0, residual=exc.residual) from None
+        raise SolverError(METHOD, f"static start-up: {exc.reason}", time=t0 + 0.0, step=0, residual=exc.residual) from None
     sol = sh.finish(pb, x, segments)
     sol.iterations, sol.jacobians, sol.residual = it, nj, res
     return sol
@@ -784,8 +795,6 @@ def solve(scenario: Scenario, *, variant: str | None = None, options: dict[str, 
         if i not in want:
             return
         gam = sol.twist()
-        if scenario.lower_end_free:
-            gam = gam - gam[-1] if scenario.winch.torsion == "fixed" else gam
         recorder.record(want[i], float(sol.s[-1]), sol.s, sol.position, sol.loads(gam), twist=gam,
                         wet_length=sol.wet_length, entry_angle=sol.entry_angle)
 

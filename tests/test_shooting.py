@@ -1,0 +1,290 @@
+"""M1 (shooting) against closed forms, its own static start-up, symmetry, options and failure.
+
+Every closed form comes from :mod:`tetherlab.reference`; every M1 value is computed by M1's
+own shooting (``shooting.static_solve`` or ``shooting.solve``), never by statics.py, which
+is only the initial guess (perturbed here, so that M1 has to converge on its own).
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tetherlab import reference as ref
+from tetherlab.cli import main as cli_main
+from tetherlab.scenario import Scenario, ScenarioError
+from tetherlab.solvers import SolverError, run
+from tetherlab.solvers import shooting
+from tetherlab.statics import static_state
+
+CATENARY_AIR_TOL = 1e-3  # level catenary in air: H, end tension, sag (issue 2)
+TWO_MEDIA_TOL = 5e-3  # two-media catenary: H, end tensions, wet length
+CANTILEVER_TOL = 5e-3  # small-deflection cantilever: tip deflection, root shear and moment
+ELASTICA_TOL = 5e-3  # elastica EI = 5 N·m²: tip position
+TORSION_TOL = 1e-3  # uniform torsion M_t = GJ Δγ / L
+CURRENT_TOL = 5e-3  # two-point cable in a current, W = 0: tension, deflection, end angle
+TERMINAL_ANGLE_TOL_DEG = 0.2  # free-hanging cable in a current
+FREE_HANGING_TENSION_TOL = 1e-2  # tension at the observation points (straight-line closed form)
+STATIC_AGREEMENT_TOL = 1e-6  # M1's static solve vs statics.static_state (relative)
+SYMMETRY_TOL = 1e-6  # swapped supports (relative)
+REST_DRIFT_TOL = 1e-5  # a static case stays static to the Newton tolerances (relative; 1e-8 m ≈ 3e-6 T here)
+
+
+def _wet_weight(sc: Scenario) -> float:
+    return float(sc.loads.net_weight(np.array([1.0]))[0])
+
+
+def _perturbed_guess(sc: Scenario, factor: float = 1.15, dangle: float = 0.02) -> dict[str, np.ndarray]:
+    """Unknowns at s = 0 from the shared statics, deliberately perturbed."""
+    st = static_state(sc)
+    if sc.cable.EI == 0.0:
+        return {"p": st.force[0] * factor, "lower_tangent": st.tangent[0]}
+    return {"p": np.concatenate([st.force[0] * factor, [0.0, dangle, -dangle]]), "lower_tangent": st.tangent[0]}
+
+
+# ---------------------------------------------------------------------------------------
+# catenaries (flexible limit)
+# ---------------------------------------------------------------------------------------
+
+
+def test_level_catenary_in_air_matches_irvine(load_named):
+    sc = load_named("catenary_air")
+    sol = shooting.static_solve(sc, guess=_perturbed_guess(sc))
+    assert sol.iterations >= 2  # it really solved from the perturbed guess
+    W = float(sc.loads.net_weight(np.array([0.0]))[0])
+    ell = float(sc.motion.length(sc.t_start))
+    span = float(np.linalg.norm(np.asarray(sc.winch.position) - sc.lower_end.position))
+    cat = ref.elastic_catenary(ell, span, 0.0, W, sc.cable.EA)
+    F = sol.force
+    H = np.hypot(F[:, 0], F[:, 1])
+    T = np.linalg.norm(F, axis=1)
+    assert np.max(np.abs(H / cat.H - 1.0)) < CATENARY_AIR_TOL
+    TA, TB = cat.end_tensions
+    assert abs(T[0] / TA - 1.0) < CATENARY_AIR_TOL
+    assert abs(T[-1] / TB - 1.0) < CATENARY_AIR_TOL
+    sag = sc.winch.position[2] - float(np.min(sol.position[:, 2]))
+    assert abs(sag / ref.level_catenary_sag(ell, cat.H, W, sc.cable.EA) - 1.0) < CATENARY_AIR_TOL
+
+
+def test_two_media_catenary(load_named):
+    sc = load_named("catenary_two_media")
+    sol = shooting.static_solve(sc, guess=_perturbed_guess(sc))
+    Ww, Wa = sc.loads.net_weight(np.array([1.0, 0.0]))
+    ra, rw = sc.lower_end.position, np.asarray(sc.winch.position)
+    span = float(np.hypot(*(rw - ra)[:2]))
+    ell = float(sc.motion.length(sc.t_start))
+    cat = ref.two_media_catenary(ell, span, float(rw[2] - ra[2]), float(ra[2]), float(Ww), float(Wa), sc.cable.EA)
+    T = np.linalg.norm(sol.force, axis=1)
+    H = np.hypot(sol.force[:, 0], sol.force[:, 1])
+    TA, TB = cat.end_tensions
+    assert np.max(np.abs(H / cat.H - 1.0)) < TWO_MEDIA_TOL
+    assert abs(T[0] / TA - 1.0) < TWO_MEDIA_TOL
+    assert abs(T[-1] / TB - 1.0) < TWO_MEDIA_TOL
+    assert abs(sol.wet_length / cat.s_P - 1.0) < TWO_MEDIA_TOL
+    # the sharp switch: the wet weight acts below the waterline only (dT_z/ds jumps there)
+    assert 0.0 < sol.wet_length < ell
+
+
+def test_catenary_supports_swapped_gives_mirrored_tensions(load_named):
+    sc = load_named("catenary_two_media")
+    a = shooting.static_solve(sc)
+    ra, rw = list(sc.lower_end.position), list(sc.winch.position)
+    sw = sc.override({"lower_end": {"position": rw}, "winch": {"position": ra}})
+    b = shooting.static_solve(sw)
+    Ta = np.linalg.norm(a.force, axis=1)
+    Tb = np.linalg.norm(b.force, axis=1)
+    assert np.max(np.abs(Tb[::-1] - Ta)) < SYMMETRY_TOL * np.max(Ta)
+    # mirrored shape: r_b(s) = r_a(ℓ − s)
+    assert np.max(np.abs(b.position[::-1] - a.position)) < SYMMETRY_TOL * a.s[-1]
+    assert abs((a.s[-1] - b.wet_length) - a.wet_length) < SYMMETRY_TOL * a.s[-1] or abs(b.wet_length - (a.s[-1] - a.wet_length)) < 1e-6
+
+
+# ---------------------------------------------------------------------------------------
+# bending: cantilever and elastica (per-time-node solver with custom boundary data)
+# ---------------------------------------------------------------------------------------
+
+
+def _cantilever_scenario(load_named, EI: float | None = None) -> Scenario:
+    """2.5 m of the paper's cable, free at s = 0, root at s = ℓ under water (clamped horizontally)."""
+    base = load_named("tank_pinned")
+    changes: dict = {
+        "environment": {"current": [0.0, 0.0, 0.0]},
+        "winch": {"position": [0.0, 0.0, -1.0], "bending": "clamped"},
+    }
+    if EI is not None:
+        changes["cable"] = {"bending_stiffness": EI, "torsional_stiffness": EI}
+    return base.override(changes)
+
+
+def _cantilever_guess(sc: Scenario, tip_drop: float = 0.0, tip_angle: float = 0.0) -> dict[str, np.ndarray]:
+    L = sc.cable.length
+    rw = np.asarray(sc.winch.position)
+    return {"p": np.array([rw[0], rw[1] - L, rw[2] - tip_drop, 0.0, math.tan(tip_angle)]),
+            "lower_tangent": np.array([0.0, 1.0, 0.0])}
+
+
+def test_cantilever_small_deflection(load_named):
+    sc = _cantilever_scenario(load_named)
+    sol = shooting.static_solve(sc, upper_tangent=np.array([0.0, 1.0, 0.0]), guess=_cantilever_guess(sc))
+    W = _wet_weight(sc)
+    cant = ref.Cantilever(weight=W, EI=sc.cable.EI, length=sc.cable.length)
+    tip_drop = sc.winch.position[2] - sol.position[0, 2]
+    assert abs(tip_drop / cant.tip_deflection - 1.0) < CANTILEVER_TOL
+    root = sol.loads()
+    assert abs(abs(root["moment_binormal"][-1]) / cant.root_moment - 1.0) < CANTILEVER_TOL
+    assert abs(abs(root["shear_normal"][-1]) / cant.root_shear - 1.0) < CANTILEVER_TOL
+    # the free tip carries nothing
+    assert np.linalg.norm(sol.force[0]) == 0.0 and np.linalg.norm(sol.moment[0]) == 0.0
+
+
+def test_elastica_tip(load_named):
+    EI_target = 5.0
+    sc = None
+    guess = None
+    for EI in (200.0, 50.0, 20.0, 10.0, EI_target):  # continuation in EI
+        sc = _cantilever_scenario(load_named, EI)
+        if guess is None:
+            guess = _cantilever_guess(sc)
+        sol = shooting.static_solve(sc, upper_tangent=np.array([0.0, 1.0, 0.0]), guess=guess)
+        guess = {"p": sol.p, "lower_tangent": np.array([0.0, 1.0, 0.0])}
+    assert sc is not None
+    el = ref.elastica_cantilever(_wet_weight(sc), EI_target, sc.cable.length)
+    rw = np.asarray(sc.winch.position)
+    tip_x = rw[1] - sol.position[0, 1]  # distance along the clamp direction (the beam points to −y)
+    tip_z = sol.position[0, 2] - rw[2]
+    assert abs(tip_x / el.tip_x - 1.0) < ELASTICA_TOL
+    assert abs(tip_z / el.tip_z - 1.0) < ELASTICA_TOL
+
+
+# ---------------------------------------------------------------------------------------
+# torsion
+# ---------------------------------------------------------------------------------------
+
+
+def test_uniform_torsion(load_named):
+    base = load_named("paper_acceleration")
+    A = math.pi * 0.028**2 / 4.0
+    sc = base.override({
+        "cable": {"length": 10.0, "mass_per_length": 1006.0 * A},  # neutrally buoyant: straight rod
+        "winch": {"position": [0.0, 0.0, -5.0], "payout": "fixed", "bending": "pinned"},
+        "lower_end": {"position": [0.0, -10.0, -5.0], "motion": {"kind": "rest"}},
+    })
+    gamma = 0.7
+    sol = shooting.static_solve(sc, lower_twist=gamma,
+                                guess={"p": np.zeros(6), "lower_tangent": np.array([0.0, 1.0, 0.0])})
+    Mt = sol.loads()["moment_torsion"]
+    # Δγ = γ(ℓ) − γ(0) = −γ_v: M_t = GJ Ω_t = GJ Δγ/L (negative for a positive vehicle roll)
+    expected = ref.uniform_torsion(sc.cable.GJ, 0.0 - gamma, 10.0)
+    assert np.max(np.abs(Mt / expected - 1.0)) < TORSION_TOL
+    tw = sol.twist()
+    assert abs(tw[0] - gamma) < 1e-12 and abs(tw[-1]) < 1e-8
+    assert np.max(np.abs(tw - gamma * (1.0 - sol.s / sol.s[-1]))) < TORSION_TOL * gamma  # linear in s
+
+
+# ---------------------------------------------------------------------------------------
+# current
+# ---------------------------------------------------------------------------------------
+
+
+def test_two_point_cable_in_current(load_named):
+    sc = load_named("current_two_point")
+    sol = shooting.static_solve(sc, guess=_perturbed_guess(sc, factor=1.3))
+    env = sc.environment
+    U = float(np.linalg.norm(env.current.velocity))
+    q0 = ref.normal_drag_intensity(env.water_density, sc.cable.drag_normal, sc.cable.diameter, U)
+    sep = float(np.linalg.norm(np.asarray(sc.winch.position) - sc.lower_end.position))
+    cf = ref.two_point_current(sc.cable.length, sep, q0)
+    T = np.linalg.norm(sol.force, axis=1)
+    assert np.max(np.abs(T / cf.tension - 1.0)) < CURRENT_TOL
+    assert abs(np.max(sol.position[:, 0]) / cf.max_deflection - 1.0) < CURRENT_TOL
+    t0 = sol.tangent[0]
+    psi0 = math.acos(abs(t0[0]))  # angle between the tangent and the flow (+x)
+    assert abs(psi0 / cf.end_angle - 1.0) < CURRENT_TOL
+
+
+def test_free_hanging_terminal_angle_in_current(load_named):
+    sc = load_named("tank_pinned")
+    res = run(sc, "shooting")
+    env = sc.environment
+    U = float(np.linalg.norm(env.current.velocity))
+    W = _wet_weight(sc)
+    beta = ref.terminal_angle(W, ref.normal_drag_intensity(env.water_density, sc.cable.drag_normal, sc.cable.diameter, U))
+    # the pinned stiff section swings toward β as a drag-damped pendulum (time constant ≈ 4 s):
+    # judged at the end of the run, 20 s after the ramp
+    chord = res.position[-1, -1, :] - res.position[-1, 0, :]
+    beta_m1 = math.atan2(math.hypot(chord[0], chord[1]), chord[2])
+    assert abs(math.degrees(beta_m1 - beta)) < TERMINAL_ANGLE_TOL_DEG
+    late = res.time >= res.time[-1] - 2.0
+    s_obs = np.asarray(ref.TANK_OBSERVATION_POINTS, dtype=float)
+    T_ref = ref.free_hanging_tension(s_obs, W, beta, density=env.water_density,
+                                     drag_tangential=sc.cable.drag_tangential,
+                                     tangential_length=sc.cable.tangential_drag_length, speed=U)
+    s_grid = res.sigma * sc.cable.length
+    T_m1 = np.array([np.interp(s_obs, s_grid, row) for row in res.tension[late]]).mean(axis=0)
+    assert np.max(np.abs(T_m1 / T_ref - 1.0)) < FREE_HANGING_TENSION_TOL
+    assert res.meta["step_stats"]["shooting"]  # per-step variant recorded
+
+
+# ---------------------------------------------------------------------------------------
+# static start-up, rest, options, failure
+# ---------------------------------------------------------------------------------------
+
+
+def test_m1_static_solve_agrees_with_shared_statics(load_named):
+    sc = load_named("paper_acceleration")
+    sol = shooting.static_solve(sc, guess=_perturbed_guess(sc))
+    assert sol.iterations >= 2
+    st = static_state(sc)
+    Ls, Lm = st.loads(), sol.loads()
+    for name in ("tension", "shear_normal"):
+        for k in (0, -1):
+            assert abs(Lm[name][k] - Ls[name][k]) < STATIC_AGREEMENT_TOL * abs(Ls["tension"][k])
+    assert abs(sol.wet_length - st.wet_length) < STATIC_AGREEMENT_TOL * st.length
+    assert abs(sol.entry_angle - st.entry_angle) < 1e-6
+
+
+def test_static_case_stays_at_rest(load_named):
+    sc = load_named("paper_acceleration").override({
+        "lower_end": {"motion": {"kind": "rest"}}, "winch": {"payout": "fixed"},
+        "simulation": {"duration": 1.0, "output_interval": 0.1},
+    })
+    res = shooting.solve(sc)
+    T0 = res.tension[0]
+    assert np.max(np.abs(res.tension - T0[None, :])) < REST_DRIFT_TOL * np.max(T0)
+    assert np.max(np.abs(res.position - res.position[0][None])) < REST_DRIFT_TOL * sc.cable.length
+
+
+def test_unknown_option_is_rejected(load_named):
+    sc = load_named("catenary_air")
+    with pytest.raises(ScenarioError, match="no_such_option"):
+        shooting.solve(sc, options={"no_such_option": 1})
+    with pytest.raises(ScenarioError, match="shooting"):
+        shooting.solve(sc, options={"shooting": "sideways"})
+
+
+def test_failure_raises_solver_error_and_leaves_no_result(load_named, tmp_path: Path, scenario_dir: Path):
+    # a single Newton iteration per step cannot follow the accelerating vehicle
+    sc = load_named("paper_acceleration").override({"simulation": {"duration": 2.0}})
+    opts = {"max_newton": 1, "shooting": "single"}
+    with pytest.raises(SolverError) as exc:
+        shooting.solve(sc, options=opts)
+    err = exc.value
+    msg = str(err)
+    assert err.step is not None and err.step >= 1
+    assert err.time == pytest.approx(err.step * sc.simulation.dt)
+    assert f"step {err.step}" in msg and f"t = {err.time:.6g} s" in msg
+    assert "no convergence in 1 Newton iterations" in msg and "residual norm" in msg
+    assert err.residual is not None and err.residual > 1.0
+    # the CLI reports it and writes nothing
+    toml = tmp_path / "fail.toml"
+    toml.write_text(f'base = "{(scenario_dir / "paper_acceleration.toml").as_posix()}"\n'
+                    '[simulation]\nduration = 2.0\n'
+                    '[methods.shooting]\nmax_newton = 1\nshooting = "single"\n')
+    out = tmp_path / "x.npz"
+    rc = cli_main(["run", str(toml), "--method", "shooting", "--out", str(out), "-q"])
+    assert rc != 0
+    assert not out.exists()
+    assert not any(tmp_path.glob("x*"))
