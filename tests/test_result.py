@@ -98,6 +98,14 @@ def test_waterline_crossing_linear_interpolation() -> None:
     assert angle == pytest.approx(np.arctan2(2.0, 1.0))
 
 
+def test_wet_length_is_length_in_water_whichever_end_is_wet() -> None:
+    s = np.array([0.0, 1.0, 2.0, 3.0])
+    pos = np.array([[0, 0, 2.0], [0, 1, 1.0], [0, 2, -1.0], [0, 3, -2.0]])  # lower end in air
+    wet, angle = waterline_crossing(s, pos)
+    assert wet == pytest.approx(1.5)
+    assert angle == pytest.approx(-np.arctan2(2.0, 1.0))
+
+
 def test_frames_orthonormal_and_right_handed() -> None:
     rng = np.random.default_rng(1)
     theta = rng.uniform(-np.pi, np.pi, 50)

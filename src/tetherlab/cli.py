@@ -79,7 +79,7 @@ def cmd_info(args: argparse.Namespace) -> int:
         print(f"  {k:<34}{v:>14.6g}")
     st = static_state(scenario)
     L = st.loads()
-    print(f"initial static state at t = {scenario.t_start:g} s ({st.info.get('method')}):")
+    print(f"initial static state at t = {scenario.t_start + 0.0:g} s ({st.info.get('method')}):")
     print(f"  {'':<26}{'lower end':>14}{'upper end':>14}")
     for name, unit in (("tension", "N"), ("shear_normal", "N"), ("moment_binormal", "N·m")):
         print(f"  {name + ' (' + unit + ')':<26}{L[name][0]:>14.4f}{L[name][-1]:>14.4f}")

@@ -50,7 +50,7 @@ class Result:
     length : ndarray, shape (nt,)
         Deployed unstretched length ℓ(t), m.
     wet_length : ndarray, shape (nt,)
-        Unstretched length in water ℓ1 (s of the first waterline crossing from the vehicle), m.
+        Unstretched length in water ℓ1, m (the s of the water-entry point in the usual set-up).
     entry_angle : ndarray, shape (nt,)
         Elevation of the tangent at the water-entry point, rad (NaN without a crossing).
     sigma : ndarray, shape (ns,)
@@ -252,7 +252,7 @@ def _jsonable(obj: Any) -> Any:
 
 
 def waterline_crossing(s: FloatArray, position: FloatArray) -> tuple[float, float]:
-    """Wet length and entry angle from a discretised shape (first crossing from the vehicle).
+    """Wet length and entry angle of a discretised shape.
 
     Parameters
     ----------
@@ -263,22 +263,30 @@ def waterline_crossing(s: FloatArray, position: FloatArray) -> tuple[float, floa
     Returns
     -------
     wet_length : float
-        s at the first sign change of z (linear interpolation); s[-1] if all wet, 0 if all dry.
+        Unstretched length in water (z < 0), m, with z linear between nodes. For the usual
+        set-up (vehicle under water, winch in air) it is the s of the water-entry point.
     entry_angle : float
-        Elevation of the chord of the crossing segment, rad (NaN without a crossing).
+        Elevation of the chord of the segment holding the first crossing from the vehicle,
+        rad (NaN without a crossing).
     """
     z = position[:, 2]
+    ds = np.diff(s)
+    frac = wet_fraction_linear(z[:-1], z[1:])
+    wet_length = float(np.sum(frac * ds))
     below = z < 0.0
-    if np.all(below):
-        return float(s[-1]), float("nan")
-    if not below[0]:
-        return 0.0, float("nan")
-    k = int(np.argmax(~below))  # first node at or above the surface
-    z0, z1 = z[k - 1], z[k]
-    frac = z0 / (z0 - z1) if z1 != z0 else 0.0
-    seg = position[k] - position[k - 1]
-    t = unit(seg)
-    return float(s[k - 1] + frac * (s[k] - s[k - 1])), float(np.arcsin(np.clip(t[2], -1.0, 1.0)))
+    change = np.nonzero(below[1:] != below[:-1])[0]
+    if change.size == 0:
+        return wet_length, float("nan")
+    k = int(change[0]) + 1
+    t = unit(position[k] - position[k - 1])
+    return wet_length, float(np.arcsin(np.clip(t[2], -1.0, 1.0)))
+
+
+def wet_fraction_linear(z0: FloatArray, z1: FloatArray) -> FloatArray:
+    """Submerged share of straight pieces from their end heights (the loads module's rule); shape (n,)."""
+    from tetherlab.loads import wet_fraction_of_segments
+
+    return wet_fraction_of_segments(z0, z1)
 
 
 class ResultRecorder:

@@ -54,7 +54,8 @@ class StaticState:
     force, moment : ndarray, shape (n, 3)
         Internal force F and moment M (global vectors), N and N·m.
     wet_length : float
-        s of the waterline crossing (ℓ if all in water, 0 if all in air), m.
+        Unstretched length in water, m (the s of the water-entry point when the vehicle is
+        under water and the winch in air).
     entry_angle : float
         Elevation of the tangent at the crossing, rad (NaN without a crossing).
     length : float
@@ -687,14 +688,19 @@ def _state(
     ell: float,
     info: dict[str, Any],
 ) -> StaticState:
+    # wet length = unstretched length in water: the pieces between crossings alternate in medium
+    bounds = [0.0] + sorted(crossings) + [ell]
+    wet = pos[0, 2] < 0.0 if pos[0, 2] != 0.0 else (pos[min(1, len(pos) - 1), 2] < 0.0)
+    wet_length = 0.0
+    for a, b in zip(bounds[:-1], bounds[1:]):
+        if wet:
+            wet_length += b - a
+        wet = not wet
     if crossings:
         sP = crossings[0]
-        k = int(np.searchsorted(s, sP))
-        k = min(max(k, 0), s.size - 1)
         tP = unit(np.array([np.interp(sP, s, tangent[:, j]) for j in range(3)]))
-        wet_length, entry = sP, float(math.asin(np.clip(tP[2], -1, 1)))
+        entry = float(math.asin(np.clip(tP[2], -1, 1)))
     else:
-        wet_length = ell if pos[0, 2] < 0 else 0.0
         entry = float("nan")
     info["crossings"] = list(crossings)
     return StaticState(s=s, position=pos, tangent=tangent, force=force, moment=moment,
