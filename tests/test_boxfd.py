@@ -24,7 +24,8 @@ TOL_CATENARY = 0.005
 TOL_CURRENT = 0.01
 #: terminal angle of the free-hanging cable in a current, degrees
 TOL_TERMINAL_DEG = 0.5
-#: relative error of the free-hanging tension against the straight-line closed form
+#: relative error of the free-hanging tension (pinned top) and of the clamped rod's resultant
+#: force and moment against the closed forms of §6.6
 TOL_FREE_HANGING_TENSION = 0.01
 #: smallest accepted observed order in Δs where the scheme is second order
 MIN_ORDER = 1.5
@@ -99,17 +100,19 @@ def test_two_point_cable_in_current(load_named: Callable[[str], Scenario]) -> No
         assert abs(deflection - ref.scalars["max_deflection"]) / ref.scalars["max_deflection"] < TOL_CURRENT
 
 
-def test_terminal_angle_free_hanging(load_named: Callable[[str], Scenario]) -> None:
-    """Tank case, pinned top, free lower end, like-for-like: the straight line at the terminal angle.
+@pytest.mark.parametrize("variant", boxfd.VARIANTS)
+def test_terminal_angle_free_hanging(load_named: Callable[[str], Scenario], variant: str) -> None:
+    """Tank case, pinned top, free lower end: the straight line at the terminal angle (§6.6).
 
     The cable starts vertical (gimbal lock of the global Euler angles) and swings out as the
     current ramps up; averaged over the reference window its angle from the vertical and its
-    tension match §6.6.
+    tension match §6.6. The straight line is exact for any EI, so both variants must find it
+    (the flexible one through its T = 0 free-end condition).
     """
     sc = load_named("tank_pinned").override({"simulation": {"segments": 10, "output_points": 11}})
     ref = reference_for(sc)
     assert ref is not None and ref.case == "free_hanging_current"
-    res = run(sc, "boxfd", variant="like-for-like")
+    res = run(sc, "boxfd", variant=variant)
     lo, hi = ref.window
     w = (res.time >= lo) & (res.time <= hi)
     assert np.count_nonzero(w) > 10
@@ -122,6 +125,23 @@ def test_terminal_angle_free_hanging(load_named: Callable[[str], Scenario]) -> N
     assert np.max(np.abs(t_mean - t_ref)) / np.max(t_ref) < TOL_FREE_HANGING_TENSION
     # the free end carries no load
     assert np.max(np.abs(res.tension[:, 0])) < 1e-9 * np.max(t_ref)
+
+
+def test_clamped_stiff_rod_in_current(load_named: Callable[[str], Scenario]) -> None:
+    """Tank case, clamped vertical top, paper EI: resultant force s√(W² + q0²) and moment q0 s²/2 (§6.6)."""
+    sc = load_named("tank_clamped").override({"simulation": {"segments": 10, "output_points": 11}})
+    ref = reference_for(sc)
+    assert ref is not None and ref.case == "clamped_rod_current"
+    res = run(sc, "boxfd", variant="like-for-like")
+    lo, hi = ref.window
+    w = (res.time >= lo) & (res.time <= hi)
+    s = res.sigma * res.length[0]
+    f_ref = ref.fields["resultant_force"](s)
+    m_ref = ref.fields["moment_magnitude"](s)
+    f_sim = res.force_magnitude()[w].mean(axis=0)
+    m_sim = np.hypot(res.moment_normal, res.moment_binormal)[w].mean(axis=0)
+    assert np.max(np.abs(f_sim - f_ref)) / np.max(f_ref) < TOL_FREE_HANGING_TENSION
+    assert np.max(np.abs(m_sim - m_ref)) / np.max(m_ref) < TOL_FREE_HANGING_TENSION
 
 
 # ---------------------------------------------------------------------------------------

@@ -332,7 +332,12 @@ def residual(
         Vu = np.empty(3)
         for k in range(3):
             Vu[k] = Vnode[N, k] + prm[P_LDOT_N] * fN[k]
-    if free:
+    if free and flex:
+        R[0] = X[0, 0]  # T = 0; the end's normal balance μ_n a_n = f_n, μ_n a_b = f_b (the T → 0 limit)
+        an, ab_, fn0, fb0 = _free_end_balance(X, Xo, wet[0], static, th, dt, prm, vec, flg)
+        R[1] = an - fn0
+        R[2] = ab_ - fb0
+    elif free:
         for k in range(6):
             R[k] = X[0, k]  # T = Sn = Sb = Mt = Mn = Mb = 0
     else:
@@ -362,6 +367,66 @@ def residual(
     for k in range(R.shape[0]):
         R[k] *= rsc[k]
     return R
+
+
+@numba.njit(cache=True)
+def _free_end_balance(
+    X: np.ndarray, Xo: np.ndarray, wet0: float, static: bool, th: float, dt: float,
+    prm: np.ndarray, vec: np.ndarray, flg: np.ndarray,
+) -> tuple:
+    """Normal inertia and load at a free end of the flexible cable (time-centred), N/m.
+
+    Returns (μ_n a_n, μ_n a_b, f_n, f_b) at node 0; the wet fraction is that of the first cell.
+    """
+    if static:
+        Y = X[0].copy()
+        Yt = np.zeros(X.shape[1])
+    else:
+        Y = th * X[0] + (1.0 - th) * Xo[0]
+        Yt = (X[0] - Xo[0]) / dt
+    f = frame(Y[4], Y[5], 0.0)
+    tan = np.empty((1, 3))
+    nor = np.empty((1, 3))
+    bin_ = np.empty((1, 3))
+    vrw = np.empty((1, 3))
+    vra = np.empty((1, 3))
+    for k in range(3):
+        tan[0, k] = f[k]
+        nor[0, k] = f[3 + k]
+        bin_[0, k] = f[6 + k]
+        V = 0.0 if static else Y[1] * f[k] + Y[2] * f[3 + k] + Y[3] * f[6 + k]
+        vrw[0, k] = vec[V_UC, k] - V
+        vra[0, k] = -V
+    stretch = np.ones(1)
+    wet = np.full(1, wet0)
+    rho_w = np.full(1, prm[P_RHO_W])
+    rho_a = np.full(1, prm[P_RHO_A])
+    if flg[F_ANISO] == 1:
+        cw = flg[F_COMPWISE] == 1
+        Dw = drag_kernel_material(rho_w, prm[P_D], prm[P_CN], prm[P_CB], prm[P_CTL], tan, nor, bin_, vrw, stretch, cw)
+        Da = drag_kernel_material(rho_a, prm[P_D], prm[P_CN], prm[P_CB], prm[P_CTL], tan, nor, bin_, vra, stretch, cw)
+    else:
+        Dw = drag_kernel(rho_w, prm[P_D], prm[P_CN], prm[P_CTL], tan, vrw, stretch)
+        Da = drag_kernel(rho_a, prm[P_D], prm[P_CN], prm[P_CTL], tan, vra, stretch)
+    W = net_weight_kernel(prm[P_MASS], prm[P_AREA], prm[P_G], prm[P_RHO_W], prm[P_RHO_A], wet)
+    ez = vec[V_EZ]
+    fn = 0.0
+    fb = 0.0
+    for k in range(3):
+        fk = -W[0] * ez[k] + wet0 * Dw[0, k] + (1.0 - wet0) * Da[0, k]
+        fn += fk * nor[0, k]
+        fb += fk * bin_[0, k]
+    if static:
+        return 0.0, 0.0, fn, fb
+    mun = prm[P_MUN_A] + wet0 * (prm[P_MUN_W] - prm[P_MUN_A])
+    sp = math.sin(Y[5])
+    cp = math.cos(Y[5])
+    wt = Yt[4] * sp
+    wn = Yt[4] * cp
+    wb = Yt[5]
+    an = mun * (Yt[2] + wb * Y[1] - wt * Y[3])
+    ab = mun * (Yt[3] + wt * Y[2] - wn * Y[1])
+    return an, ab, fn, fb
 
 
 @numba.njit(cache=True)

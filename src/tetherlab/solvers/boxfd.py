@@ -25,7 +25,9 @@ Variants
 Boundary conditions (physics.md §5 table): at the vehicle A(u,v,w)ᵀ = V_v, γ = γ_v (roll),
 M_n = M_b = 0 (pinned) or θ, φ fixed (clamped); at the winch A(u,v,w)ᵀ = −ℓ̇ t, γ = 0 (or
 swivel M_t = 0), θ, φ fixed at the initial tangent (clamped) or M_n = M_b = 0 (pinned). A
-free lower end (tank) has T = S_n = S_b = M_t = M_n = M_b = 0 (like-for-like only).
+free lower end (tank) has T = S_n = S_b = M_t = M_n = M_b = 0 (like-for-like); in the flexible
+variant T = 0 and the end's own normal balance μ_n a_n = f_n, μ_n a_b = f_b (the limit of
+T φ' = μ_n a_n − f_n and −T c_φ θ' = μ_n a_b − f_b as T → 0), time-centred at the end node.
 
 Euler-angle singularity (physics.md §1.3): the angles are measured in a constant
 *parametrization frame* P. P is the identity unless the initial static cable is steeper
@@ -217,8 +219,8 @@ class _Problem:
         l0 = self.l0
         if self.flex:
             cell = np.array([l0 / F, l0 / F, l0 / F] + ([1.0] * 3 if static else [l0 / V] * 3))
-            low = np.full(3, 1.0 / ell if static else 1.0 / V)
-            up = low.copy()
+            up = np.full(3, 1.0 / ell if static else 1.0 / V)
+            low = np.array([1.0 / F, l0 / F, l0 / F]) if self.flg[K.F_FREE] == 1 else up.copy()
         else:
             cell = np.array([l0 / F] * 3 + [l0 / M] * 3 + ([1.0] * 3 if static else [l0 / V] * 3) + [l0] * 3)
             if self.flg[K.F_FREE] == 1:
@@ -245,12 +247,6 @@ def _setup(scenario: Scenario, variant: str, opts: dict[str, Any]) -> tuple[_Pro
             METHOD,
             f"the like-for-like (bending) variant needs EI > 0 and GJ > 0 (EI = {cable.EI}, GJ = {cable.GJ}); "
             "use the published (flexible) variant",
-        )
-    if flex and scenario.lower_end_free:
-        raise SolverError(
-            METHOD,
-            "the published (flexible) variant has no free-end condition (T = 0 makes the flexible system "
-            "singular there); use the like-for-like variant for a free lower end",
         )
     sc_static = scenario
     if flex and not scenario.cable.is_flexible:
