@@ -1,0 +1,732 @@
+"""M4: the tether as a MuJoCo 4 discrete elastic rod, with the ROV, the winch and the pool.
+
+The scene (``models/*.xml`` plus a cable generated with :class:`mujoco.MjSpec`, see
+:mod:`tetherlab.solvers._mujoco_build`) is integrated with ``integrator="discrete"`` and the
+Newton solver. Everything else follows the common ground:
+
+* **Initial state**: :func:`tetherlab.statics.static_state` sampled at the vertices, put into
+  the slide ``qpos`` of a rod built straight in qpos0; a settling phase with the ends held.
+* **Loads**: weight, buoyancy and Morison drag from :class:`tetherlab.loads.CableLoads`, per
+  edge, with the MoorDyn wet fraction of each edge (continuous across z = 0), half to each
+  vertex, through ``mjcb_passive`` (:func:`passive_callback` restores the previous callback
+  always). MuJoCo's own gravity on the vertex bodies is cancelled by ``gravcomp`` so the net
+  weight comes from ``loads.py`` alone. Added mass is lumped into the vertex masses
+  (isotropic approximation of C_a ρ A, normal-only in the continuum model).
+* **Axial elasticity**: the edge equality is (nearly) inextensible; each step the edge rest
+  lengths are set to l0·(1 + T/EA) from the last tension, which gives the cable's EA.
+* **Pay-out**: the edge next to the winch (below the winch stub when clamped) has a variable
+  rest length ℓ(t) − Σ others; at 1.5 l it is split (new vertex inserted, model rebuilt with
+  the state carried over), below 0.5 l merged (physics.md §3 rule, mujoco.md §4 approach 3).
+* **Motion**: the ROV is a free body welded to a mocap target that follows
+  ``scenario.motion`` (path and roll about the static lower tangent).
+* **Internal loads**: tension = −efc_force of the edge-equality rows; bending moment, shear
+  and torsion from the rod state (mujoco.md §2); projected with :func:`frames.project_loads`.
+
+Failures (strain above ``max_strain``, ROV path error above ``max_path_error``, NaN) raise
+:class:`~tetherlab.solvers.SolverError` with the time, the step and the value.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import math
+import os
+import time as _time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable, Iterator
+
+import mujoco
+import numpy as np
+from numpy.typing import NDArray
+
+from tetherlab.frames import project_loads, unit
+from tetherlab.loads import point_wet_fraction, segment_wet_fraction
+from tetherlab.result import Result, ResultRecorder
+from tetherlab.scenario import Scenario, ScenarioError
+from tetherlab.solvers import SolverError
+from tetherlab.solvers._mujoco_build import CABLE, RodLayout, SceneSpec, build_model, initial_layout
+from tetherlab.statics import static_state
+
+FloatArray = NDArray[np.float64]
+log = logging.getLogger(__name__)
+
+METHOD = "mujoco"
+VARIANTS: tuple[str, ...] = ("default",)
+
+#: default method options (``[methods.mujoco]`` or ``--options``)
+DEFAULT_OPTIONS: dict[str, Any] = {
+    "vertices": None,          # N; default: simulation.segments + 1
+    "dt": 0.005,               # MuJoCo time step, s (the scenario dt is far too coarse for the rod)
+    "edge_solref": 5e-4,       # time constant of the edge equality, s
+    "weld_solref": 0.01,       # time constant of the ROV–target weld, s
+    "rod_damping": 0.0,        # Rayleigh damping of the rod elasticity
+    "vertex_damping": 0.0,     # numerical damping −c·v on every vertex, N s/m (0: physical damping only)
+    "settle": 1.0,             # settling time with the ends held before t_start, s
+    "max_strain": 2e-3,        # numerical edge strain that aborts the run
+    "max_path_error": 0.05,    # ROV distance from its prescribed path that aborts the run, m
+    "stub_fraction": 0.1,      # clamped end stub length / nominal edge length
+    "axial_elasticity": True,  # rest lengths l0 (1 + T/EA)
+    "added_mass": True,        # lump C_a ρ A into the vertex masses
+}
+
+
+# ---------------------------------------------------------------------------------------
+# callback hygiene
+# ---------------------------------------------------------------------------------------
+
+
+@contextlib.contextmanager
+def passive_callback(callback: Callable[[mujoco.MjModel, mujoco.MjData], None] | None) -> Iterator[None]:
+    """Install ``callback`` as the process-global ``mjcb_passive`` and always restore the previous one.
+
+    Parameters
+    ----------
+    callback : callable or None
+        ``callback(model, data)``; it adds its forces to ``data.qfrc_passive``.
+    """
+    previous = mujoco.get_mjcb_passive()
+    mujoco.set_mjcb_passive(callback)
+    try:
+        yield
+    finally:
+        mujoco.set_mjcb_passive(previous)
+
+
+# ---------------------------------------------------------------------------------------
+# internal loads from the rod state (pure functions)
+# ---------------------------------------------------------------------------------------
+
+
+def rod_internal_loads(
+    X: FloatArray,
+    rest: FloatArray,
+    tension: FloatArray,
+    torsion_angle: FloatArray,
+    EI: float,
+    GJ: float,
+) -> dict[str, FloatArray]:
+    """Internal force and moment of a discrete elastic rod, at the edge midpoints.
+
+    Parameters
+    ----------
+    X : ndarray, shape (N, 3)
+        Vertex positions, m, ordered from s = 0.
+    rest : ndarray, shape (N−1,)
+        Unstretched edge lengths, m.
+    tension : ndarray, shape (N−1,)
+        Edge tensions, N.
+    torsion_angle : ndarray, shape (N−2,)
+        Twist increment between consecutive edges at each interior vertex
+        (θ_e − θ_{e−1} + reference twist), rad.
+    EI, GJ : float
+        Bending and torsional stiffness, N m².
+
+    Returns
+    -------
+    dict
+        ``force``, ``moment``, ``tangent`` (N−1, 3) at the edge midpoints, ``twist`` (N−1,)
+        the material twist γ (0 at the winch end), ``moment_vertex`` (N, 3).
+    """
+    e = np.diff(X, axis=0)
+    le = np.linalg.norm(e, axis=1)
+    t = e / le[:, None]
+    N = X.shape[0]
+    Mv = np.zeros((N, 3))
+    if N > 2:
+        e0, e1 = e[:-1], e[1:]
+        kb = 2.0 * np.cross(e0, e1) / (le[:-1] * le[1:] + np.sum(e0 * e1, axis=1))[:, None]
+        lbar = 0.5 * (rest[:-1] + rest[1:])
+        tv = unit(t[:-1] + t[1:])
+        Mt = GJ * torsion_angle / lbar
+        Mv[1:-1] = EI * kb / lbar[:, None] + Mt[:, None] * tv
+        # twist γ at edge midpoints: γ' = Mt/GJ integrated from the winch end (γ = 0 there)
+        dgam = torsion_angle  # = γ' · lbar
+        gam_edges = np.zeros(N - 1)
+        gam_edges[:-1] = -np.cumsum(dgam[::-1])[::-1]
+    else:
+        gam_edges = np.zeros(N - 1)
+    Me = 0.5 * (Mv[:-1] + Mv[1:])
+    # shear: F⊥ = t × dM/ds; dM/ds on an edge from its two vertices
+    dM = (Mv[1:] - Mv[:-1]) / rest[:, None]
+    F = tension[:, None] * t + np.cross(t, dM)
+    return {"force": F, "moment": Me, "tangent": t, "twist": gam_edges, "moment_vertex": Mv}
+
+
+# ---------------------------------------------------------------------------------------
+# the scene
+# ---------------------------------------------------------------------------------------
+
+
+@dataclass
+class _Carry:
+    """Rod state carried across a rebuild (world frame)."""
+
+    X: FloatArray        # (N, 3)
+    V: FloatArray        # (N, 3)
+    theta: FloatArray    # (ne,) twist hinge angles (0 for stubs)
+    omega: FloatArray    # (ne,)
+    rov_qpos: FloatArray | None
+    rov_qvel: FloatArray | None
+
+
+class TetherScene:
+    """The MuJoCo model of one scenario with its state, loads and pay-out bookkeeping.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    options : dict, optional
+        Overrides of :data:`DEFAULT_OPTIONS`.
+    with_target : bool
+        Weld the ROV to the prescribed-motion target (False: a free ROV, for the dm_control
+        environment).
+    """
+
+    def __init__(self, scenario: Scenario, options: dict[str, Any] | None = None, *, with_target: bool = True) -> None:
+        opts = dict(DEFAULT_OPTIONS)
+        for k, v in (options or {}).items():
+            if k not in DEFAULT_OPTIONS:
+                raise ScenarioError(scenario.source, f"[methods.mujoco] {k}", v, f"one of {sorted(DEFAULT_OPTIONS)}")
+            opts[k] = v
+        self.opts = opts
+        self.sc = scenario
+        self.cable = scenario.cable
+        self.loads = scenario.loads
+        self.env = scenario.environment
+        self.static = static_state(scenario)
+        seg = int(opts["vertices"]) - 1 if opts["vertices"] else scenario.simulation.segments
+        if seg < 2:
+            raise ScenarioError(scenario.source, "[methods.mujoco] vertices", opts["vertices"], "at least 3 vertices")
+        has_rov = not scenario.lower_end_free
+        self.layout = initial_layout(
+            float(scenario.motion.length(scenario.t_start)),
+            seg,
+            rov_clamped=has_rov and scenario.lower_end.bending == "clamped",
+            winch_clamped=scenario.winch.bending == "clamped",
+            has_rov=has_rov,
+            stub_fraction=float(opts["stub_fraction"]),
+        )
+        pts = [np.asarray(scenario.winch.position, float)]
+        if has_rov:
+            pts.append(np.asarray(scenario.motion.vehicle_position(np.linspace(scenario.t_start, scenario.simulation.duration, 101))))
+        pts.append(self.static.position)
+        allp = np.vstack([np.atleast_2d(p) for p in pts])
+        extent = np.maximum(np.max(np.abs(allp[:, :2]), axis=0) + 5.0, 10.0)
+        self.spec_numbers = SceneSpec(
+            winch=np.asarray(scenario.winch.position, float),
+            upper_tangent=self.static.upper_tangent,
+            lower_tangent=self.static.lower_tangent,
+            radius=0.5 * self.cable.diameter,
+            EI=self.cable.EI,
+            GJ=self.cable.GJ,
+            mass_per_length=self.cable.mass_per_length,
+            water_depth=self.env.water_depth,
+            dt=float(opts["dt"]),
+            edge_solref=float(opts["edge_solref"]),
+            weld_solref=float(opts["weld_solref"]),
+            rod_damping=float(opts["rod_damping"]),
+            vertex_damping=float(opts["vertex_damping"]),
+            extent=extent,
+            with_target=with_target and has_rov,
+        )
+        self.with_target = with_target and has_rov
+        self.tension_edges = np.zeros(self.layout.rest.size)
+        self.rebuilds = 0
+        self.cb_time = 0.0
+        self.cb_calls = 0
+        self.time = float(scenario.t_start)
+        self.external_rov_wrench: FloatArray | None = None  # (6,) world force, body torque (env)
+        X0 = self.static.interpolate(self._vertex_s())["position"]
+        self._build(_Carry(X0, np.zeros_like(X0), np.zeros(self.layout.rest.size), np.zeros(self.layout.rest.size),
+                           None, None))
+        self.tension_edges = np.interp(self._edge_mid_s(), self.static.s, self.static.tension)
+        self._apply_rest_lengths()
+
+    # -- geometry bookkeeping --------------------------------------------------------
+    def _vertex_s(self) -> FloatArray:
+        return np.concatenate([[0.0], np.cumsum(self.layout.rest)])
+
+    def _edge_mid_s(self) -> FloatArray:
+        S = self._vertex_s()
+        return 0.5 * (S[:-1] + S[1:])
+
+    @property
+    def deployed_length(self) -> float:
+        """Σ unstretched edge lengths, m."""
+        return float(np.sum(self.layout.rest))
+
+    # -- build / rebuild -----------------------------------------------------------------
+    def _build(self, carry: _Carry) -> None:
+        self.spec, self.model, geo = build_model(self.spec_numbers, self.layout)
+        self.data = mujoco.MjData(self.model)
+        self.data.time = self.time
+        m = self.model
+        lay = self.layout
+        self.line = geo["line"]
+        self.free = lay.free_vertices()
+        vb = lay.vertex_bodies()
+        self.free_body = np.array([m.body(vb[i]).id for i in self.free], dtype=np.int64)
+        qadr, dadr = [], []
+        for i in self.free:
+            j = [m.joint(f"{vb[i]}_{c}").id for c in "xyz"]
+            qadr.append(m.jnt_qposadr[j])
+            dadr.append(m.jnt_dofadr[j])
+        self.free_qadr = np.array(qadr, dtype=np.int64).reshape(-1, 3)
+        self.free_dof = np.array(dadr, dtype=np.int64).reshape(-1, 3)
+        self.tw_edges = lay.twist_edges()
+        tj = [m.joint(lay.twist_name(int(e))).id for e in self.tw_edges]
+        self.tw_qadr = np.array(m.jnt_qposadr[tj], dtype=np.int64) if tj else np.zeros(0, np.int64)
+        self.tw_dof = np.array(m.jnt_dofadr[tj], dtype=np.int64) if tj else np.zeros(0, np.int64)
+        self.tw_body = np.array([m.body(lay.twist_name(int(e))).id for e in self.tw_edges], dtype=np.int64)
+        self.flex_id = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_FLEX, CABLE)
+        self.eq_id = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_EQUALITY, "tether_edges")
+        self.vadr = int(m.flex_vertadr[self.flex_id])
+        self.eadr = int(m.flex_edgeadr[self.flex_id])
+        self.ne = int(m.flex_edgenum[self.flex_id])
+        self.plastic_adr = int(m.flex_plasticadr[self.flex_id]) if hasattr(m, "flex_plasticadr") else -1
+        self.rov_id = m.body("rov_hull").id if lay.has_rov else -1
+        if lay.has_rov:
+            fj = m.joint("rov_free").id
+            self.rov_qadr = int(m.jnt_qposadr[fj])
+            self.rov_dadr = int(m.jnt_dofadr[fj])
+        self.rov_vertices = np.array([i for i, b in enumerate(vb) if b == "rov_hull"], dtype=np.int64)
+        self.mocap_id = int(m.body_mocapid[m.body("rov_target").id]) if self.with_target else -1
+        # bending records: stride 10 after a leading count; k1 at 4, kt at 8 (mujoco.md §1)
+        fb = m.flex_bending
+        nrec = int(round(fb[0])) if fb.size else 0
+        self.bend_rec = fb[1:1 + 10 * nrec].reshape(nrec, 10) if nrec else np.zeros((0, 10))
+        self.bend_vertex = self.bend_rec[:, 1].astype(np.int64) if nrec else np.zeros(0, np.int64)
+        self.EI_rec = self.bend_rec[:, 4].copy()
+        self.k1_scale = None
+        rest = lay.rest
+        if nrec:
+            lsum = rest[self.bend_vertex - 1] + rest[self.bend_vertex]
+            self.EI_model = float(np.median(self.bend_rec[:, 4] * lsum))
+            self.GJ_model = float(np.median(self.bend_rec[:, 8] * lsum))
+        else:
+            self.EI_model = self.GJ_model = 0.0
+        self._set_state(carry)
+
+    def _set_state(self, c: _Carry) -> None:
+        d = self.data
+        m = self.model
+        d.qpos[:] = m.qpos0
+        d.qvel[:] = 0.0
+        d.qpos[self.free_qadr] = c.X[self.free] - self.line[self.free]
+        d.qvel[self.free_dof] = c.V[self.free]
+        if self.tw_qadr.size:
+            d.qpos[self.tw_qadr] = c.theta[self.tw_edges]
+            d.qvel[self.tw_dof] = c.omega[self.tw_edges]
+        if self.layout.has_rov:
+            if c.rov_qpos is None:
+                d.qpos[self.rov_qadr:self.rov_qadr + 3] = self.static.position[0]
+                d.qpos[self.rov_qadr + 3:self.rov_qadr + 7] = [1.0, 0.0, 0.0, 0.0]
+            else:
+                d.qpos[self.rov_qadr:self.rov_qadr + 7] = c.rov_qpos
+                d.qvel[self.rov_dadr:self.rov_dadr + 6] = c.rov_qvel
+            if self.with_target:
+                d.mocap_pos[self.mocap_id] = d.qpos[self.rov_qadr:self.rov_qadr + 3]
+                d.mocap_quat[self.mocap_id] = d.qpos[self.rov_qadr + 3:self.rov_qadr + 7]
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_flex(m, d) if hasattr(mujoco, "mj_flex") else None
+        self._update_masses()
+
+    def _carry(self) -> _Carry:
+        d = self.data
+        X = self.vertex_positions()
+        V = self.vertex_velocities()
+        ne = self.layout.rest.size
+        theta = np.zeros(ne)
+        omega = np.zeros(ne)
+        theta[self.tw_edges] = d.qpos[self.tw_qadr]
+        omega[self.tw_edges] = d.qvel[self.tw_dof]
+        rq = rv = None
+        if self.layout.has_rov:
+            rq = d.qpos[self.rov_qadr:self.rov_qadr + 7].copy()
+            rv = d.qvel[self.rov_dadr:self.rov_dadr + 6].copy()
+        return _Carry(X, V, theta, omega, rq, rv)
+
+    # -- state access --------------------------------------------------------------------
+    def vertex_positions(self) -> FloatArray:
+        """Vertex positions (world), m; shape (N, 3). Call after mj_forward/kinematics for the current state."""
+        m, d = self.model, self.data
+        n = self.layout.n_vertices
+        X = np.empty((n, 3))
+        vb = m.flex_vertbodyid[self.vadr:self.vadr + n]
+        vloc = m.flex_vert[self.vadr:self.vadr + n] if hasattr(m, "flex_vert") else np.zeros((n, 3))
+        X[:] = d.xpos[vb] + np.einsum("nij,nj->ni", d.xmat[vb].reshape(-1, 3, 3), vloc)
+        return X
+
+    def vertex_velocities(self) -> FloatArray:
+        """Vertex velocities (world), m/s; shape (N, 3)."""
+        d = self.data
+        n = self.layout.n_vertices
+        V = np.zeros((n, 3))
+        V[self.free] = d.qvel[self.free_dof]
+        if self.rov_vertices.size:
+            res = np.zeros(6)
+            mujoco.mj_objectVelocity(self.model, d, mujoco.mjtObj.mjOBJ_BODY, self.rov_id, res, 0)
+            X = self.vertex_positions()[self.rov_vertices]
+            V[self.rov_vertices] = res[3:] + np.cross(res[:3], X - d.xpos[self.rov_id])
+        return V
+
+    # -- loads (the passive callback) --------------------------------------------------
+    def edge_forces(self, t: float, X: FloatArray, V: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """External load of every edge (weight, buoyancy, drag) and its vertex lumping.
+
+        Returns
+        -------
+        edge_force : ndarray, shape (ne, 3)
+            N, per edge (load per unstretched length × unstretched length).
+        vertex_force : ndarray, shape (N, 3)
+            N, half of each adjacent edge.
+        """
+        e = X[1:] - X[:-1]
+        le = np.linalg.norm(e, axis=1)
+        tang = e / le[:, None]
+        rest = self.layout.rest
+        strain = le / rest - 1.0
+        wet = segment_wet_fraction(np.ascontiguousarray(X[:-1, 2]), np.ascontiguousarray(X[1:, 2]))
+        vmid = 0.5 * (V[1:] + V[:-1])
+        f = self.loads.weight_force(wet) + self.loads.drag(t, wet, tang, vmid, np.maximum(strain, -0.5))
+        Fe = f * rest[:, None]
+        Fv = np.zeros((X.shape[0], 3))
+        Fv[:-1] += 0.5 * Fe
+        Fv[1:] += 0.5 * Fe
+        return Fe, Fv
+
+    def callback(self, m: mujoco.MjModel, d: mujoco.MjData) -> None:
+        """``mjcb_passive``: add the shared external loads to ``qfrc_passive``."""
+        if m is not self.model and m.nbody != self.model.nbody:
+            return  # another model in the process: leave it alone
+        t0 = _time.perf_counter()
+        X = self.vertex_positions()
+        V = self.vertex_velocities()
+        _, Fv = self.edge_forces(self.time, X, V)
+        if self.spec_numbers.vertex_damping > 0.0:
+            Fv -= self.spec_numbers.vertex_damping * V
+        d.qfrc_passive[self.free_dof] += Fv[self.free]
+        if self.rov_vertices.size:
+            zero = np.zeros(3)
+            for i in self.rov_vertices:
+                mujoco.mj_applyFT(m, d, Fv[i], zero, X[i], self.rov_id, d.qfrc_passive)
+        if self.external_rov_wrench is not None and self.rov_id >= 0:
+            w = self.external_rov_wrench
+            mujoco.mj_applyFT(m, d, w[:3], w[3:], d.xipos[self.rov_id], self.rov_id, d.qfrc_passive)
+        self.cb_time += _time.perf_counter() - t0
+        self.cb_calls += 1
+
+    # -- runtime parameter updates ------------------------------------------------------
+    def _update_masses(self) -> None:
+        """Vertex masses m·l plus (optionally) lumped added mass C_a ρ(wet) A l."""
+        m, d = self.model, self.data
+        rest = self.layout.rest
+        share = np.zeros(self.layout.n_vertices)
+        share[:-1] += 0.5 * rest
+        share[1:] += 0.5 * rest
+        mass = self.cable.mass_per_length * share
+        if self.opts["added_mass"]:
+            z = np.ascontiguousarray(self.vertex_positions()[:, 2]) if d.xpos.any() else np.zeros(share.size)
+            wet = point_wet_fraction(z, 0.5 * self.cable.diameter)
+            mass = mass + self.loads.added_mass(wet) * share
+        m.body_mass[self.free_body] = mass[self.free]
+
+    def physical_mass(self) -> float:
+        """Physical cable mass the model holds in its free vertex bodies (without added mass), kg."""
+        rest = self.layout.rest
+        share = np.zeros(self.layout.n_vertices)
+        share[:-1] += 0.5 * rest
+        share[1:] += 0.5 * rest
+        total = float(np.sum(self.model.body_mass[self.free_body]))
+        if self.opts["added_mass"]:
+            z = np.ascontiguousarray(self.vertex_positions()[:, 2])
+            wet = point_wet_fraction(z, 0.5 * self.cable.diameter)
+            total -= float(np.sum((self.loads.added_mass(wet) * share)[self.free]))
+        return total
+
+    def _apply_rest_lengths(self) -> None:
+        """flexedge_length0 = l0 (1 + T/EA); bending/torsion records and twist inertia of the variable edge."""
+        m = self.model
+        rest = self.layout.rest
+        if self.opts["axial_elasticity"]:
+            L0 = rest * (1.0 + np.maximum(self.tension_edges, 0.0) / self.cable.EA)
+        else:
+            L0 = rest
+        m.flexedge_length0[self.eadr:self.eadr + self.ne] = L0
+        ev = self.layout.variable_edge
+        if self.bend_rec.shape[0]:
+            fb = m.flex_bending
+            for r, v in enumerate(self.bend_vertex):
+                if v == ev or v == ev + 1:
+                    lsum = rest[v - 1] + rest[v]
+                    fb[1 + 10 * r + 4] = self.EI_model / lsum
+                    fb[1 + 10 * r + 8] = self.GJ_model / lsum
+        k = np.nonzero(self.tw_edges == ev)[0]
+        if k.size:
+            jr = 0.5 * self.cable.mass_per_length * rest[ev] * (0.5 * self.cable.diameter) ** 2
+            m.body_inertia[self.tw_body[k[0]]] = jr
+
+    def set_length(self, ell: float) -> None:
+        """Pay out / haul in to deployed length ℓ (split/merge the variable edge when needed)."""
+        lay = self.layout
+        ev = lay.variable_edge
+        others = float(np.sum(lay.rest) - lay.rest[ev])
+        lv = ell - others
+        l = lay.nominal
+        if lv >= 1.5 * l:
+            c = self._carry()
+            frac = l / lv
+            Xn = c.X[ev] + frac * (c.X[ev + 1] - c.X[ev])
+            Vn = c.V[ev] + frac * (c.V[ev + 1] - c.V[ev])
+            lay.rest = np.insert(lay.rest, ev, l)
+            lay.rest[ev + 1] = lv - l
+            c.X = np.insert(c.X, ev + 1, Xn, axis=0)
+            c.V = np.insert(c.V, ev + 1, Vn, axis=0)
+            c.theta = np.insert(c.theta, ev, c.theta[ev])
+            c.omega = np.insert(c.omega, ev, c.omega[ev])
+            self.tension_edges = np.insert(self.tension_edges, ev, self.tension_edges[ev])
+            self.rebuilds += 1
+            self._build(c)
+        elif lv < 0.5 * l and ev >= 1 and (ev - 1) not in ((0,) if (lay.has_rov and lay.rov_clamped) else ()) \
+                and lay.rest.size > 2:
+            c = self._carry()
+            lay.rest = np.delete(lay.rest, ev)
+            lay.rest[ev - 1] = lay.rest[ev - 1] + lv
+            c.X = np.delete(c.X, ev, axis=0)
+            c.V = np.delete(c.V, ev, axis=0)
+            c.theta = np.delete(c.theta, ev)
+            c.omega = np.delete(c.omega, ev)
+            self.tension_edges = np.delete(self.tension_edges, ev)
+            self.rebuilds += 1
+            self._build(c)
+        else:
+            lay.rest[ev] = lv
+        if lay.rest[lay.variable_edge] <= 0.0:
+            raise SolverError(METHOD, f"deployed length {ell:.6g} m is shorter than the fixed edges", time=self.time)
+        self._apply_rest_lengths()
+
+    # -- motion ----------------------------------------------------------------------------
+    def target_pose(self, t: float) -> tuple[FloatArray, FloatArray]:
+        """Prescribed ROV position (m) and orientation quaternion at time t (roll about the static lower tangent)."""
+        pos = np.asarray(self.sc.motion.vehicle_position(t), float)
+        ang = float(self.sc.motion.roll_angle(t))
+        ax = self.static.lower_tangent
+        q = np.array([math.cos(ang / 2), *(math.sin(ang / 2) * ax / np.linalg.norm(ax))])
+        return pos, q
+
+    def step(self, t_next: float, *, hold: bool = False) -> None:
+        """Advance one MuJoCo step to ``t_next`` (the scenario clock).
+
+        Parameters
+        ----------
+        hold : bool
+            Keep the ends and ℓ where they are (settling).
+        """
+        if not hold:
+            self.set_length(float(self.sc.motion.length(t_next)))
+            if self.with_target:
+                pos, q = self.target_pose(t_next)
+                self.data.mocap_pos[self.mocap_id] = pos
+                self.data.mocap_quat[self.mocap_id] = q
+        self._update_masses()
+        mujoco.mj_step(self.model, self.data)
+        if not hold:
+            self.time = t_next
+        self._read_tension()
+        if self.opts["axial_elasticity"]:
+            self._apply_rest_lengths()
+
+    def _read_tension(self) -> None:
+        d = self.data
+        rows = np.nonzero((d.efc_type == mujoco.mjtConstraint.mjCNSTR_EQUALITY) & (d.efc_id == self.eq_id))[0]
+        if rows.size == self.ne:
+            self.tension_edges = -d.efc_force[rows]
+        elif rows.size:
+            # rigid stubs produce no row: fill the non-rigid edges in order
+            T = np.interp(np.arange(self.ne), self._nonrigid_edges(), -d.efc_force[rows]) if rows.size == self._nonrigid_edges().size else self.tension_edges
+            self.tension_edges = T
+
+    def _nonrigid_edges(self) -> NDArray[np.int64]:
+        skip = set()
+        if self.layout.has_rov and self.layout.rov_clamped:
+            skip.add(0)
+        if self.layout.winch_clamped:
+            skip.add(self.ne - 1)
+        return np.array([e for e in range(self.ne) if e not in skip], dtype=np.int64)
+
+    # -- measurements -------------------------------------------------------------------
+    def forward(self) -> None:
+        """mj_forward at the current state (positions, constraint forces); refreshes the tension."""
+        mujoco.mj_forward(self.model, self.data)
+        self._read_tension()
+
+    def torsion_angles(self) -> FloatArray:
+        """θ_e − θ_{e−1} + reference twist at each interior vertex, rad; shape (N−2,)."""
+        d = self.data
+        ne = self.ne
+        theta = np.zeros(ne)
+        theta[self.tw_edges] = d.qpos[self.tw_qadr]
+        dth = theta[1:] - theta[:-1]
+        if self.plastic_adr >= 0:
+            ref = d.plastic[self.plastic_adr + 6 * ne: self.plastic_adr + 6 * ne + (ne - 1)]
+            if ref.size == ne - 1:
+                dth = dth + ref
+        return dth
+
+    def internal_loads(self) -> dict[str, FloatArray]:
+        """Internal loads at the edge midpoints (call :meth:`forward` first); see :func:`rod_internal_loads`."""
+        X = self.vertex_positions()
+        out = rod_internal_loads(X, self.layout.rest, self.tension_edges, self.torsion_angles(),
+                                 self.EI_model if self.cable.EI > 0 else 0.0,
+                                 self.GJ_model if self.cable.GJ > 0 else 0.0)
+        out["position"] = X
+        out["s_vertex"] = self._vertex_s()
+        out["s_edge"] = self._edge_mid_s()
+        return out
+
+    def edge_strain(self) -> FloatArray:
+        """Numerical strain |e| / (l0 (1 + T/EA)) − 1 of every edge; shape (ne,)."""
+        X = self.vertex_positions()
+        le = np.linalg.norm(np.diff(X, axis=0), axis=1)
+        L0 = self.model.flexedge_length0[self.eadr:self.eadr + self.ne]
+        return le / L0 - 1.0
+
+    def path_error(self) -> float:
+        """Distance of the ROV attachment point from the prescribed position, m (0 without ROV)."""
+        if not self.layout.has_rov:
+            return 0.0
+        pos, _ = self.target_pose(self.time)
+        return float(np.linalg.norm(self.data.xpos[self.rov_id] - pos))
+
+
+# ---------------------------------------------------------------------------------------
+# the solver contract
+# ---------------------------------------------------------------------------------------
+
+
+def _extrapolated(s_edge: FloatArray, values: FloatArray, length: float) -> tuple[FloatArray, FloatArray]:
+    """Edge-midpoint samples plus linear extrapolation to s = 0 and s = ℓ."""
+    if s_edge.size < 2:
+        return np.array([0.0, length]), np.array([values[0], values[0]])
+    v0 = values[0] + (values[1] - values[0]) * (0.0 - s_edge[0]) / (s_edge[1] - s_edge[0])
+    v1 = values[-1] + (values[-1] - values[-2]) * (length - s_edge[-1]) / (s_edge[-1] - s_edge[-2])
+    return np.concatenate([[0.0], s_edge, [length]]), np.concatenate([[v0], values, [v1]])
+
+
+def record_scene(rec: ResultRecorder, scene: TetherScene, t: float) -> dict[str, FloatArray]:
+    """Measure the scene (after :meth:`TetherScene.forward`) and add one row to ``rec``."""
+    L = scene.internal_loads()
+    ell = scene.deployed_length
+    loads = project_loads(L["force"], L["moment"], L["tangent"], L["twist"])
+    s_load = None
+    ext = {}
+    for k, v in loads.items():
+        s_load, ext[k] = _extrapolated(L["s_edge"], v, ell)
+    _, gam = _extrapolated(L["s_edge"], L["twist"], ell)
+    twist_v = np.interp(L["s_vertex"], s_load, gam)
+    rec.record(t, ell, L["s_vertex"], L["position"], ext, twist=twist_v, load_s=s_load)
+    return ext
+
+
+def solve(scenario: Scenario, *, variant: str | None = None, options: dict[str, Any] | None = None,
+          progress: bool = False) -> Result:
+    """Run the MuJoCo scene on a scenario.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    variant : str, optional
+        Only ``"default"``.
+    options : dict, optional
+        See :data:`DEFAULT_OPTIONS`.
+    progress : bool
+        Show a tqdm bar.
+
+    Raises
+    ------
+    SolverError
+        Edge strain above ``max_strain``, ROV path error above ``max_path_error``, non-finite state.
+    """
+    if variant not in (None, "default"):
+        raise KeyError(f"mujoco has no variant {variant!r}; it offers {list(VARIANTS)}")
+    wall0 = _time.perf_counter()
+    scene = TetherScene(scenario, options)
+    opts = scene.opts
+    dt = float(opts["dt"])
+    rec = ResultRecorder(scenario.sigma())
+    out_times = scenario.output_times()
+    t0 = scenario.t_start
+    n_steps = int(math.ceil((scenario.simulation.duration - t0) / dt - 1e-9))
+    max_strain = 0.0
+    max_path = 0.0
+    bar = None
+    if progress:
+        try:
+            from tqdm import tqdm
+
+            bar = tqdm(total=n_steps, desc="mujoco", unit="step", leave=False)
+        except ImportError:  # pragma: no cover
+            bar = None
+    with passive_callback(scene.callback):
+        n_settle = int(round(float(opts["settle"]) / dt))
+        for k in range(n_settle):
+            scene.step(t0, hold=True)
+            if not np.all(np.isfinite(scene.data.qpos)):
+                raise SolverError(METHOD, "non-finite state while settling", time=t0, step=-n_settle + k)
+        scene.cb_time = 0.0
+        scene.cb_calls = 0
+        step_wall0 = _time.perf_counter()
+        k_out = 0
+        scene.forward()
+        if out_times.size and abs(out_times[0] - t0) < 0.5 * dt:
+            record_scene(rec, scene, float(out_times[0]))
+            k_out = 1
+        for k in range(1, n_steps + 1):
+            t = t0 + k * dt
+            scene.step(t)
+            if bar is not None:
+                bar.update(1)
+            strain = float(np.max(np.abs(scene.data.flexedge_length[scene.eadr:scene.eadr + scene.ne]
+                                         / scene.model.flexedge_length0[scene.eadr:scene.eadr + scene.ne] - 1.0)))
+            if not math.isfinite(strain) or not np.all(np.isfinite(scene.data.qpos)):
+                raise SolverError(METHOD, "non-finite state", time=t, step=k)
+            max_strain = max(max_strain, strain)
+            if strain > float(opts["max_strain"]):
+                raise SolverError(METHOD, f"edge strain {strain:.3e} exceeds max_strain = {opts['max_strain']:.1e} "
+                                          f"(reduce dt or edge_solref)", time=t, step=k)
+            while k_out < out_times.size and out_times[k_out] <= t + 0.5 * dt:
+                scene.forward()
+                perr = scene.path_error()
+                max_path = max(max_path, perr)
+                if perr > float(opts["max_path_error"]):
+                    raise SolverError(METHOD, f"ROV is {perr:.4g} m from its prescribed path "
+                                              f"(max_path_error = {opts['max_path_error']} m)", time=t, step=k)
+                record_scene(rec, scene, float(out_times[k_out]))
+                k_out += 1
+        step_wall = _time.perf_counter() - step_wall0
+    if bar is not None:
+        bar.close()
+    if not rec.rows:
+        raise SolverError(METHOD, "no output time inside the simulated interval")
+    steps = max(n_steps, 1)
+    meta = {
+        "method": METHOD,
+        "vertices": scene.layout.n_vertices,
+        "dt_mujoco": dt,
+        "options": {k: v for k, v in opts.items()},
+        "steps": n_steps,
+        "rebuilds": scene.rebuilds,
+        "max_edge_strain": max_strain,
+        "max_path_error_m": max_path,
+        "steps_per_second": steps / max(step_wall, 1e-12),
+        "real_time_factor": (scenario.simulation.duration - t0) / max(step_wall, 1e-12),
+        "callback_share": scene.cb_time / max(step_wall, 1e-12),
+        "callback_us_per_call": 1e6 * scene.cb_time / max(scene.cb_calls, 1),
+        "EI_model": scene.EI_model,
+        "GJ_model": scene.GJ_model,
+        "notes": "added mass lumped isotropically into vertex masses; twist reference frames re-initialised at rebuilds",
+        "wall_time_total_s": _time.perf_counter() - wall0,
+    }
+    return rec.build(meta)
