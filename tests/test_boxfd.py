@@ -36,6 +36,8 @@ TOL_AT_REST = 1e-8
 #: relative error of the torsion moment against GJ Δγ / ℓ (the cable is curved, so M_t differs
 #: from the straight-rod value by the geometric torsion θ' sin φ, measured ≈ 3e-4)
 TOL_TORSION = 0.005
+#: relative tension change after a pay-in / pay-out cycle once the cable has settled
+TOL_SETTLED = 0.005
 #: segments used for the closed-form comparisons (the task asks for N ≥ 40)
 N_CLOSED_FORM = 40
 
@@ -269,3 +271,24 @@ def test_roll_gives_uniform_torsion(load_named: Callable[[str], Scenario]) -> No
     assert np.count_nonzero(moving) > 5
     rel = np.abs(res.moment_torsion[moving] - mt_ref[moving, None]) / np.abs(mt_ref[moving, None])
     assert float(np.max(rel)) < TOL_TORSION
+
+
+def test_pay_in_and_out_returns_to_the_static_state(load_named: Callable[[str], Scenario]) -> None:
+    """Submerged catenary: haul in 3 m, hold, pay out 3 m, hold; θ_t = 0.55 damps the ringing.
+
+    The top-cell rule removes and re-inserts the same number of nodes, and the cable settles
+    back to its initial static tension profile.
+    """
+    table = {"time": [0.0, 2.0, 12.0, 14.0, 24.0, 40.0], "length": [30.0, 30.0, 27.0, 27.0, 30.0, 30.0]}
+    sc = load_named("catenary_submerged").override({
+        "winch": {"payout": table},
+        "simulation": {"duration": 40.0, "dt": 0.1, "segments": 30, "output_interval": 1.0, "output_points": 31},
+    })
+    res = run(sc, "boxfd", variant="published", options={"theta_t": 0.55})
+    # l0 = 1 m: removals at ℓ = 29.5, 28.5, 27.5 and insertions at the same lengths on the way out
+    assert res.meta["nodes_removed"] == 3
+    assert res.meta["nodes_inserted"] == 3
+    assert res.meta["segments_final"] == 30
+    rel = np.max(np.abs(res.tension[-1] - res.tension[0])) / np.max(res.tension[0])
+    assert rel < TOL_SETTLED
+    assert np.min(res.length) == pytest.approx(27.0, abs=1e-9)
