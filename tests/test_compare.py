@@ -166,6 +166,20 @@ def test_compare_pipeline_reports_failure_and_scores(standin, tmp_path):
     assert cmp.timings["logging"] > 0.0 and cmp.timings["total"] >= cmp.timings["logging"]
 
 
+def test_compare_against_a_method(standin):
+    sc = _scenario("catenary_two_media")
+    cmp = compare.compare(sc, methods=["standin"], variants=["exact", "perturbed"], reference="standin[exact]",
+                          parallel=False, write=False)
+    assert cmp.reference is not None and not cmp.reference.closed_form and not cmp.files
+    s = cmp.scores["standin[perturbed]"]
+    assert s.end_tension_error == pytest.approx(PERTURBATION, rel=1e-6) and s.within is None
+    assert cmp.scores["standin[exact]"].end_tension_error == 0.0
+    none = compare.compare(sc, methods=["standin"], variants=["exact"], reference="none", parallel=False, write=False)
+    assert none.reference is None and not none.scores
+    with pytest.raises(KeyError, match="neither a mode"):
+        compare.compare(sc, methods=["standin"], variants=["exact"], reference="bogus", parallel=False, write=False)
+
+
 def test_compare_all_failed_exit_status(standin, tmp_path):
     sc = _scenario("catenary_two_media")
     cmp = compare.compare(sc, methods=["standin", "no_such_method"], variants=["broken"], out_dir=tmp_path, parallel=False)
@@ -220,6 +234,7 @@ def test_compare_method_made_to_fail_others_finish(tmp_path):
     if len(methods) < 2:
         pytest.skip(f"needs two importable methods, have {methods}")
     victim = methods[0]
+    methods = [victim, methods[-1]]  # the victim fails at once on its options; one other method runs
     cmp = compare.compare(_scenario("catenary_two_media"), methods=methods, out_dir=tmp_path, parallel=True,
                           options={victim: {"no_such_option_xyz": 1}})
     victims = [r for r in cmp.runs if r.method == victim]

@@ -279,6 +279,7 @@ def _execute(
     variant: str | None,
     options: dict[str, Any] | None,
     overrides: dict[str, Any] | None,
+    progress: bool = False,
 ) -> dict[str, Any]:
     """Run one method (in a worker process or in-process); never raises.
 
@@ -294,7 +295,7 @@ def _execute(
         scenario = Scenario.from_dict(payload[0], payload[1])
         if overrides:
             scenario = scenario.override(overrides)
-        result = solvers.run(scenario, method, variant=variant, options=options, progress=False)
+        result = solvers.run(scenario, method, variant=variant, options=options, progress=progress)
         return {"result": result, "error": None, "wall_time": _time.perf_counter() - start}
     except solvers.SolverError as exc:
         msg = str(exc)
@@ -345,7 +346,8 @@ def run_methods(
     max_workers : int, optional
         Default: min(cores, jobs).
     progress : bool
-        A progress bar over finished jobs (tqdm; silent when output is not a terminal).
+        A progress bar over finished jobs (tqdm; silent when output is not a terminal); when
+        serial, also each method's own progress bar.
 
     Returns
     -------
@@ -375,8 +377,8 @@ def run_methods(
                 bar.set_postfix_str(jobs[k].method)
                 bar.update()
     else:
-        for k, j in enumerate(jobs):
-            outcomes[k] = _execute(payload, j.method, j.variant, j.options, j.overrides)
+        for k, j in enumerate(jobs):  # in process: each method may show its own progress bar
+            outcomes[k] = _execute(payload, j.method, j.variant, j.options, j.overrides, progress)
             bar.update()
     bar.close()
     runs = []
