@@ -6,9 +6,9 @@ with measurements anyone can rerun:
 * **Sweeps** (:func:`sweep`): for each method × variant × scenario, runs over the resolution —
   segments N (space) at fixed Δt, and for dynamic scenarios Δt (time) at fixed N — scored against
   the scenario's reference (:func:`target_for`): the closed form of :func:`tetherlab.reference.
-  reference_for` when there is one (a steady state, scored at the last output time), otherwise the
-  converged reference of physics.md §8.1 (M1 ``shooting`` at ``CONVERGED_REFINEMENT`` × finer N
-  and Δt, scored at every output time). Per point: the max relative end-tension error, the RMS
+  reference_for` when there is one (averaged over its time window, as the reference prescribes),
+  otherwise the converged reference of physics.md §8.1 (:func:`tetherlab.compare.
+  converged_reference`: M1 at Δt / ``CONVERGED_REFINEMENT``, scored at every output time). Per point: the max relative end-tension error, the RMS
   shape error, the wall time (median of repeats, from ``meta["wall_time_s"]``), steps and
   iterations (whatever the method reports in ``meta``).
 * **Orders** (:func:`observed_order`): least-squares slope of log error against log h.
@@ -85,25 +85,35 @@ FULL_DT_FACTORS: tuple[float, ...] = (4.0, 2.0, 1.0, 0.5, 0.25)
 #: duration of dynamic scenarios in the sweeps, s (None: the scenario's own)
 QUICK_DYNAMIC_DURATION: float = 5.0
 FULL_DYNAMIC_DURATION: float | None = None
-#: the converged reference (physics.md §8.1): M1 at this many times finer N and Δt
+#: the converged reference (physics.md §8.1): M1 at this many times finer Δt
 CONVERGED_METHOD: str = "shooting"
 CONVERGED_REFINEMENT: int = 4
 #: repeats per point (wall time = median); a point slower than REPEAT_WALL_LIMIT s runs once
 QUICK_REPEATS: int = 3
 FULL_REPEATS: int = 5
 REPEAT_WALL_LIMIT: float = 5.0
-#: scaling study: N values, scenario, simulated time (s)
+#: scaling study: N values, scenario (paper geometry and motion, realistic flexible tether: every
+#: method's default variant applies), simulated time d (s; each N runs d and 2d)
 SCALING_SEGMENTS: tuple[int, ...] = (25, 50, 100, 200)
-SCALING_SCENARIO: str = "paper_acceleration"
-QUICK_SCALING_DURATION: float = 0.5
-FULL_SCALING_DURATION: float = 2.0
+SCALING_SCENARIO: str = "flexible_tether"
+QUICK_SCALING_DURATION: float = 0.25
+FULL_SCALING_DURATION: float = 1.0
 #: MoorDyn beside M2: scenario, N values and the common RK4 step (s), stable for the finest N
 MOORDYN_SCENARIO: str = "catenary_submerged"
 MOORDYN_SEGMENTS: tuple[int, ...] = (20, 40, 80)
 MOORDYN_DT: float = 1.0e-4
 
 #: accuracy regression: (scenario, segments) run at the scenario's dt, per method and variant
-REGRESSION_CASES: tuple[tuple[str, int], ...] = (("catenary_two_media", 20), ("current_two_point", 20))
+#: (tank_pinned is the closed form that also applies with bending: every variant meets one case)
+REGRESSION_CASES: tuple[tuple[str, int], ...] = (("catenary_two_media", 20), ("current_two_point", 20), ("tank_pinned", 20))
+#: documented method options per (scenario, method) in the regression cases: M2's axial softening
+#: (physics.md §4, option EA_numerical), where the true EA would need millions of RK4 steps: on the
+#: 30 s tank run (the free-hanging tension does not depend on EA) and in the current (stretch at
+#: 11.7 N over 12 m: 1.4e-5 m at 1e7 N)
+REGRESSION_OPTIONS: dict[tuple[str, str], dict[str, Any]] = {
+    ("tank_pinned", "lumped"): {"EA_numerical": 1.0e6},
+    ("current_two_point", "lumped"): {"EA_numerical": 1.0e7},
+}
 #: an error may grow by this fraction of its baseline …
 REGRESSION_REL_TOL: float = 0.10
 #: … plus this absolute floor (relative tension error: 1, shape error: m)
@@ -229,28 +239,20 @@ def closed_form_target(scenario: Scenario) -> Target | None:
 _CONVERGED_CACHE: dict[str, Result] = {}
 
 
-def converged_result(scenario: Scenario, refinement: int = CONVERGED_REFINEMENT, runner: Runner | None = None) -> Result:
-    """M1 (``shooting``) at ``refinement`` × finer N and Δt: the converged reference of §8.1.
-
-    Cached in-process by scenario content and refinement.
-    """
-    from tetherlab.solvers import run
+def converged_result(scenario: Scenario, refinement: int = CONVERGED_REFINEMENT) -> Result:
+    """The converged reference of physics.md §8.1, from :func:`tetherlab.compare.converged_reference`
+    (M1 at Δt / ``refinement``), cached in-process by scenario content and refinement."""
+    from tetherlab.compare import converged_reference
 
     key = json.dumps([scenario.raw, refinement], sort_keys=True, default=str)
-    if key in _CONVERGED_CACHE:
-        return _CONVERGED_CACHE[key]
-    sim = scenario.simulation
-    fine = with_resolution(scenario, segments=sim.segments * refinement, dt=sim.dt / refinement)
-    # keep the output times of the scenario
-    fine = fine.override({"simulation": {"output_interval": sim.output_interval}})
-    res = (runner or run)(fine, CONVERGED_METHOD)
-    _CONVERGED_CACHE[key] = res
-    return res
+    if key not in _CONVERGED_CACHE:
+        _CONVERGED_CACHE[key] = converged_reference(scenario, refinement, method=CONVERGED_METHOD)
+    return _CONVERGED_CACHE[key]
 
 
-def converged_target(scenario: Scenario, refinement: int = CONVERGED_REFINEMENT, runner: Runner | None = None) -> Target:
-    """Target from :func:`converged_result`, scored at every output time."""
-    ref = converged_result(scenario, refinement, runner)
+def converged_target(scenario: Scenario, refinement: int = CONVERGED_REFINEMENT) -> Target:
+    """Target from :func:`converged_result`, scored at every output time (worst time counts)."""
+    ref = converged_result(scenario, refinement)
 
     def _rows(times: FloatArray) -> NDArray[np.int64]:
         idx = np.array([int(np.argmin(np.abs(ref.time - t))) for t in times])
@@ -269,7 +271,7 @@ def converged_target(scenario: Scenario, refinement: int = CONVERGED_REFINEMENT,
         return np.array([[np.interp(sigma, ref.sigma, row[:, k]) for k in range(3)] for row in data]).transpose(0, 2, 1)
 
     sim = scenario.simulation
-    label = f"{CONVERGED_METHOD} at N = {sim.segments * refinement}, dt = {sim.dt / refinement:g} s"
+    label = f"converged {CONVERGED_METHOD} (N = {sim.segments}, dt = {sim.dt / refinement:g} s)"
     return Target(
         label=label,
         kind="converged",
@@ -279,12 +281,12 @@ def converged_target(scenario: Scenario, refinement: int = CONVERGED_REFINEMENT,
     )
 
 
-def target_for(scenario: Scenario, runner: Runner | None = None) -> Target:
+def target_for(scenario: Scenario) -> Target:
     """The closed form when there is one, else the converged M1 reference."""
     t = closed_form_target(scenario)
     if t is not None:
         return t
-    return converged_target(scenario, runner=runner)
+    return converged_target(scenario)
 
 
 # ---------------------------------------------------------------------------------------
@@ -340,27 +342,6 @@ def score(result: Result, target: Target) -> dict[str, float]:
     return out
 
 
-def _find_count(meta: dict[str, Any], words: tuple[str, ...]) -> int | None:
-    """A step or iteration count from meta (top level or meta['step_stats']), if reported."""
-    for table in (meta, meta.get("step_stats") if isinstance(meta.get("step_stats"), dict) else {}):
-        for key, val in table.items():
-            k = key.lower()
-            if any(k == w or k == f"n_{w}" or k == f"total_{w}" or k == f"{w}_total" for w in words):
-                if isinstance(val, (int, float, np.integer, np.floating)) and not isinstance(val, bool) and math.isfinite(float(val)):
-                    return int(val)
-    return None
-
-
-def steps_of(meta: dict[str, Any]) -> int | None:
-    """Time steps a method reports in its meta (None when it does not)."""
-    return _find_count(meta, ("steps", "time_steps", "rk4_steps"))
-
-
-def iterations_of(meta: dict[str, Any]) -> int | None:
-    """Solver iterations a method reports in its meta (None when it does not)."""
-    return _find_count(meta, ("iterations", "newton_iterations", "shooting_iterations"))
-
-
 # ---------------------------------------------------------------------------------------
 # sweeps
 # ---------------------------------------------------------------------------------------
@@ -398,6 +379,13 @@ def _default_runner() -> Runner:
     return run
 
 
+def solver_counts(meta: dict[str, Any]) -> tuple[int | None, int | None]:
+    """(steps, iterations) a method reports in its meta: :func:`tetherlab.compare.solver_counts`."""
+    from tetherlab.compare import solver_counts as _counts
+
+    return _counts(meta)
+
+
 def run_point(
     scenario: Scenario,
     method: str,
@@ -427,8 +415,7 @@ def run_point(
                 break
         assert result is not None
         pt.wall_time_s = float(statistics.median(pt.wall_times_s))
-        pt.steps = steps_of(result.meta)
-        pt.iterations = iterations_of(result.meta)
+        pt.steps, pt.iterations = solver_counts(result.meta)
         m = score(result, target)
         pt.tension_error = m["tension_error"]
         pt.shape_error = m["shape_error"]
@@ -515,16 +502,33 @@ def pareto_front(points: Sequence[Point], metric: str = "tension_error") -> list
 
 @dataclass
 class ScalingRow:
-    """Cost per simulated second at one N."""
+    """Cost per simulated second at one N.
+
+    ``cost_per_sim_s`` is the marginal cost (wall(2d) − wall(d)) / d, which leaves out what does
+    not grow with the simulated time (static state, relaxation, set-up); ``total_per_sim_s`` is
+    wall(2d) / 2d. Both wall times are medians of repeats.
+    """
 
     method: str
     variant: str | None
     segments: int
     duration: float
     wall_time_s: float
+    wall_time_double_s: float
     cost_per_sim_s: float
+    total_per_sim_s: float
     status: str = "ok"
     error: str | None = None
+
+
+def _median_wall(runner: Runner, sc: Scenario, method: str, variant: str | None, repeats: int) -> float:
+    walls = []
+    for _ in range(max(1, repeats)):
+        res = runner(sc, method, variant=variant)
+        walls.append(float(res.meta.get("wall_time_s", float("nan"))))
+        if walls[-1] > REPEAT_WALL_LIMIT:
+            break
+    return float(statistics.median(walls))
 
 
 def scaling(
@@ -537,7 +541,9 @@ def scaling(
     runner: Runner | None = None,
 ) -> tuple[list[ScalingRow], dict[str, float]]:
     """Wall time per simulated second against N for each method, and the fitted exponent p in
-    cost ∝ N^p (least squares on log–log).
+    cost ∝ N^p (least squares on log–log of the marginal cost).
+
+    Each N runs over ``duration`` and ``2 × duration`` (see :class:`ScalingRow`).
 
     Returns
     -------
@@ -557,22 +563,20 @@ def scaling(
             pass
         mrows = []
         for n in segments:
-            sc = with_resolution(base, segments=n, duration=duration)
-            walls = []
             try:
-                for _ in range(max(1, repeats)):
-                    res = runner(sc, method, variant=variant)
-                    walls.append(float(res.meta.get("wall_time_s", float("nan"))))
-                    if walls[-1] > REPEAT_WALL_LIMIT:
-                        break
-                w = float(statistics.median(walls))
-                row = ScalingRow(method, variant, n, duration, w, w / duration)
+                w1 = _median_wall(runner, with_resolution(base, segments=n, duration=duration), method, variant, repeats)
+                w2 = _median_wall(runner, with_resolution(base, segments=n, duration=2 * duration), method, variant, repeats)
+                marginal = (w2 - w1) / duration
+                row = ScalingRow(method, variant, n, duration, w1, w2, marginal if marginal > 0 else float("nan"), w2 / (2 * duration))
+                if not marginal > 0:
+                    row.error = "wall time did not grow with the simulated time (timing noise)"
             except Exception as exc:
-                row = ScalingRow(method, variant, n, duration, float("nan"), float("nan"), "failed", f"{type(exc).__name__}: {exc}")
+                nan = float("nan")
+                row = ScalingRow(method, variant, n, duration, nan, nan, nan, nan, "failed", f"{type(exc).__name__}: {exc}")
                 log.warning("scaling: %s at N = %d failed: %s", label, n, row.error)
             mrows.append(row)
         rows.extend(mrows)
-        good = [r for r in mrows if r.status == "ok" and r.cost_per_sim_s > 0]
+        good = [r for r in mrows if r.status == "ok" and math.isfinite(r.cost_per_sim_s)]
         if len(good) >= 2:
             exps[label] = float(np.polyfit(np.log([r.segments for r in good]), np.log([r.cost_per_sim_s for r in good]), 1)[0])
         else:
@@ -693,7 +697,7 @@ def run_bench(config: BenchConfig, runner: Runner | None = None, with_moordyn: b
         if dynamic and config.dynamic_duration is not None and sc.simulation.duration > config.dynamic_duration:
             sc = with_resolution(sc, duration=config.dynamic_duration)
         try:
-            tgt = target_for(sc, runner=runner)
+            tgt = target_for(sc)
         except Exception as exc:
             log.warning("no reference for %s: %s", name, exc)
             targets[sc.name] = {"label": None, "error": f"{type(exc).__name__}: {exc}"}
@@ -887,7 +891,8 @@ def markdown_report(report: dict[str, Any]) -> str:
         out.append("")
     sc = report["scaling"]
     if sc["rows"]:
-        out += ["## Scaling: wall time per simulated second against N", ""]
+        out += ["## Scaling: marginal wall time per simulated second against N", "",
+                f"Scenario {SCALING_SCENARIO}; (wall(2d) − wall(d)) / d, set-up and relaxation excluded.", ""]
         ns = sorted({r["segments"] for r in sc["rows"]})
         out.append("| method | " + " | ".join(f"N = {n}" for n in ns) + " | exponent p (cost ∝ N^p) |")
         out.append("|---|" + "---:|" * (len(ns) + 1))
@@ -990,7 +995,7 @@ def write_plots(report: dict[str, Any], out_dir: Path) -> list[Path]:
         ax = fig.add_subplot(1, 1, 1)
         for method, variant in dict.fromkeys((r["method"], r["variant"]) for r in rows):
             lab = f"{method}[{variant}]" if variant else method
-            q = [r for r in rows if r["method"] == method and r["variant"] == variant and r["status"] == "ok"]
+            q = [r for r in rows if r["method"] == method and r["variant"] == variant and r["status"] == "ok" and r["cost_per_sim_s"]]
             if q:
                 p = report["scaling"]["exponents"].get(lab)
                 ax.loglog([r["segments"] for r in q], [r["cost_per_sim_s"] for r in q], "o-", label=f"{lab} (p = {_fmt(p, '.2f')})")
@@ -1027,17 +1032,24 @@ def write_report(report: dict[str, Any], out_dir: str | Path) -> dict[str, Any]:
 def regression_point(
     method: str, variant: str | None, scenario_name: str, segments: int, runner: Runner | None = None
 ) -> Point:
-    """One regression case: the method at ``segments`` (scenario's Δt), against the closed form."""
+    """One regression case: the method at ``segments`` (scenario's Δt, options of
+    :data:`REGRESSION_OPTIONS`), against the closed form."""
     sc = with_resolution(scenario_by_name(scenario_name), segments=segments)
     tgt = closed_form_target(sc)
     if tgt is None:
         raise ValueError(f"regression scenario {scenario_name!r} has no closed-form reference")
     ell = float(sc.motion.length(sc.t_start))
-    return run_point(sc, method, variant, tgt, sweep="regression", h=ell / segments, repeats=1, runner=runner)
+    opts = REGRESSION_OPTIONS.get((scenario_name, method))
+    return run_point(sc, method, variant, tgt, sweep="regression", h=ell / segments, repeats=1, runner=runner, options=opts)
 
 
 def compute_baselines(methods: Sequence[str] | None = None, runner: Runner | None = None) -> list[dict[str, Any]]:
-    """Baseline entries for the given (default: available) methods, every variant, every case."""
+    """Baseline entries for the given (default: available) methods, every variant, every case.
+
+    A run that fails is recorded with ``status = "failed"`` and its message (a variant that refuses
+    a case by design, or a method that cannot run it yet), so the file shows it and the regression
+    test checks that it still fails until the baselines are rewritten.
+    """
     entries = []
     for method, variant in method_variants(methods):
         for name, n in REGRESSION_CASES:
@@ -1049,6 +1061,7 @@ def compute_baselines(methods: Sequence[str] | None = None, runner: Runner | Non
                     "scenario": name,
                     "segments": n,
                     "dt": p.dt,
+                    "options": REGRESSION_OPTIONS.get((name, method), {}),
                     "status": p.status,
                     "error": p.error,
                     "tension_error": _round(p.tension_error),
@@ -1155,21 +1168,26 @@ def regression_table(rows: Sequence[RegressionRow]) -> str:
     return "\n".join(out)
 
 
-def check_regression(path: str | Path = BASELINES_PATH, runner: Runner | None = None) -> list[RegressionRow]:
-    """Rerun every baseline entry; rows for all metrics (see :func:`check_entry`).
+def check_regression_entries(entries: Sequence[dict[str, Any]], runner: Runner | None = None) -> list[RegressionRow]:
+    """Rerun baseline entries; rows for all metrics (see :func:`check_entry`).
 
-    An entry whose method does not import gives a regressed row ("method not importable").
+    An entry whose method does not import gives regressed rows ("method not importable").
     """
     from tetherlab.solvers import available_methods
 
     avail = set(available_methods())
     rows: list[RegressionRow] = []
-    for e in load_baselines(path)["entries"]:
+    for e in entries:
         if e["method"] not in avail:
             rows += [RegressionRow(e["method"], e["variant"], e["scenario"], m, e.get(m), None, None, True, "method not importable") for m in METRICS]
             continue
         rows += check_entry(e, regression_point(e["method"], e["variant"], e["scenario"], e["segments"], runner))
     return rows
+
+
+def check_regression(path: str | Path = BASELINES_PATH, runner: Runner | None = None) -> list[RegressionRow]:
+    """Rerun every entry of the baselines file (:func:`check_regression_entries`)."""
+    return check_regression_entries(load_baselines(path)["entries"], runner)
 
 
 # ---------------------------------------------------------------------------------------
