@@ -38,6 +38,8 @@ TOL_AT_REST = 1e-8
 TOL_TORSION = 0.005
 #: relative tension change after a pay-in / pay-out cycle once the cable has settled
 TOL_SETTLED = 0.005
+#: two Newton variants converged to the 1e-10 scaled step agree to this relative difference
+TOL_SAME_SOLUTION = 1e-7
 #: segments used for the closed-form comparisons (the task asks for N ≥ 40)
 N_CLOSED_FORM = 40
 
@@ -292,3 +294,15 @@ def test_pay_in_and_out_returns_to_the_static_state(load_named: Callable[[str], 
     rel = np.max(np.abs(res.tension[-1] - res.tension[0])) / np.max(res.tension[0])
     assert rel < TOL_SETTLED
     assert np.min(res.length) == pytest.approx(27.0, abs=1e-9)
+
+
+def test_reused_jacobian_gives_the_same_solution(load_named: Callable[[str], Scenario]) -> None:
+    """Modified Newton (factorisation reused across steps) converges to the same grid solution."""
+    sc = load_named("paper_acceleration").override({"simulation": {"duration": 12.0, "segments": 20}})
+    fresh = boxfd.solve(sc, options={"reuse_jacobian": False})
+    reused = boxfd.solve(sc, options={"reuse_jacobian": True})
+    assert reused.meta["step_stats"]["jacobian_evaluations"] < fresh.meta["step_stats"]["jacobian_evaluations"]
+    assert reused.meta["nodes_inserted"] == fresh.meta["nodes_inserted"] >= 1
+    scale = np.max(np.abs(fresh.tension))
+    assert np.max(np.abs(reused.tension - fresh.tension)) / scale < TOL_SAME_SOLUTION
+    assert np.max(np.abs(reused.moment_binormal - fresh.moment_binormal)) / np.max(np.abs(fresh.moment_binormal)) < TOL_SAME_SOLUTION

@@ -10,7 +10,10 @@ every space–time cell [s_{j−1}, s_j] × [t_{i−1}, t_i] with the box averag
 (θ_t = ½ is Ablow & Schechter; ṡ_c ≠ 0 only for the growing top cell, whose centre moves in
 s). All nodes of one time level are solved together by Newton's method: the Jacobian is
 banded (block-bidiagonal), built by forward differences with two-colour grouping and
-factorised by LAPACK's banded solver; predictor X⁰ = 2X^{i−1} − X^{i−2} (scaled for unequal
+factorised by LAPACK's banded LU (``dgbtrf``); the factorisation is reused across iterations
+and time steps while the scaled Newton step contracts by at least ~3× per iteration (option
+``reuse_jacobian``; it is refreshed otherwise, on a failed line search, and whenever Δt, θ_t
+or the node count change); predictor X⁰ = 2X^{i−1} − X^{i−2} (scaled for unequal
 steps); backtracking line search on the scaled residual; convergence when the scaled Newton
 step is below ``newton_tol``.
 
@@ -62,7 +65,8 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.linalg import solve_banded
+from scipy.linalg.lapack import dgbtrf as _dgbtrf
+from scipy.linalg.lapack import dgbtrs as _dgbtrs
 
 from tetherlab.frames import geometric_frame, project_loads, unit
 from tetherlab.result import Result, ResultRecorder
@@ -86,10 +90,13 @@ DEFAULT_OPTIONS: dict[str, Any] = {
     "max_halvings": 12,  # line-search step halvings
     "parametrization": "auto",  # "auto" | "global" | "plane"
     "steep_limit_deg": 60.0,  # auto: use a plane frame when the static cable is steeper
-    "restart_steps": 1,  # fully implicit (θ_t = 1) steps after a node insertion / removal
+    "restart_steps": 1,
+    "reuse_jacobian": True,  # keep the factorised Jacobian across iterations and steps while it converges  # fully implicit (θ_t = 1) steps after a node insertion / removal
 }
 #: a scaled residual this small counts as converged even if the line search stalls (round-off)
 _RESIDUAL_FLOOR = 1e-11
+#: a reused Jacobian is refreshed when the scaled Newton step shrinks by less than this factor
+_REUSE_CONTRACTION = 0.3
 #: Newton iterations allowed for the one-off static refinement (``max_newton`` is per time step)
 _STATIC_MAX_NEWTON = 30
 #: top-cell rule (physics.md §3, as M2): insert a node when l_N ≥ INSERT_FACTOR·l0, remove one when
@@ -119,6 +126,8 @@ def _options(options: dict[str, Any] | None) -> dict[str, Any]:
             raise ScenarioError(None, f"[methods.boxfd] {k}", opts[k], "a positive number")
     if isinstance(opts["restart_steps"], bool) or not isinstance(opts["restart_steps"], int) or opts["restart_steps"] < 0:
         raise ScenarioError(None, "[methods.boxfd] restart_steps", opts["restart_steps"], "a non-negative integer")
+    if not isinstance(opts["reuse_jacobian"], bool):
+        raise ScenarioError(None, "[methods.boxfd] reuse_jacobian", opts["reuse_jacobian"], "true or false")
     for k in ("max_newton", "max_halvings"):
         if isinstance(opts[k], bool) or not isinstance(opts[k], int) or opts[k] < 1:
             raise ScenarioError(None, f"[methods.boxfd] {k}", opts[k], "a positive integer")
@@ -204,6 +213,7 @@ class _Problem:
     opts: dict[str, Any]
     twist_offset: tuple[float, float] = (0.0, 0.0)
     stats: dict[str, Any] = field(default_factory=dict)
+    lu: tuple[Any, FloatArray, NDArray[np.int32]] | None = None
 
     @property
     def nb0(self) -> int:
@@ -352,14 +362,27 @@ def _newton(
         raise SolverError(METHOD, f"non-finite residual of the {what} at the predictor", time=time, step=step)
     rnorm = float(np.max(np.abs(R)))
     max_it = max(_STATIC_MAX_NEWTON, int(pb.opts["max_newton"])) if static else int(pb.opts["max_newton"])
+    reuse = bool(pb.opts["reuse_jacobian"]) and not static
+    key = (nn, float(prm[K.P_DT]), float(prm[K.P_THETA]))
+    force_fresh = not reuse or pb.lu is None or pb.lu[0] != key
+    prev_dnorm = math.inf
+    dnorm = math.inf
     for it in range(1, max_it + 1):
-        ab = K.banded_jacobian(X, R, xsc, Xo, ds_n, ds_o, cmove, r_old, prm, vec, flg, rsc)
-        try:
-            dx = solve_banded((kl, ku), ab, -R, check_finite=False)
-        except (np.linalg.LinAlgError, ValueError) as exc:
-            raise SolverError(METHOD, f"singular Jacobian of the {what} at Newton iteration {it} ({exc})",
-                              time=time, step=step, residual=rnorm) from None
-        if not np.all(np.isfinite(dx)):
+        fresh = force_fresh
+        if fresh:
+            ab = K.banded_jacobian(X, R, xsc, Xo, ds_n, ds_o, cmove, r_old, prm, vec, flg, rsc)
+            lu, piv, info = _dgbtrf(np.vstack([np.zeros((kl, ab.shape[1])), ab]), kl, ku)
+            pb.stats["jacobians"] = pb.stats.get("jacobians", 0) + 1
+            if info != 0:
+                raise SolverError(METHOD, f"singular Jacobian of the {what} at Newton iteration {it} (LAPACK info {info})",
+                                  time=time, step=step, residual=rnorm)
+            pb.lu = (key, lu, piv) if reuse else None
+            force_fresh = not reuse
+        elif it == 1:
+            assert pb.lu is not None
+            _, lu, piv = pb.lu
+        dx, info = _dgbtrs(lu, kl, ku, -R, piv)
+        if info != 0 or not np.all(np.isfinite(dx)):
             raise SolverError(METHOD, f"singular Jacobian of the {what} at Newton iteration {it}",
                               time=time, step=step, residual=rnorm)
         dX = dx.reshape(nn, nc)
@@ -377,6 +400,9 @@ def _newton(
         if not accepted:
             if rnorm < _RESIDUAL_FLOOR:
                 return X, it, rnorm
+            if not fresh:  # a stale Jacobian: refresh it and try again
+                force_fresh = True
+                continue
             raise SolverError(METHOD, f"line search failed on the {what} at Newton iteration {it} "
                               f"(no decrease down to step {lam:.2e})", time=time, step=step, residual=rnorm)
         X, R = Xt, Rt
@@ -384,6 +410,9 @@ def _newton(
         dnorm = float(np.max(np.abs(lam * dx / xsc_full)))
         if dnorm < tol:
             return X, it, rnorm
+        if not fresh and (lam < 1.0 or dnorm > _REUSE_CONTRACTION * prev_dnorm):
+            force_fresh = True  # the reused Jacobian converges too slowly
+        prev_dnorm = dnorm
     raise SolverError(METHOD, f"Newton iteration on the {what} did not converge in {max_it} iterations "
                       f"(last scaled step {dnorm:.3e}, tolerance {tol:.1e})", time=time, step=step, residual=rnorm)
 
@@ -704,6 +733,7 @@ def solve(
             "steps": len(iters),
             "newton_iterations_mean": float(np.mean(iters)) if iters else 0.0,
             "newton_iterations_max": int(np.max(iters)) if iters else 0,
+            "jacobian_evaluations": int(pb.stats.get("jacobians", 0)),
         },
         "twist_offsets_rad": list(pb.twist_offset),
         **info,
