@@ -298,7 +298,7 @@ def test_pay_in_and_out_returns_to_the_static_state(load_named: Callable[[str], 
 
 def test_reused_jacobian_gives_the_same_solution(load_named: Callable[[str], Scenario]) -> None:
     """Modified Newton (factorisation reused across steps) converges to the same grid solution."""
-    sc = load_named("paper_acceleration").override({"simulation": {"duration": 12.0, "segments": 20}})
+    sc = load_named("paper_acceleration").override({"simulation": {"duration": 15.0, "segments": 20}})
     fresh = boxfd.solve(sc, options={"reuse_jacobian": False})
     reused = boxfd.solve(sc, options={"reuse_jacobian": True})
     assert reused.meta["step_stats"]["jacobian_evaluations"] < fresh.meta["step_stats"]["jacobian_evaluations"]
