@@ -155,6 +155,8 @@ def test_compare_pipeline_reports_failure_and_scores(standin, tmp_path):
     # the pairwise max |ΔT| is the perturbation of the largest tension
     tmax = float(np.max(cmp.reference.fields["tension"]))
     assert cmp.pairwise[("standin[exact]", "standin[perturbed]")] == pytest.approx(PERTURBATION * tmax, rel=1e-4)
+    trms = float(np.sqrt(np.mean(cmp.reference.fields["tension"] ** 2)))
+    assert cmp.pairwise_rms[("standin[perturbed]", "standin[exact]")] == pytest.approx(PERTURBATION * trms, rel=1e-3)
     md = (tmp_path / "comparison.md").read_text()
     assert "standin[broken] | FAILED" in md and "Newton did not converge" in md
     rows = list(csv.DictReader((tmp_path / "comparison.csv").open()))

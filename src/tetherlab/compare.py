@@ -186,6 +186,8 @@ class Comparison:
         label -> Score (successful runs, when there is a reference).
     pairwise : dict
         (label_a, label_b) -> max |T_a − T_b| over the common grid, N.
+    pairwise_rms : dict
+        (label_a, label_b) -> RMS of T_a − T_b over the common grid, N.
     table_times : list of float
         Times at which the end loads are tabulated, s.
     files : dict
@@ -203,6 +205,7 @@ class Comparison:
     scores: dict[str, Score]
     pairwise: dict[tuple[str, str], float]
     table_times: list[float]
+    pairwise_rms: dict[tuple[str, str], float] = field(default_factory=dict)
     files: dict[str, Path] = field(default_factory=dict)
     timings: dict[str, float] = field(default_factory=dict)
     reference_error: str | None = None
@@ -577,13 +580,15 @@ def score(result: Result, reference: Reference, tolerance: float = float("nan"))
     )
 
 
-def pairwise_differences(results: Mapping[str, Result]) -> dict[tuple[str, str], float]:
-    """max |T_a − T_b| over the common grid for every ordered pair of labels (a ≠ b), N."""
+def pairwise_differences(results: Mapping[str, Result], rms: bool = False) -> dict[tuple[str, str], float]:
+    """max |T_a − T_b| (or, with ``rms``, the RMS of T_a − T_b) over the common grid for every
+    ordered pair of labels (a ≠ b), N."""
     out: dict[tuple[str, str], float] = {}
     for a, ra in results.items():
         for b, rb in results.items():
             if a != b:
-                out[(a, b)] = float(np.max(np.abs(ra.tension - rb.tension)))
+                d = ra.tension - rb.tension
+                out[(a, b)] = float(np.sqrt(np.mean(d**2)) if rms else np.max(np.abs(d)))
     return out
 
 
@@ -952,7 +957,8 @@ def compare(
     pairwise = pairwise_differences({r.label: r.result for r in good})  # type: ignore[misc]
     if table_times is None:
         table_times = [float(time[0]), float(time[-1])] if time.size else []
-    cmp = Comparison(scenario, runs, ref, scores, pairwise, [float(t) for t in table_times])
+    pairwise_rms = pairwise_differences({r.label: r.result for r in good}, rms=True)  # type: ignore[misc]
+    cmp = Comparison(scenario, runs, ref, scores, pairwise, [float(t) for t in table_times], pairwise_rms=pairwise_rms)
     if ref_run is not None:
         cmp.timings["reference_run"] = ref_run.wall_time
         cmp.reference_error = ref_run.error
@@ -1064,10 +1070,11 @@ def comparison_markdown(cmp: Comparison) -> str:
             out.write("| reference | " + " | ".join(cells) + " |\n")
     labels = [r.label for r in cmp.runs if r.ok]
     if len(labels) > 1:
-        out.write("\nPairwise max |ΔT| over all times and σ (N)\n\n")
+        out.write("\nPairwise tension differences over all times and σ, max |ΔT| / RMS ΔT (N)\n\n")
         out.write("| | " + " | ".join(labels) + " |\n|---|" + "---:|" * len(labels) + "\n")
         for a in labels:
-            out.write(f"| {a} | " + " | ".join("0" if a == b else _fmt(cmp.pairwise[(a, b)]) for b in labels) + " |\n")
+            cells = ["0" if a == b else f"{_fmt(cmp.pairwise[(a, b)])} / {_fmt(cmp.pairwise_rms.get((a, b)))}" for b in labels]
+            out.write(f"| {a} | " + " | ".join(cells) + " |\n")
     return out.getvalue()
 
 
@@ -1129,7 +1136,8 @@ def write_outputs(cmp: Comparison, out_dir: Path) -> dict[str, Path]:
     files["markdown"] = _atomic_text(out_dir / "comparison.md", cmp.markdown())
     files["csv"] = _atomic_text(out_dir / "comparison.csv", _csv_text(summary_rows(cmp)))
     labels = [r.label for r in cmp.runs if r.ok]
-    pw = [{"method": a, **{b: (0.0 if a == b else cmp.pairwise[(a, b)]) for b in labels}} for a in labels]
+    pw = [{"method": a, "statistic": stat, **{b: (0.0 if a == b else table[(a, b)]) for b in labels}}
+          for stat, table in (("max_abs_dT_N", cmp.pairwise), ("rms_dT_N", cmp.pairwise_rms)) for a in labels]
     files["pairwise"] = _atomic_text(out_dir / "pairwise.csv", _csv_text(pw))
     cmp.timings["log_tables"] = _time.perf_counter() - t
     results = cmp.results
