@@ -118,6 +118,35 @@ def net_weight_kernel(
 
 
 @numba.njit(cache=True)
+def added_mass_kernel(
+    added_mass_coefficient: float,
+    area: float,
+    water_density: float,
+    air_density: float,
+    wet_fraction: FloatArray,
+) -> FloatArray:
+    """Normal added mass per unit length C_a ρ A for each wet fraction, kg/m.
+
+    Same rule as :meth:`CableLoads.added_mass` (ρ = ρ_a + F (ρ_w − ρ_a)), callable from
+    compiled code.
+
+    Parameters
+    ----------
+    wet_fraction : ndarray, shape (n,)
+
+    Returns
+    -------
+    ndarray, shape (n,)
+    """
+    n = wet_fraction.shape[0]
+    out = np.empty(n)
+    for i in range(n):
+        rho = air_density + wet_fraction[i] * (water_density - air_density)
+        out[i] = added_mass_coefficient * rho * area
+    return out
+
+
+@numba.njit(cache=True)
 def drag_kernel(
     density: FloatArray,
     diameter: float,
