@@ -1,0 +1,496 @@
+"""Compiled kernels of the lumped-mass method (physics.md §4); private to :mod:`.lumped`.
+
+State layout (capacity ``cap`` nodes, ``n`` in use):
+
+* ``r``, ``v`` : (cap, 3) node positions (m) and velocities (m/s); node 0 is the lower end,
+  node n−1 the winch (fixed);
+* ``seg_len`` : (cap − 1,) unstretched segment lengths, m; the top one (index n−2) follows
+  ℓ(t) − (sum of the others) at every stage.
+
+Float parameters ``par`` and integer flags ``ipar`` are packed arrays (indices below) so
+that one compiled signature serves every scenario. External loads come from the shared
+kernels of :mod:`tetherlab.loads`; no load formula is written here.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+from numpy.typing import NDArray
+
+from tetherlab.loads import added_mass_kernel, drag_kernel, net_weight_kernel, segment_wet_fraction
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+
+# indices of par
+P_EA = 0  # axial stiffness used, N
+P_DAMP = 1  # ζ √(EA m): B_A = P_DAMP · l_k, N·s/m
+P_EI = 2  # bending stiffness, N·m² (0: no bending)
+P_M = 3  # mass per length, kg/m
+P_AREA = 4
+P_G = 5
+P_RHO_W = 6
+P_RHO_A = 7
+P_D = 8
+P_CN = 9
+P_CT_LEN = 10  # C_t × reference length, m
+P_CA = 11
+P_L0 = 12  # nominal segment length, m
+P_LBAR_CLAMP = 13  # l̄ of a clamped end's virtual joint, m
+N_PAR = 14
+
+# indices of ipar
+I_NO_COMPRESSION = 0
+I_BENDING = 1
+I_CLAMP_TOP = 2
+I_CLAMP_BOTTOM = 3
+I_FREE_BOTTOM = 4
+I_DRAG = 5
+N_IPAR = 6
+
+# status codes of integrate()
+OK = 0
+NOT_FINITE = 1
+BLOW_UP = 2
+CAPACITY = 3
+TOO_SHORT = 4
+
+#: a strain beyond this (or a node faster than MAX_SPEED) is a blow-up, not physics
+MAX_STRAIN = 0.5
+MAX_SPEED = 1.0e3
+
+
+@numba.njit(cache=True, error_model="numpy")
+def nodal_forces(
+    r: FloatArray,
+    v: FloatArray,
+    n: int,
+    seg_len: FloatArray,
+    top_rate: float,
+    uc: FloatArray,
+    par: FloatArray,
+    ipar: IntArray,
+    t_top: FloatArray,
+    t_bot: FloatArray,
+    force: FloatArray,
+    mass_axial: FloatArray,
+    mass_added: FloatArray,
+    node_tangent: FloatArray,
+    seg_dir: FloatArray,
+    seg_stretch: FloatArray,
+    seg_tension: FloatArray,
+) -> None:
+    """Total force on every node and the nodal mass data (physics.md §4).
+
+    Parameters
+    ----------
+    r, v : ndarray, shape (cap, 3)
+        Positions (m) and velocities (m/s); the first ``n`` rows are used.
+    n : int
+        Number of nodes.
+    seg_len : ndarray, shape (cap − 1,)
+        Unstretched segment lengths, m.
+    top_rate : float
+        dℓ/dt, m/s: the rate of the top segment's unstretched length (its strain rate has
+        the term −λ l̇ / l²).
+    uc : ndarray, shape (3,)
+        Current velocity, m/s.
+    par, ipar : ndarray
+        Packed parameters (module constants P_*, I_*).
+    t_top, t_bot : ndarray, shape (3,)
+        Clamp tangents (pointing from the lower end to the winch) of clamped ends.
+    force : ndarray, shape (cap, 3)
+        Output: total force on each node (internal + bending + weight + drag), N.
+    mass_axial, mass_added : ndarray, shape (cap,)
+        Output: m Λ_i and the normal added mass C_a ρ A Λ_i of each node, kg.
+    node_tangent : ndarray, shape (cap, 3)
+        Output: nodal tangent q̂_i.
+    seg_dir : ndarray, shape (cap − 1, 3)
+        Output: segment directions q_k.
+    seg_stretch : ndarray, shape (cap − 1,)
+        Output: current segment lengths λ_k, m.
+    seg_tension : ndarray, shape (cap − 1,)
+        Output: segment tensions T_k, N.
+    """
+    ns = n - 1
+    EA = par[P_EA]
+    damp = par[P_DAMP]
+    # segments: direction, strain, tension
+    for k in range(ns):
+        dx = r[k + 1, 0] - r[k, 0]
+        dy = r[k + 1, 1] - r[k, 1]
+        dz = r[k + 1, 2] - r[k, 2]
+        lam = math.sqrt(dx * dx + dy * dy + dz * dz)
+        seg_stretch[k] = lam
+        qx = dx / lam
+        qy = dy / lam
+        qz = dz / lam
+        seg_dir[k, 0] = qx
+        seg_dir[k, 1] = qy
+        seg_dir[k, 2] = qz
+        lk = seg_len[k]
+        eps = lam / lk - 1.0
+        deps = (qx * (v[k + 1, 0] - v[k, 0]) + qy * (v[k + 1, 1] - v[k, 1]) + qz * (v[k + 1, 2] - v[k, 2])) / lk
+        if k == ns - 1:
+            deps -= lam * top_rate / (lk * lk)
+        if eps > 0.0 or ipar[I_NO_COMPRESSION] == 0:
+            tens = EA * eps
+        else:
+            tens = 0.0
+        seg_tension[k] = tens + damp * lk * deps
+
+    # partial submergence (shared kernel) and nodal lengths
+    wet = segment_wet_fraction(r[0:ns, 2], r[1:n, 2])
+    lam_tot = np.empty(n)
+    wet_node = np.empty(n)
+    strain_node = np.empty(n)
+    for i in range(n):
+        lt = 0.0
+        lw = 0.0
+        es = 0.0
+        cnt = 0.0
+        if i > 0:
+            lt += 0.5 * seg_len[i - 1]
+            lw += 0.5 * wet[i - 1] * seg_len[i - 1]
+            es += seg_stretch[i - 1] / seg_len[i - 1] - 1.0
+            cnt += 1.0
+        if i < ns:
+            lt += 0.5 * seg_len[i]
+            lw += 0.5 * wet[i] * seg_len[i]
+            es += seg_stretch[i] / seg_len[i] - 1.0
+            cnt += 1.0
+        lam_tot[i] = lt
+        wet_node[i] = lw / lt
+        strain_node[i] = max(es / cnt, -0.99)
+        # nodal tangent
+        if i == 0:
+            for c in range(3):
+                node_tangent[i, c] = seg_dir[0, c]
+        elif i == ns:
+            for c in range(3):
+                node_tangent[i, c] = seg_dir[ns - 1, c]
+        else:
+            ax = r[i + 1, 0] - r[i - 1, 0]
+            ay = r[i + 1, 1] - r[i - 1, 1]
+            az = r[i + 1, 2] - r[i - 1, 2]
+            an = math.sqrt(ax * ax + ay * ay + az * az)
+            node_tangent[i, 0] = ax / an
+            node_tangent[i, 1] = ay / an
+            node_tangent[i, 2] = az / an
+
+    # weight and buoyancy, added mass (shared kernels, per unit length × nodal length)
+    w = net_weight_kernel(par[P_M], par[P_AREA], par[P_G], par[P_RHO_W], par[P_RHO_A], wet_node)
+    ma = added_mass_kernel(par[P_CA], par[P_AREA], par[P_RHO_W], par[P_RHO_A], wet_node)
+    for i in range(n):
+        mass_axial[i] = par[P_M] * lam_tot[i]
+        mass_added[i] = ma[i] * lam_tot[i]
+        force[i, 0] = 0.0
+        force[i, 1] = 0.0
+        force[i, 2] = -w[i] * lam_tot[i]
+
+    # drag (shared kernel): wet share in water relative to the current, dry share in still air
+    if ipar[I_DRAG] != 0:
+        tang = np.ascontiguousarray(node_tangent[0:n])
+        stretch = np.empty(n)
+        vrw = np.empty((n, 3))
+        vra = np.empty((n, 3))
+        rho_w = np.full(n, par[P_RHO_W])
+        rho_a = np.full(n, par[P_RHO_A])
+        for i in range(n):
+            stretch[i] = math.sqrt(1.0 + strain_node[i])
+            for c in range(3):
+                vrw[i, c] = uc[c] - v[i, c]
+                vra[i, c] = -v[i, c]
+        dw = drag_kernel(rho_w, par[P_D], par[P_CN], par[P_CT_LEN], tang, vrw, stretch)
+        da = drag_kernel(rho_a, par[P_D], par[P_CN], par[P_CT_LEN], tang, vra, stretch)
+        for i in range(n):
+            lw = wet_node[i] * lam_tot[i]
+            la = lam_tot[i] - lw
+            for c in range(3):
+                force[i, c] += lw * dw[i, c] + la * da[i, c]
+
+    # axial forces
+    for k in range(ns):
+        tk = seg_tension[k]
+        for c in range(3):
+            force[k, c] += tk * seg_dir[k, c]
+            force[k + 1, c] -= tk * seg_dir[k, c]
+
+    # bending: forces = −∇ Σ EI/l̄ (1 − q_{i−1}·q_i), with virtual segments at clamped ends
+    if ipar[I_BENDING] != 0:
+        EI = par[P_EI]
+        for i in range(1, ns):
+            kb = EI / (0.5 * (seg_len[i - 1] + seg_len[i]))
+            _joint(force, seg_dir, seg_stretch, i, kb)
+        if ipar[I_CLAMP_TOP] != 0:
+            kb = EI / par[P_LBAR_CLAMP]
+            k = ns - 1
+            # E = kb (1 − q_k · t_top); force on node k: −kb P_k t_top / λ_k, node k+1 the opposite
+            dot = seg_dir[k, 0] * t_top[0] + seg_dir[k, 1] * t_top[1] + seg_dir[k, 2] * t_top[2]
+            for c in range(3):
+                f = kb * (t_top[c] - dot * seg_dir[k, c]) / seg_stretch[k]
+                force[k, c] -= f
+                force[k + 1, c] += f
+        if ipar[I_CLAMP_BOTTOM] != 0:
+            kb = EI / par[P_LBAR_CLAMP]
+            dot = seg_dir[0, 0] * t_bot[0] + seg_dir[0, 1] * t_bot[1] + seg_dir[0, 2] * t_bot[2]
+            for c in range(3):
+                f = kb * (t_bot[c] - dot * seg_dir[0, c]) / seg_stretch[0]
+                force[1, c] += f
+                force[0, c] -= f
+
+
+@numba.njit(cache=True, inline="always", error_model="numpy")
+def _joint(force: FloatArray, q: FloatArray, lam: FloatArray, i: int, kb: float) -> None:
+    """Bending forces of joint i (between segments i−1 and i) with stiffness kb = EI/l̄_i."""
+    dot = q[i - 1, 0] * q[i, 0] + q[i - 1, 1] * q[i, 1] + q[i - 1, 2] * q[i, 2]
+    for c in range(3):
+        fp = kb * (q[i - 1, c] - dot * q[i, c]) / lam[i]  # on node i+1
+        fm = -kb * (q[i, c] - dot * q[i - 1, c]) / lam[i - 1]  # on node i−1
+        force[i + 1, c] += fp
+        force[i - 1, c] += fm
+        force[i, c] -= fp + fm
+
+
+@numba.njit(cache=True, error_model="numpy")
+def accelerations(
+    r: FloatArray,
+    v: FloatArray,
+    n: int,
+    seg_len: FloatArray,
+    top_rate: float,
+    uc: FloatArray,
+    par: FloatArray,
+    ipar: IntArray,
+    t_top: FloatArray,
+    t_bot: FloatArray,
+    acc: FloatArray,
+    work: tuple,
+) -> None:
+    """Nodal accelerations M_i⁻¹ F_i of the free nodes (ends with prescribed motion get 0).
+
+    The nodal mass matrix m Λ I + a (I − q̂q̂ᵀ) is inverted in closed form:
+    M⁻¹ f = (f·q̂) q̂ / (mΛ) + (f − (f·q̂) q̂) / (mΛ + a).
+    """
+    force, mass_axial, mass_added, node_tangent, seg_dir, seg_stretch, seg_tension = work
+    nodal_forces(r, v, n, seg_len, top_rate, uc, par, ipar, t_top, t_bot, force, mass_axial, mass_added,
+                 node_tangent, seg_dir, seg_stretch, seg_tension)
+    first = 0 if ipar[I_FREE_BOTTOM] != 0 else 1
+    for c in range(3):
+        acc[n - 1, c] = 0.0
+        if first == 1:
+            acc[0, c] = 0.0
+    for i in range(first, n - 1):
+        qx = node_tangent[i, 0]
+        qy = node_tangent[i, 1]
+        qz = node_tangent[i, 2]
+        fq = force[i, 0] * qx + force[i, 1] * qy + force[i, 2] * qz
+        ia = 1.0 / mass_axial[i]
+        it = 1.0 / (mass_axial[i] + mass_added[i])
+        acc[i, 0] = fq * qx * ia + (force[i, 0] - fq * qx) * it
+        acc[i, 1] = fq * qy * ia + (force[i, 1] - fq * qy) * it
+        acc[i, 2] = fq * qz * ia + (force[i, 2] - fq * qz) * it
+
+
+@numba.njit(cache=True, error_model="numpy")
+def make_work(cap: int) -> tuple:
+    """Work arrays of :func:`nodal_forces` for ``cap`` nodes."""
+    return (
+        np.zeros((cap, 3)),
+        np.zeros(cap),
+        np.zeros(cap),
+        np.zeros((cap, 3)),
+        np.zeros((cap - 1, 3)),
+        np.ones(cap - 1),
+        np.zeros(cap - 1),
+    )
+
+
+@numba.njit(cache=True, error_model="numpy")
+def integrate(
+    r: FloatArray,
+    v: FloatArray,
+    seg_len: FloatArray,
+    n: int,
+    nsteps: int,
+    dt: float,
+    tab_rb: FloatArray,
+    tab_vb: FloatArray,
+    tab_len: FloatArray,
+    tab_rate: FloatArray,
+    tab_uc: FloatArray,
+    par: FloatArray,
+    ipar: IntArray,
+    t_top: FloatArray,
+    t_bot: FloatArray,
+    variable_length: bool,
+    kinetic_damping: bool,
+    counters: IntArray,
+) -> tuple:
+    """Classical RK4 over ``nsteps`` fixed steps, with node insertion and merging.
+
+    Parameters
+    ----------
+    r, v, seg_len : ndarray
+        State (modified in place), see the module docstring.
+    n : int
+        Nodes in use at the start.
+    nsteps : int
+    dt : float
+        Step, s.
+    tab_rb, tab_vb : ndarray, shape (2 nsteps + 1, 3)
+        Lower-end position and velocity at the stage times t0 + j dt/2 (ignored for a free end).
+    tab_len, tab_rate : ndarray, shape (2 nsteps + 1,)
+        ℓ and dℓ/dt at the stage times.
+    tab_uc : ndarray, shape (2 nsteps + 1, 3)
+        Current velocity at the stage times.
+    par, ipar, t_top, t_bot : see :func:`nodal_forces`.
+    variable_length : bool
+        Apply the top-segment rule (insert at l_top ≥ 1.5 l0, merge at l_top < 0.5 l0).
+    kinetic_damping : bool
+        Zero all velocities whenever the kinetic energy passes a maximum (relaxation).
+    counters : ndarray, shape (2,)
+        Insertions and merges, incremented in place.
+
+    Returns
+    -------
+    n : int
+        Nodes in use at the end.
+    status : int
+        OK or a failure code (NOT_FINITE, BLOW_UP, CAPACITY, TOO_SHORT).
+    bad_step : int
+        Step (0-based, within this call) of the failure, −1 if none.
+    """
+    cap = r.shape[0]
+    work = make_work(cap)
+    l0 = par[P_L0]
+    free_bottom = ipar[I_FREE_BOTTOM] != 0
+    fixed = 0.0
+    for k in range(n - 2):
+        fixed += seg_len[k]
+    r1 = np.empty_like(r)
+    v1 = np.empty_like(v)
+    k1r = np.empty_like(r)
+    k1v = np.empty_like(v)
+    k2r = np.empty_like(r)
+    k2v = np.empty_like(v)
+    k3r = np.empty_like(r)
+    k3v = np.empty_like(v)
+    k4v = np.empty_like(v)
+    ke_prev = 0.0
+    for step in range(nsteps):
+        j0 = 2 * step
+        # stage 1
+        seg_len[n - 2] = tab_len[j0] - fixed
+        if not free_bottom:
+            for c in range(3):
+                r[0, c] = tab_rb[j0, c]
+                v[0, c] = tab_vb[j0, c]
+        accelerations(r, v, n, seg_len, tab_rate[j0], tab_uc[j0], par, ipar, t_top, t_bot, k1v, work)
+        for i in range(n):
+            for c in range(3):
+                k1r[i, c] = v[i, c]
+                r1[i, c] = r[i, c] + 0.5 * dt * v[i, c]
+                v1[i, c] = v[i, c] + 0.5 * dt * k1v[i, c]
+        # stage 2
+        seg_len[n - 2] = tab_len[j0 + 1] - fixed
+        if not free_bottom:
+            for c in range(3):
+                r1[0, c] = tab_rb[j0 + 1, c]
+                v1[0, c] = tab_vb[j0 + 1, c]
+        accelerations(r1, v1, n, seg_len, tab_rate[j0 + 1], tab_uc[j0 + 1], par, ipar, t_top, t_bot, k2v, work)
+        for i in range(n):
+            for c in range(3):
+                k2r[i, c] = v1[i, c]
+                r1[i, c] = r[i, c] + 0.5 * dt * v1[i, c]
+                v1[i, c] = v[i, c] + 0.5 * dt * k2v[i, c]
+        # stage 3
+        if not free_bottom:
+            for c in range(3):
+                r1[0, c] = tab_rb[j0 + 1, c]
+                v1[0, c] = tab_vb[j0 + 1, c]
+        accelerations(r1, v1, n, seg_len, tab_rate[j0 + 1], tab_uc[j0 + 1], par, ipar, t_top, t_bot, k3v, work)
+        for i in range(n):
+            for c in range(3):
+                k3r[i, c] = v1[i, c]
+                r1[i, c] = r[i, c] + dt * v1[i, c]
+                v1[i, c] = v[i, c] + dt * k3v[i, c]
+        # stage 4
+        seg_len[n - 2] = tab_len[j0 + 2] - fixed
+        if not free_bottom:
+            for c in range(3):
+                r1[0, c] = tab_rb[j0 + 2, c]
+                v1[0, c] = tab_vb[j0 + 2, c]
+        accelerations(r1, v1, n, seg_len, tab_rate[j0 + 2], tab_uc[j0 + 2], par, ipar, t_top, t_bot, k4v, work)
+        h6 = dt / 6.0
+        for i in range(n):
+            for c in range(3):
+                r[i, c] += h6 * (k1r[i, c] + 2.0 * k2r[i, c] + 2.0 * k3r[i, c] + v1[i, c])
+                v[i, c] += h6 * (k1v[i, c] + 2.0 * k2v[i, c] + 2.0 * k3v[i, c] + k4v[i, c])
+        if not free_bottom:
+            for c in range(3):
+                r[0, c] = tab_rb[j0 + 2, c]
+                v[0, c] = tab_vb[j0 + 2, c]
+
+        # failure checks
+        for i in range(n):
+            for c in range(3):
+                if not (math.isfinite(r[i, c]) and math.isfinite(v[i, c])):
+                    return n, NOT_FINITE, step
+                if abs(v[i, c]) > MAX_SPEED:
+                    return n, BLOW_UP, step
+        for k in range(n - 1):
+            dx = r[k + 1, 0] - r[k, 0]
+            dy = r[k + 1, 1] - r[k, 1]
+            dz = r[k + 1, 2] - r[k, 2]
+            lam = math.sqrt(dx * dx + dy * dy + dz * dz)
+            if lam > (1.0 + MAX_STRAIN) * seg_len[k] or lam < 1e-9 * seg_len[k]:
+                return n, BLOW_UP, step
+
+        if kinetic_damping:
+            ke = 0.0
+            for i in range(n):
+                ke += work[1][i] * (v[i, 0] * v[i, 0] + v[i, 1] * v[i, 1] + v[i, 2] * v[i, 2])
+            if ke < ke_prev:
+                for i in range(n):
+                    for c in range(3):
+                        v[i, c] = 0.0
+                ke_prev = 0.0
+            else:
+                ke_prev = ke
+
+        # variable length: top-segment rule (physics.md §3)
+        if variable_length:
+            top = tab_len[j0 + 2] - fixed
+            seg_len[n - 2] = top
+            if top >= 1.5 * l0:
+                if n + 1 > cap:
+                    return n, CAPACITY, step
+                # new node at unstretched distance l0 above node n−2, on the chord
+                f = l0 / top
+                for c in range(3):
+                    r[n, c] = r[n - 1, c]
+                    v[n, c] = v[n - 1, c]
+                    r[n - 1, c] = r[n - 2, c] + f * (r[n, c] - r[n - 2, c])
+                    v[n - 1, c] = v[n - 2, c] + f * (v[n, c] - v[n - 2, c])
+                seg_len[n - 2] = l0
+                seg_len[n - 1] = top - l0
+                fixed += l0
+                n += 1
+                counters[0] += 1
+            elif top < 0.5 * l0:
+                if n <= 3:
+                    return n, TOO_SHORT, step
+                # delete node n−2; its segment and the top one merge
+                for c in range(3):
+                    r[n - 2, c] = r[n - 1, c]
+                    v[n - 2, c] = v[n - 1, c]
+                fixed -= seg_len[n - 3]
+                seg_len[n - 3] = seg_len[n - 3] + top
+                n -= 1
+                counters[1] += 1
+    seg_len[n - 2] = tab_len[2 * nsteps] - fixed
+    return n, OK, -1
