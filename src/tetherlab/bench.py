@@ -913,11 +913,15 @@ def markdown_report(report: dict[str, Any]) -> str:
         out.append(f"Scenario {md['scenario']}, Δt = {md['dt']:g} s; closed-form end tensions "
                    f"{_fmt(md.get('closed_form_tension_lower'), '.4f')} / {_fmt(md.get('closed_form_tension_upper'), '.4f')} N.")
         out.append("")
-        out.append("| N | M2 wall (s) | MoorDyn wall (s) | M2 / MoorDyn | T lower M2 / MD (N) | T upper M2 / MD (N) | rel. diff | M2 vs closed form | MD vs closed form |")
-        out.append("|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+        out.append("Speed: marginal cost of the time stepping, (wall(2d) − wall(d))/d, each code's initial "
+                   "equilibrium excluded; totals over d include it.")
+        out.append("")
+        out.append("| N | M2 (s/s) | MoorDyn (s/s) | M2 / MoorDyn | M2 total (s) | MoorDyn total (s) | T lower M2 / MD (N) | T upper M2 / MD (N) | rel. diff | M2 vs closed form | MD vs closed form |")
+        out.append("|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
         for r in md["rows"]:
             out.append(
-                f"| {r['segments']} | {r['wall_lumped_s']:.4f} | {r['wall_moordyn_s']:.4f} | {r['speed_ratio']:.2f} | "
+                f"| {r['segments']} | {_fmt(r['marginal_lumped_s_per_s'], '.4f')} | {_fmt(r['marginal_moordyn_s_per_s'], '.4f')} | "
+                f"{_fmt(r['speed_ratio'], '.2f')} | {r['wall_lumped_s']:.4f} | {r['wall_moordyn_s']:.4f} | "
                 f"{r['tension_lower_lumped']:.4f} / {r['tension_lower_moordyn']:.4f} | {r['tension_upper_lumped']:.4f} / {r['tension_upper_moordyn']:.4f} | "
                 f"{r['tension_rel_diff']:.2e} | {_fmt(r.get('lumped_vs_closed_form'), '.2e')} | {_fmt(r.get('moordyn_vs_closed_form'), '.2e')} |"
             )

@@ -159,6 +159,9 @@ def write_deck(
         f"{env.water_density:.12g}  WtrDnsty",
         "RK4  tScheme",
         f"{ic_time:.12g}  TmaxIC",
+        # dynamic relaxation for the initial condition: MoorDyn's default static IC solve leaves
+        # this line far from equilibrium (measured: 1.3 m/s² residual, upper tension 30 N of 61 N)
+        "1  ICgenDynamic",
         "0  writeLog",
         "------------------------- need this line -------------------------------------",
     ]
@@ -260,7 +263,10 @@ def run_moordyn(
                 start = _time.perf_counter()
                 system = moordyn.Create(str(deck))
                 x, v = coupled(scenario.t_start)
-                err = moordyn.Init(system, x, v)
+                # MoorDyn's Init moves coupled points on by v × 1 s while it finalises the initial
+                # condition (measured: a point handed v = 0.5 m/s starts 0.5 m off); the initial
+                # state is the static one at the start position, so Init gets zero velocities
+                err = moordyn.Init(system, x, np.zeros_like(v))
                 init_done = _time.perf_counter()
                 if err not in (None, 0):
                     raise PeerError(f"MoorDyn Init returned error code {err}")
@@ -328,7 +334,13 @@ def compare_with_lumped(
     variant: str | None = None,
     repeats: int = 1,
 ) -> dict[str, Any]:
-    """Run M2 (``lumped``) and MoorDyn at the same N and Δt; speed ratio and tension difference.
+    """Run M2 (``lumped``) and MoorDyn at the same N, Δt and axial damping ratio; speed ratio and
+    tension difference, measured in the same call.
+
+    Each code runs over the scenario's duration d and over 2d; the marginal cost
+    (wall(2d) − wall(d)) / d is the cost of the time stepping alone (each code's own initial
+    equilibrium — M2's Newton relaxation, MoorDyn's dynamic IC — left out), and the speed ratio is
+    the ratio of the marginal costs. The totals (set-up included) are reported beside it.
 
     Parameters
     ----------
@@ -341,36 +353,52 @@ def compare_with_lumped(
     variant : str, optional
         M2 variant (default: its first).
     repeats : int
-        Runs of each; wall times are medians.
+        Runs of each at each duration; wall times are medians.
 
     Returns
     -------
     dict
-        ``segments``, ``dt``, ``wall_lumped_s``, ``wall_moordyn_s`` (medians), ``speed_ratio``
-        (M2 wall / MoorDyn wall, same run), end tensions of both at the last output time
-        (``tension_lower_*``, ``tension_upper_*``, N) and ``tension_rel_diff`` (max over the two
-        ends of |T_M2 − T_MD| / |T_MD|).
+        ``segments``, ``dt``, ``zeta``; ``wall_lumped_s``, ``wall_moordyn_s`` (totals over d,
+        medians); ``marginal_lumped_s_per_s``, ``marginal_moordyn_s_per_s``; ``speed_ratio``
+        (M2 / MoorDyn marginal cost; > 1: MoorDyn is faster) and ``total_ratio``; end tensions of
+        both at the last output time (``tension_lower_*``, ``tension_upper_*``, N) and
+        ``tension_rel_diff`` (max over the two ends of |T_M2 − T_MD| / |T_MD|).
     """
+    import statistics
+
     from tetherlab.solvers import run
 
+    d = float(scenario.simulation.duration)
     sc = scenario.override({"simulation": {"segments": int(segments)}})
-    walls_l, walls_m = [], []
+    sc2 = scenario.override({"simulation": {"segments": int(segments), "duration": 2.0 * d}})
+    first = run(sc, "lumped", variant=variant, options={"dt": dt})  # also compiles; untimed
+    zeta = float(first.meta.get("damping_ratio", DEFAULT_ZETA))
+    walls: dict[tuple[str, int], list[float]] = {}
     res_l = res_m = None
     for _ in range(max(1, repeats)):
-        res_l = run(sc, "lumped", variant=variant, options={"dt": dt})
-        walls_l.append(float(res_l.meta["wall_time_s"]))
-        res_m = run_moordyn(sc, segments=segments, dt=dt)
-        walls_m.append(float(res_m.meta["wall_time_s"]))
+        for k, s_ in ((1, sc), (2, sc2)):
+            rl = run(s_, "lumped", variant=variant, options={"dt": dt})
+            rm = run_moordyn(s_, segments=segments, dt=dt, zeta=zeta)
+            walls.setdefault(("l", k), []).append(float(rl.meta["wall_time_s"]))
+            walls.setdefault(("m", k), []).append(float(rm.meta["wall_time_s"]))
+            if k == 1:
+                res_l, res_m = rl, rm
     assert res_l is not None and res_m is not None
+    med = {key: float(statistics.median(v)) for key, v in walls.items()}
+    marg_l = (med[("l", 2)] - med[("l", 1)]) / d
+    marg_m = (med[("m", 2)] - med[("m", 1)]) / d
     tl = (float(res_l.tension[-1, 0]), float(res_l.tension[-1, -1]))
     tm = (float(res_m.tension[-1, 0]), float(res_m.tension[-1, -1]))
-    wl, wm = float(np.median(walls_l)), float(np.median(walls_m))
     return {
         "segments": int(segments),
         "dt": float(dt),
-        "wall_lumped_s": wl,
-        "wall_moordyn_s": wm,
-        "speed_ratio": wl / wm,
+        "zeta": zeta,
+        "wall_lumped_s": med[("l", 1)],
+        "wall_moordyn_s": med[("m", 1)],
+        "marginal_lumped_s_per_s": marg_l,
+        "marginal_moordyn_s_per_s": marg_m,
+        "speed_ratio": marg_l / marg_m if marg_m > 0 and marg_l > 0 else float("nan"),
+        "total_ratio": med[("l", 1)] / med[("m", 1)],
         "tension_lower_lumped": tl[0],
         "tension_upper_lumped": tl[1],
         "tension_lower_moordyn": tm[0],
