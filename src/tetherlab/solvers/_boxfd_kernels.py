@@ -27,10 +27,16 @@ import math
 import numba
 import numpy as np
 
-from tetherlab.loads import drag_kernel, drag_kernel_material, net_weight_kernel, segment_wet_fraction
+from tetherlab.loads import (
+    added_mass_kernel,
+    drag_kernel,
+    drag_kernel_material,
+    net_weight_kernel,
+    segment_wet_fraction,
+)
 
 # indices of the float parameter vector ``prm``
-P_DT, P_THETA, P_EA, P_EI, P_GJ, P_MU_T, P_MUN_W, P_MUN_A = 0, 1, 2, 3, 4, 5, 6, 7
+P_DT, P_THETA, P_EA, P_EI, P_GJ, P_MU_T, P_CA, P_UNUSED = 0, 1, 2, 3, 4, 5, 6, 7
 P_RHO_W, P_RHO_A, P_D, P_CN, P_CTL, P_MASS, P_AREA, P_G = 8, 9, 10, 11, 12, 13, 14, 15
 P_LDOT_N, P_LDOT_O, P_GAM_V, P_GAM_W, P_TH_V, P_PH_V, P_TH_W, P_PH_W, P_CB = 16, 17, 18, 19, 20, 21, 22, 23, 24
 N_PRM = 25
@@ -228,6 +234,7 @@ def residual(
         Dw = drag_kernel(rho_w, prm[P_D], prm[P_CN], prm[P_CTL], tan, vrw, stretch)
         Da = drag_kernel(rho_a, prm[P_D], prm[P_CN], prm[P_CTL], tan, vra, stretch)
     W = net_weight_kernel(prm[P_MASS], prm[P_AREA], prm[P_G], prm[P_RHO_W], prm[P_RHO_A], wet)
+    madd = added_mass_kernel(prm[P_CA], prm[P_AREA], prm[P_RHO_W], prm[P_RHO_A], wet)
 
     # --- cell equations ---------------------------------------------------------------
     mut = prm[P_MU_T]
@@ -239,7 +246,7 @@ def residual(
         ft = fx * tan[j, 0] + fy * tan[j, 1] + fz * tan[j, 2]
         fn = fx * nor[j, 0] + fy * nor[j, 1] + fz * nor[j, 2]
         fb = fx * bin_[j, 0] + fy * bin_[j, 1] + fz * bin_[j, 2]
-        mun = prm[P_MUN_A] + F * (prm[P_MUN_W] - prm[P_MUN_A])
+        mun = prm[P_MASS] + madd[j]  # μ_n = m + C_a ρ A (physics.md §1.1)
         T = Yb[j, 0]
         eps = T / EA
         r0 = nb0 + j * nc
@@ -418,7 +425,7 @@ def _free_end_balance(
         fb += fk * bin_[0, k]
     if static:
         return 0.0, 0.0, fn, fb
-    mun = prm[P_MUN_A] + wet0 * (prm[P_MUN_W] - prm[P_MUN_A])
+    mun = prm[P_MASS] + added_mass_kernel(prm[P_CA], prm[P_AREA], prm[P_RHO_W], prm[P_RHO_A], wet)[0]
     sp = math.sin(Y[5])
     cp = math.cos(Y[5])
     wt = Yt[4] * sp

@@ -274,19 +274,16 @@ def _setup(scenario: Scenario, variant: str, opts: dict[str, Any]) -> tuple[_Pro
         raise SolverError(METHOD, f"no initial static state: {exc}", time=scenario.t_start, step=0) from None
 
     env = scenario.environment
-    loads = scenario.loads
     cur = env.current.velocity
     P = parametrization_frame(st.tangent, np.asarray(cur, dtype=float), math.radians(float(opts["steep_limit_deg"])),
                               str(opts["parametrization"]))
-    mu_w, mu_a = loads.normal_inertia(np.array([1.0, 0.0]))
     prm = np.zeros(K.N_PRM)
     prm[K.P_THETA] = float(opts["theta_t"])
     prm[K.P_EA] = cable.EA
     prm[K.P_EI] = cable.EI if not flex else 1.0
     prm[K.P_GJ] = cable.GJ if not flex else 1.0
     prm[K.P_MU_T] = cable.mass_per_length  # no tangential added mass (physics.md §2.2)
-    prm[K.P_MUN_W] = float(mu_w)
-    prm[K.P_MUN_A] = float(mu_a)
+    prm[K.P_CA] = cable.added_mass
     prm[K.P_RHO_W] = env.water_density
     prm[K.P_RHO_A] = env.air_density
     prm[K.P_D] = cable.diameter
