@@ -129,6 +129,9 @@ def test_solver_counts_layouts():
     assert compare.solver_counts({"step_stats": [{"iterations": 2}, {"iterations": 4}]}) == (2, 6)
     assert compare.solver_counts({}) == (None, None)
     assert compare.solver_counts({"rk4_steps": 1340}) == (1340, None)
+    # per-step lists win over an RK4 count in s; totals win over sums
+    assert compare.solver_counts({"rk4_steps": 166, "newton_iterations_total": 7,
+                                  "step_stats": {"time": [0.1, 0.2], "newton_iterations": [3, 3]}}) == (2, 7)
     assert compare.solver_counts({"step_stats": {"steps": 20, "newton_iterations_mean": 1.5}}) == (20, 30)
 
 

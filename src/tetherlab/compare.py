@@ -592,7 +592,9 @@ def pairwise_differences(results: Mapping[str, Result], rms: bool = False) -> di
     return out
 
 
-_STEP_KEYS = ("steps", "n_steps", "time_steps", "rk4_steps", "num_steps")
+_STEP_KEYS = ("steps", "n_steps", "time_steps", "num_steps")
+#: step counts used only when no per-step statistics exist (an explicit scheme's RK4 steps)
+_FALLBACK_STEP_KEYS = ("rk4_steps",)
 _ITER_TOTAL_KEYS = ("iterations", "newton_iterations", "total_iterations", "iterations_total", "newton_iterations_total")
 _ITER_LIST_KEYS = ("iterations", "newton_iterations", "iters", "newton")
 _ITER_MEAN_KEYS = ("newton_iterations_mean", "iterations_mean")
@@ -601,8 +603,8 @@ _ITER_MEAN_KEYS = ("newton_iterations_mean", "iterations_mean")
 def solver_counts(meta: Mapping[str, Any]) -> tuple[int | None, int | None]:
     """(time steps, solver iterations) from a Result's meta, whatever the method's layout.
 
-    Looks in ``meta`` and in ``meta["step_stats"]`` for step counts (``steps``, ``n_steps``,
-    ``rk4_steps`` …), iteration totals (``iterations``, ``newton_iterations`` …), per-step
+    Looks in ``meta`` and in ``meta["step_stats"]`` for step counts (``steps``, ``n_steps`` …,
+    else the length of the per-step lists, else ``rk4_steps``), iteration totals (``iterations``, ``newton_iterations`` …), per-step
     lists (``step_stats`` as a dict of lists or a list of dicts) and per-step means times the
     step count. None where the method reports nothing (e.g. no iterations in an explicit scheme).
     """
@@ -630,6 +632,8 @@ def solver_counts(meta: Mapping[str, Any]) -> tuple[int | None, int | None]:
     if per_step is not None:
         steps = steps if steps is not None else len(per_step)
         iters = iters if iters is not None else int(round(sum(per_step)))
+    if steps is None:
+        steps = _first_int(meta, _FALLBACK_STEP_KEYS)
     if iters is None and steps is not None:
         for p in places:
             mean = p.get(next((k for k in _ITER_MEAN_KEYS if k in p), ""), None)
@@ -1040,6 +1044,9 @@ def comparison_markdown(cmp: Comparison) -> str:
     else:
         err = cmp.reference_error
         out.write("Reference: none" + (f" (converged reference failed: {err})" if err else "") + "\n\n")
+    if "reference_run" in cmp.timings:
+        out.write(f"Converged-reference run (M1, Δt/{REFERENCE_REFINEMENT}): wall time {cmp.timings['reference_run']:.3g} s"
+                  + (f", FAILED: {cmp.reference_error}" if cmp.reference_error else "") + "\n\n")
     rows = summary_rows(cmp)
     out.write("| method | status | wall time (s) | steps | iterations | end-T rel. error | tolerance | within | max ΔT (N) | RMS ΔT (N) | RMS Δr (m) |\n")
     out.write("|---|---|---:|---:|---:|---:|---:|---|---:|---:|---:|\n")
@@ -1201,5 +1208,8 @@ def compare_cli(args: Any) -> int:
         if not name.startswith("result:"):
             print(f"{name}: {p}")
     tm = cmp.timings
-    print(f"wall time {tm['total']:.2f} s (methods {tm['methods']:.2f} s, writing outputs {tm['logging']:.2f} s)")
+    parts = ", ".join(f"{k[4:]} {tm[k]:.2f} s" for k in ("log_tables", "log_results", "log_figures", "log_rerun") if k in tm)
+    share = 100.0 * tm["logging"] / tm["total"] if tm["total"] > 0 else float("nan")
+    print(f"wall time {tm['total']:.2f} s: methods {tm['methods']:.2f} s, writing outputs {tm['logging']:.2f} s "
+          f"({share:.1f} %: {parts})")
     return cmp.exit_status
