@@ -204,6 +204,25 @@ def _global_twist(P: FloatArray, tP: FloatArray, nP: FloatArray) -> FloatArray:
     return np.arctan2(np.sum(ng * b0, axis=-1), np.sum(ng * n0, axis=-1))
 
 
+def _twist_offset(P: FloatArray, tP: FloatArray, tilt: FloatArray) -> float:
+    """Global twist of the P-geometric frame (γ_P = 0) at one end, rad.
+
+    The global geometric frame is itself undefined for a vertical tangent (frames.py falls
+    back to the x-axis, 90° away from its limit), so at a (near-)vertical end the offset is
+    taken at the tangent tilted slightly toward ``tilt`` (upstream, the way the tangent of a
+    cable swept by the current turns; x without a current). Then the material frame ends up with
+    n in the vertical plane of the swing (S_n, M_b in-plane), as for every other end.
+    """
+    tg = P @ tP
+    if abs(tg[2]) > math.cos(1e-3):
+        d = tilt if np.linalg.norm(tilt) > 0.0 else np.array([1.0, 0.0, 0.0])
+        tg = unit(tg + 1e-3 * unit(d))
+        tP = P.T @ tg
+    th, ph = _angles(tP)
+    _, nP, _ = _frames_np(np.atleast_1d(th), np.atleast_1d(ph), np.zeros(1))
+    return float(_global_twist(P, np.atleast_2d(tP), nP)[0])
+
+
 @dataclass
 class _Problem:
     """Everything fixed for one run."""
@@ -463,9 +482,11 @@ def _initial_state(pb: _Problem, st: Any) -> tuple[FloatArray, FloatArray, Float
     th, ph = _angles(tP)
     th = np.unwrap(th)
     # twist offsets: global twist of the P frame at γ_P = 0 at both ends
-    _, n0P, _ = _frames_np(th, ph, np.zeros_like(th))
-    g0 = _global_twist(P, tP, n0P)
-    pb.twist_offset = (float(g0[0]), float(g0[-1]))
+    # a free lower end is swept downstream, so the tangent (pointing up from it) tilts upstream
+    tilt = -np.asarray(sc.environment.current.velocity, dtype=float)
+    tilt[2] = 0.0
+    pb.twist_offset = (_twist_offset(P, tP[0], tilt), _twist_offset(P, tP[-1], tilt))
+    g0 = np.array(pb.twist_offset)
     gv = 0.0 if sc.lower_end_free else float(sc.motion.roll_angle(sc.t_start))
     gamma = np.linspace(gv - g0[0], -g0[-1], N + 1) if not sc.lower_end_free else np.full(N + 1, -g0[-1])
     t, n, b = _frames_np(th, ph, gamma)
