@@ -1143,7 +1143,7 @@ def write_outputs(cmp: Comparison, out_dir: Path) -> dict[str, Path]:
     files["markdown"] = _atomic_text(out_dir / "comparison.md", cmp.markdown())
     files["csv"] = _atomic_text(out_dir / "comparison.csv", _csv_text(summary_rows(cmp)))
     labels = [r.label for r in cmp.runs if r.ok]
-    pw = [{"method": a, "statistic": stat, **{b: (0.0 if a == b else table[(a, b)]) for b in labels}}
+    pw = [{"method": a, "statistic": stat, **{b: (0.0 if a == b else table.get((a, b))) for b in labels}}
           for stat, table in (("max_abs_dT_N", cmp.pairwise), ("rms_dT_N", cmp.pairwise_rms)) for a in labels]
     files["pairwise"] = _atomic_text(out_dir / "pairwise.csv", _csv_text(pw))
     cmp.timings["log_tables"] = _time.perf_counter() - t
