@@ -80,14 +80,15 @@ FULL_SCENARIOS: tuple[str, ...] = (
 QUICK_SEGMENTS: tuple[int, ...] = (10, 20, 40)
 FULL_SEGMENTS: tuple[int, ...] = (10, 20, 40, 80, 160)
 #: Δt of the time sweep, as factors of the scenario's [simulation] dt (dynamic scenarios only)
-QUICK_DT_FACTORS: tuple[float, ...] = (2.0, 1.0, 0.5)
-FULL_DT_FACTORS: tuple[float, ...] = (4.0, 2.0, 1.0, 0.5, 0.25)
+#: (halvings, so that every Δt divides the output interval and the reference's output times match)
+QUICK_DT_FACTORS: tuple[float, ...] = (1.0, 0.5)
+FULL_DT_FACTORS: tuple[float, ...] = (1.0, 0.5, 0.25)
 #: duration of dynamic scenarios in the sweeps, s (None: the scenario's own)
 QUICK_DYNAMIC_DURATION: float = 5.0
 FULL_DYNAMIC_DURATION: float | None = None
 #: the converged reference (physics.md §8.1): M1 at this many times finer Δt
 CONVERGED_METHOD: str = "shooting"
-CONVERGED_REFINEMENT: int = 4
+CONVERGED_REFINEMENT: int = 8
 #: repeats per point (wall time = median); a point slower than REPEAT_WALL_LIMIT s runs once
 QUICK_REPEATS: int = 3
 FULL_REPEATS: int = 5
@@ -96,7 +97,7 @@ REPEAT_WALL_LIMIT: float = 5.0
 #: method's default variant applies), simulated time d (s; each N runs d and 2d)
 SCALING_SEGMENTS: tuple[int, ...] = (25, 50, 100, 200)
 SCALING_SCENARIO: str = "flexible_tether"
-QUICK_SCALING_DURATION: float = 0.25
+QUICK_SCALING_DURATION: float = 0.5
 FULL_SCALING_DURATION: float = 1.0
 #: MoorDyn beside M2: scenario, N values and the common RK4 step (s), stable for the finest N
 MOORDYN_SCENARIO: str = "catenary_submerged"
@@ -114,6 +115,8 @@ REGRESSION_OPTIONS: dict[tuple[str, str], dict[str, Any]] = {
     ("tank_pinned", "lumped"): {"EA_numerical": 1.0e6},
     ("current_two_point", "lumped"): {"EA_numerical": 1.0e7},
 }
+#: ``bench --quick`` uses the regression cases' options (a full bench runs every method as is)
+QUICK_METHOD_OPTIONS: dict[tuple[str, str], dict[str, Any]] = REGRESSION_OPTIONS
 #: an error may grow by this fraction of its baseline …
 REGRESSION_REL_TOL: float = 0.10
 #: … plus this absolute floor (relative tension error: 1, shape error: m)
@@ -142,7 +145,8 @@ def scenario_by_name(name: str | Path) -> Scenario:
 def with_resolution(scenario: Scenario, segments: int | None = None, dt: float | None = None, duration: float | None = None) -> Scenario:
     """The scenario with ``[simulation] segments``, ``dt`` and/or ``duration`` replaced.
 
-    The output interval is kept when it stays valid (≥ Δt, ≤ duration), else clipped.
+    The output interval becomes the nearest whole number of the new Δt (at least one, at most the
+    duration).
     """
     sim = scenario.simulation
     ch: dict[str, Any] = {}
@@ -154,12 +158,13 @@ def with_resolution(scenario: Scenario, segments: int | None = None, dt: float |
         ch["dt"] = new_dt
     if duration is not None:
         ch["duration"] = new_dur
-    interval = sim.output_interval
-    if new_dur > 0:
-        interval = min(interval, new_dur)
-    interval = max(interval, new_dt)
+    # the output interval stays a whole number of steps (M1 outputs at its time nodes) and
+    # within the duration
+    k = max(1, int(round(sim.output_interval / new_dt)))
+    if new_dur > 0 and k * new_dt > new_dur * (1 + 1e-9):
+        k = max(1, int(math.floor(new_dur / new_dt + 1e-9)))
     if dt is not None or duration is not None:
-        ch["output_interval"] = interval
+        ch["output_interval"] = k * new_dt
     return scenario.override({"simulation": ch}) if ch else scenario
 
 
@@ -367,6 +372,7 @@ class Point:
     status: str = "ok"
     error: str | None = None
     target: str = ""
+    options: dict[str, Any] = field(default_factory=dict)
 
     @property
     def label(self) -> str:
@@ -405,7 +411,8 @@ def run_point(
     """
     runner = runner or _default_runner()
     sim = scenario.simulation
-    pt = Point(method=method, variant=variant, scenario=scenario.name, sweep=sweep, segments=sim.segments, dt=sim.dt, h=h, target=target.label)
+    pt = Point(method=method, variant=variant, scenario=scenario.name, sweep=sweep, segments=sim.segments, dt=sim.dt, h=h,
+               target=target.label, options=dict(options or {}))
     result: Result | None = None
     try:
         for k in range(max(1, repeats)):
@@ -439,6 +446,7 @@ def sweep(
     repeats: int = 1,
     warmup: bool = True,
     runner: Runner | None = None,
+    options: dict[str, Any] | None = None,
 ) -> list[Point]:
     """Space sweep (N at the scenario's Δt) and, if ``dt_factors``, time sweep (Δt at its N).
 
@@ -452,16 +460,16 @@ def sweep(
     points: list[Point] = []
     if warmup and segments:
         try:
-            runner(with_resolution(scenario, segments=min(segments)), method, variant=variant)
+            runner(with_resolution(scenario, segments=min(segments)), method, variant=variant, options=options)
         except Exception:  # reported by the timed run below
             pass
     for n in segments:
         sc = with_resolution(scenario, segments=n)
-        points.append(run_point(sc, method, variant, target, sweep="space", h=ell / n, repeats=repeats, runner=runner))
+        points.append(run_point(sc, method, variant, target, sweep="space", h=ell / n, repeats=repeats, runner=runner, options=options))
     dt0 = scenario.simulation.dt
     for f in dt_factors:
         sc = with_resolution(scenario, dt=dt0 * f)
-        points.append(run_point(sc, method, variant, target, sweep="time", h=dt0 * f, repeats=repeats, runner=runner))
+        points.append(run_point(sc, method, variant, target, sweep="time", h=dt0 * f, repeats=repeats, runner=runner, options=options))
     return points
 
 
@@ -656,6 +664,8 @@ class BenchConfig:
     scaling_duration: float = QUICK_SCALING_DURATION
     moordyn_segments: tuple[int, ...] = MOORDYN_SEGMENTS
     quick: bool = True
+    #: documented method options per (scenario, method); shown in the table
+    method_options: dict[tuple[str, str], dict[str, Any]] = field(default_factory=dict)
 
     @classmethod
     def default(cls, methods: Sequence[str] | None = None, scenarios: Sequence[str] | None = None, quick: bool = True) -> "BenchConfig":
@@ -671,6 +681,7 @@ class BenchConfig:
             scaling_duration=QUICK_SCALING_DURATION if quick else FULL_SCALING_DURATION,
             moordyn_segments=MOORDYN_SEGMENTS,
             quick=quick,
+            method_options=dict(QUICK_METHOD_OPTIONS) if quick else {},
         )
 
 
@@ -714,6 +725,7 @@ def run_bench(config: BenchConfig, runner: Runner | None = None, with_moordyn: b
                     dt_factors=config.dt_factors if dynamic else (),
                     repeats=config.repeats,
                     runner=runner,
+                    options=config.method_options.get((name, method)),
                 )
             )
     orders = []
@@ -753,7 +765,7 @@ def run_bench(config: BenchConfig, runner: Runner | None = None, with_moordyn: b
         "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
         "machine": machine_info(),
         "versions": package_versions(),
-        "config": _jsonable(asdict(config)),
+        "config": _jsonable({**asdict(config), "method_options": {f"{k[0]}/{k[1]}": v for k, v in config.method_options.items()}}),
         "targets": targets,
         "points": [_jsonable(asdict(p)) for p in points],
         "orders": _jsonable(orders),
@@ -869,16 +881,16 @@ def markdown_report(report: dict[str, Any]) -> str:
         out += [f"## {name}", "", f"Reference: {tgt.get('label')} ({tgt.get('kind')})", ""]
         mine = [p for p in pts if p.scenario == name]
         front = {id(p) for p in pareto_front([_nan_safe(p) for p in mine])}
-        out.append("| method | sweep | N | Δt (s) | max rel. end-tension error | RMS shape error (m) | wall time (s) | steps | iterations | Pareto |")
-        out.append("|---|---|---:|---:|---:|---:|---:|---:|---:|:-:|")
+        out.append("| method | sweep | N | Δt (s) | max rel. end-tension error | RMS shape error (m) | wall time (s) | steps | iterations | Pareto | options |")
+        out.append("|---|---|---:|---:|---:|---:|---:|---:|---:|:-:|---|")
         safe = [_nan_safe(p) for p in mine]
         for p in safe:
             if p.status != "ok":
-                out.append(f"| {p.label} | {p.sweep} | {p.segments} | {p.dt:g} | failed: {p.error} | | | | | |")
+                out.append(f"| {p.label} | {p.sweep} | {p.segments} | {p.dt:g} | failed: {p.error} | | | | | | {_opts(p)} |")
                 continue
             out.append(
                 f"| {p.label} | {p.sweep} | {p.segments} | {p.dt:g} | {_fmt(p.tension_error)} | {_fmt(p.shape_error)} | "
-                f"{_fmt(p.wall_time_s, '.4f')} | {_fmt(p.steps)} | {_fmt(p.iterations)} | {'★' if id(p) in front else ''} |"
+                f"{_fmt(p.wall_time_s, '.4f')} | {_fmt(p.steps)} | {_fmt(p.iterations)} | {'★' if id(p) in front else ''} | {_opts(p)} |"
             )
         out.append("")
     if report["orders"]:
@@ -913,8 +925,8 @@ def markdown_report(report: dict[str, Any]) -> str:
         out.append(f"Scenario {md['scenario']}, Δt = {md['dt']:g} s; closed-form end tensions "
                    f"{_fmt(md.get('closed_form_tension_lower'), '.4f')} / {_fmt(md.get('closed_form_tension_upper'), '.4f')} N.")
         out.append("")
-        out.append("Speed: marginal cost of the time stepping, (wall(2d) − wall(d))/d, each code's initial "
-                   "equilibrium excluded; totals over d include it.")
+        out.append("Speed: cost of the time stepping per simulated second, each code's initial equilibrium excluded "
+                   "(M2: (wall(2d) − wall(d))/d; MoorDyn: time in its Step calls / d); totals over d include it.")
         out.append("")
         out.append("| N | M2 (s/s) | MoorDyn (s/s) | M2 / MoorDyn | M2 total (s) | MoorDyn total (s) | T lower M2 / MD (N) | T upper M2 / MD (N) | rel. diff | M2 vs closed form | MD vs closed form |")
         out.append("|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
@@ -927,6 +939,10 @@ def markdown_report(report: dict[str, Any]) -> str:
             )
         out.append("")
     return "\n".join(out) + "\n"
+
+
+def _opts(p: Point) -> str:
+    return ", ".join(f"{k} = {v:g}" if isinstance(v, float) else f"{k} = {v}" for k, v in (p.options or {}).items())
 
 
 def _nan_safe(p: Point) -> Point:

@@ -337,10 +337,12 @@ def compare_with_lumped(
     """Run M2 (``lumped``) and MoorDyn at the same N, Δt and axial damping ratio; speed ratio and
     tension difference, measured in the same call.
 
-    Each code runs over the scenario's duration d and over 2d; the marginal cost
-    (wall(2d) − wall(d)) / d is the cost of the time stepping alone (each code's own initial
-    equilibrium — M2's Newton relaxation, MoorDyn's dynamic IC — left out), and the speed ratio is
-    the ratio of the marginal costs. The totals (set-up included) are reported beside it.
+    The speed ratio compares the cost of the time stepping alone, each code's own initial
+    equilibrium (M2's relaxation, MoorDyn's dynamic IC) left out: for M2 the marginal cost
+    (wall(2d) − wall(d)) / d from runs over the scenario's duration d and over 2d; for MoorDyn the
+    wall time spent in its ``Step`` calls per simulated second (timed directly; its dynamic IC
+    takes a run-to-run varying time that makes differences of totals noisy). The totals over d
+    (set-up included) are reported beside it.
 
     Parameters
     ----------
@@ -374,6 +376,7 @@ def compare_with_lumped(
     first = run(sc, "lumped", variant=variant, options={"dt": dt})  # also compiles; untimed
     zeta = float(first.meta.get("damping_ratio", DEFAULT_ZETA))
     walls: dict[tuple[str, int], list[float]] = {}
+    step_rates: list[float] = []
     res_l = res_m = None
     for _ in range(max(1, repeats)):
         for k, s_ in ((1, sc), (2, sc2)):
@@ -381,12 +384,13 @@ def compare_with_lumped(
             rm = run_moordyn(s_, segments=segments, dt=dt, zeta=zeta)
             walls.setdefault(("l", k), []).append(float(rl.meta["wall_time_s"]))
             walls.setdefault(("m", k), []).append(float(rm.meta["wall_time_s"]))
+            step_rates.append(float(rm.meta["wall_time_steps_s"]) / (k * d))
             if k == 1:
                 res_l, res_m = rl, rm
     assert res_l is not None and res_m is not None
     med = {key: float(statistics.median(v)) for key, v in walls.items()}
     marg_l = (med[("l", 2)] - med[("l", 1)]) / d
-    marg_m = (med[("m", 2)] - med[("m", 1)]) / d
+    marg_m = float(statistics.median(step_rates))
     tl = (float(res_l.tension[-1, 0]), float(res_l.tension[-1, -1]))
     tm = (float(res_m.tension[-1, 0]), float(res_m.tension[-1, -1]))
     return {
