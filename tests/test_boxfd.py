@@ -27,6 +27,9 @@ TOL_TERMINAL_DEG = 0.5
 #: relative error of the free-hanging tension (pinned top) and of the clamped rod's resultant
 #: force and moment against the closed forms of §6.6
 TOL_FREE_HANGING_TENSION = 0.01
+#: the tank run is extended to this time (s) and averaged over the final window (s) once settled
+TANK_SETTLED_END = 45.0
+TANK_SETTLED_WINDOW = 5.0
 #: smallest accepted observed order in Δs where the scheme is second order
 MIN_ORDER = 1.5
 #: end tensions within this fraction of M1's over the whole paper_acceleration run
@@ -113,12 +116,16 @@ def test_terminal_angle_free_hanging(load_named: Callable[[str], Scenario], vari
     tension match §6.6. The straight line is exact for any EI, so both variants must find it
     (the flexible one through its T = 0 free-end condition).
     """
-    sc = load_named("tank_pinned").override({"simulation": {"segments": 10, "output_points": 11}})
+    sc = load_named("tank_pinned").override(
+        {"simulation": {"segments": 10, "output_points": 11, "duration": TANK_SETTLED_END}}
+    )
     ref = reference_for(sc)
     assert ref is not None and ref.case == "free_hanging_current"
     res = run(sc, "boxfd", variant=variant)
-    lo, hi = ref.window
-    w = (res.time >= lo) & (res.time <= hi)
+    # the pinned cable is an over-damped pendulum (drag against the restoring weight and
+    # current): it approaches β with a time constant of about 4 s after the 10 s ramp, still
+    # 0.35° short on average over 20–30 s; compare once it has settled
+    w = res.time >= TANK_SETTLED_END - TANK_SETTLED_WINDOW
     assert np.count_nonzero(w) > 10
     chord = res.position[w, -1, :] - res.position[w, 0, :]
     beta = np.degrees(np.arctan2(np.hypot(chord[:, 0], chord[:, 1]), chord[:, 2]))
