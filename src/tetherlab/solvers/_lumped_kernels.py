@@ -223,7 +223,7 @@ def nodal_forces(
     if ipar[I_BENDING] != 0:
         EI = par[P_EI]
         for i in range(1, ns):
-            kb = EI / (0.5 * (seg_len[i - 1] + seg_len[i]))
+            kb = EI / joint_length(seg_len, i, ns, par[P_L0])
             _joint(force, seg_dir, seg_stretch, i, kb)
         if ipar[I_CLAMP_TOP] != 0:
             kb = EI / par[P_LBAR_CLAMP]
@@ -241,6 +241,21 @@ def nodal_forces(
                 f = kb * (t_bot[c] - dot * seg_dir[0, c]) / seg_stretch[0]
                 force[1, c] += f
                 force[0, c] -= f
+
+
+@numba.njit(cache=True, error_model="numpy")
+def joint_length(seg_len: FloatArray, i: int, ns: int, l0: float) -> float:
+    """l̄_i of joint i (between segments i−1 and i), m.
+
+    ½(l_{i−1} + l_i), except that the variable top segment enters with min(l_top, l0): the
+    joint below a long top segment then has the same l̄ before and after a node is inserted
+    (the new joint starts straight), so the bending forces stay continuous across insertion.
+    """
+    a = seg_len[i - 1]
+    b = seg_len[i]
+    if i == ns - 1 and b > l0:
+        b = l0
+    return 0.5 * (a + b)
 
 
 @numba.njit(cache=True, inline="always", error_model="numpy")
@@ -469,13 +484,24 @@ def integrate(
             if top >= 1.5 * l0:
                 if n + 1 > cap:
                     return n, CAPACITY, step
-                # new node at unstretched distance l0 above node n−2, on the chord
+                # new node at unstretched distance l0 above node n−2, on the chord; its velocity
+                # interpolates between node n−2 and the material leaving the winch, −(dℓ/dt) q_top
+                # (the winch node itself is a fixed point, not a material point)
                 f = l0 / top
+                dx = r[n - 1, 0] - r[n - 2, 0]
+                dy = r[n - 1, 1] - r[n - 2, 1]
+                dz = r[n - 1, 2] - r[n - 2, 2]
+                lam = math.sqrt(dx * dx + dy * dy + dz * dz)
+                vmat_x = -tab_rate[j0 + 2] * dx / lam
+                vmat_y = -tab_rate[j0 + 2] * dy / lam
+                vmat_z = -tab_rate[j0 + 2] * dz / lam
                 for c in range(3):
                     r[n, c] = r[n - 1, c]
                     v[n, c] = v[n - 1, c]
                     r[n - 1, c] = r[n - 2, c] + f * (r[n, c] - r[n - 2, c])
-                    v[n - 1, c] = v[n - 2, c] + f * (v[n, c] - v[n - 2, c])
+                v[n - 1, 0] = v[n - 2, 0] + f * (vmat_x - v[n - 2, 0])
+                v[n - 1, 1] = v[n - 2, 1] + f * (vmat_y - v[n - 2, 1])
+                v[n - 1, 2] = v[n - 2, 2] + f * (vmat_z - v[n - 2, 2])
                 seg_len[n - 2] = l0
                 seg_len[n - 1] = top - l0
                 fixed += l0

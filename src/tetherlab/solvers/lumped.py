@@ -584,7 +584,7 @@ class LumpedModel:
         bend = 0.0
         if self.settings.bending:
             qd = ev["seg_dir"]
-            lbar = 0.5 * (l[1:] + l[:-1])
+            lbar = np.array([K.joint_length(self.seg_len, i, n - 1, self.settings.l0) for i in range(1, n - 1)])
             bend = float(np.sum(self.settings.EI / lbar * (1.0 - np.sum(qd[1:] * qd[:-1], axis=1))))
             if self.ipar[K.I_CLAMP_TOP]:
                 bend += self.settings.EI / self.par[K.P_LBAR_CLAMP] * (1.0 - float(qd[-1] @ self.t_top))
@@ -630,7 +630,8 @@ class LumpedModel:
                 axis = np.where(sn[..., None] > 0, cr / np.where(sn > 0, sn, 1.0)[..., None], 0.0)
             return EI * kappa[..., None] * axis
 
-        M[1 : n - 1] = joint(seg_dir[:-1], seg_dir[1:], 0.5 * (l[1:] + l[:-1]))
+        lbar = np.array([K.joint_length(self.seg_len, i, n - 1, self.settings.l0) for i in range(1, n - 1)])
+        M[1 : n - 1] = joint(seg_dir[:-1], seg_dir[1:], lbar)
         lc = self.par[K.P_LBAR_CLAMP]
         if self.ipar[K.I_CLAMP_TOP]:
             M[n - 1] = joint(seg_dir[-1][None], self.t_top[None], np.array([lc]))[0]

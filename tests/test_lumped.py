@@ -1,0 +1,297 @@
+"""M2, the lumped-mass method: closed forms, invariants, convergence, failure discipline.
+
+Every tolerance is a named constant; references come from :mod:`tetherlab.reference`.
+The axial stiffness is softened (``EA_numerical``) where the closed form does not depend on it
+noticeably, to keep the RK4 step (and the test time) reasonable.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from tetherlab import reference as R
+from tetherlab.solvers import SolverError, run
+from tetherlab.solvers.lumped import LumpedModel, fixed_boundary, resolve_settings
+
+CATENARY_TOL = 5e-3  # relative, tension and H (physics.md §6.1, N ≥ 40)
+CATENARY_POSITION_TOL = 5e-3  # position error / span
+CANTILEVER_TOL = 1e-2  # relative, tip position (elastica, §6.2)
+FREQUENCY_TOL = 1e-2  # relative, first string frequency (§6.4)
+CURRENT_TOL = 1e-2  # relative, two-point cable in current (§6.5)
+TERMINAL_ANGLE_TOL_DEG = 0.5  # §6.6
+ENERGY_TOL = 1e-6  # |E(t) − E(0)| / kinetic energy at t = 0, over 10 s
+MASS_TOL = 1e-9  # relative, Σ m Λ_i against m ℓ(t)
+ORDER_MIN = 1.5  # observed order in Δs where the scheme is second order
+CROSS_CHECK_TOL = 0.05  # end tensions against M1 on paper_acceleration
+
+
+def _relaxed(sc, variant="published", **opts):
+    model = LumpedModel.from_scenario(sc, variant, opts)
+    info = model.relax()
+    assert info["relax_converged"], info
+    return model
+
+
+def _catenary_errors(model, ref, ell):
+    """(max tension error off the waterline segment, end-tension error, H error, position error / span)."""
+    ev = model.evaluate(np.zeros(3))
+    s = np.minimum(model.arc_length(), ell)
+    smid = 0.5 * (s[1:] + s[:-1])
+    z = model.r[: model.n, 2]
+    crossing = (z[:-1] < 0.0) != (z[1:] < 0.0)
+    e_seg = np.abs(ev["seg_tension"] / ref.tension(smid) - 1.0)
+    ends = model.loads(0.0)["tension"][[0, -1]]
+    e_end = np.max(np.abs(ends / ref.tension(np.array([0.0, ell])) - 1.0))
+    H = ev["seg_tension"] * np.linalg.norm(ev["seg_dir"][:, :2], axis=1)
+    e_H = np.max(np.abs(H / ref.scalars["H"] - 1.0))
+    span = np.linalg.norm(model.r[model.n - 1] - model.r[0])
+    e_x = np.max(np.linalg.norm(model.r[: model.n] - ref.position(s), axis=1)) / span
+    return float(np.max(e_seg[~crossing])), float(e_end), float(e_H), float(e_x)
+
+
+@pytest.mark.parametrize("name", ["catenary_air", "catenary_two_media"])
+def test_catenary_closed_form(load_named, name):
+    """Relaxed flexible chain vs Irvine's elastic catenary, one and two media, N = 40.
+
+    In two media the segment that crosses the waterline carries a first-order error (its weight
+    is split half-and-half whatever the crossing point); it is excluded from the segment check
+    but its neighbours, the end tensions, H and the shape are all checked.
+    """
+    sc = load_named(name)
+    ref = R.reference_for(sc)
+    assert ref is not None
+    model = _relaxed(sc, segments=40)
+    e_seg, e_end, e_H, e_x = _catenary_errors(model, ref, sc.cable.length)
+    assert e_seg < CATENARY_TOL
+    assert e_end < CATENARY_TOL
+    assert e_H < CATENARY_TOL
+    assert e_x < CATENARY_POSITION_TOL
+
+
+def test_catenary_through_solve(load_named):
+    """The same check through the public solve(): the Result's end tensions after a short run."""
+    sc = load_named("catenary_two_media").override({"simulation": {"duration": 0.5, "output_interval": 0.25}})
+    ref = R.reference_for(sc)
+    res = run(sc, "lumped", variant="published", options={"segments": 40})
+    lo, up = res.end_values("tension")
+    assert np.all(np.abs(lo / ref.scalars["tension_lower"] - 1.0) < CATENARY_TOL)
+    assert np.all(np.abs(up / ref.scalars["tension_upper"] - 1.0) < CATENARY_TOL)
+    assert set(res.not_modelled) >= {"moment_binormal", "shear_normal", "moment_torsion"}
+    assert res.meta["relax_method"] == "newton"
+
+
+def _orders(errors):
+    e = np.asarray(errors)
+    return np.log2(e[:-1] / e[1:])
+
+
+def test_convergence_order_catenaries(load_named):
+    """Observed order in Δs: second order in one medium (asserted), reported across the waterline.
+
+    Measured (N = 20, 40, 80, 160): one medium, tension and shape both ≈ 2.0. Two media: the
+    shape converges at ≈ 1.9 (least-squares slope, asserted ≥ 1.5); the tension of the crossing
+    segment is first order with an erratic constant (it depends on where z = 0 falls inside the
+    segment) and is only reported.
+    """
+    Ns = [20, 40, 80, 160]
+    for name in ("catenary_air", "catenary_two_media"):
+        sc = load_named(name)
+        ref = R.reference_for(sc)
+        errs = np.array([_catenary_errors(_relaxed(sc, segments=N), ref, sc.cable.length) for N in Ns])
+        slope_x = -np.polyfit(np.log(Ns), np.log(errs[:, 3]), 1)[0]
+        if name == "catenary_air":
+            assert np.all(_orders(errs[:, 0]) > ORDER_MIN), errs[:, 0]
+            assert np.all(_orders(errs[:, 3]) > ORDER_MIN), errs[:, 3]
+        else:
+            assert slope_x > ORDER_MIN, errs[:, 3]
+            # first order at the waterline: the end tensions still converge
+            assert errs[-1, 1] < errs[0, 1]
+
+
+def test_cantilever_elastica(load_named):
+    """Clamped horizontally, free tip, EI = 5 N·m² in water: tip within 1 % of the elastica."""
+    sc = load_named("tank_clamped").override(
+        {"cable": {"bending_stiffness": 5.0}, "environment": {"current": [0.0, 0.0, 0.0]}}
+    )
+    N, L = 20, sc.cable.length
+    root = sc.winch.position
+    W = sc.cable.net_weight(sc.environment.water_density, sc.environment.gravity)
+    el = R.elastica_cantilever(W, 5.0, L)
+    model = LumpedModel.from_scenario(sc, "like-for-like", {"segments": N, "EA_numerical": 1e4, "relax_time": 200.0})
+    # start straight and horizontal; the clamp direction points from the tip to the root (+y)
+    s = np.linspace(0.0, L, N + 1)
+    r = np.tile(root, (N + 1, 1))
+    r[:, 1] = root[1] - (L - s)
+    model.set_state(r, np.zeros((N + 1, 3)), np.full(N, L / N))
+    model.t_top = np.array([0.0, 1.0, 0.0])
+    info = model.relax()
+    assert info["relax_converged"]
+    tip = model.r[0] - root
+    assert abs(-tip[1] / el.tip_x - 1.0) < CANTILEVER_TOL
+    assert abs(tip[2] / el.tip_z - 1.0) < CANTILEVER_TOL
+    # root moment from the clamp's virtual joint vs the elastica's EI ϑ'(0) = W ∫ (L−s) cos ϑ ds
+    lds = model.loads(0.0)
+    m_root = float(np.hypot(lds["moment_normal"][-1], lds["moment_binormal"][-1]))
+    u = el.s
+    m_ref = float(np.trapezoid(W * np.cos(el.angle) * (L - u), u))
+    assert abs(m_root / m_ref - 1.0) < 5 * CANTILEVER_TOL  # the clamp joint samples κ half a segment in
+
+
+def test_first_string_frequency(load_named):
+    """Taut string, no gravity, no drag, in water: f1 = (1/2L)√(T/μ_n) within 1 %."""
+    sc = load_named("current_two_point").override(
+        {"environment": {"gravity": 0.0, "current": [0.0, 0.0, 0.0]},
+         "cable": {"drag_normal": 0.0, "drag_binormal": 0.0, "drag_tangential": 0.0}}
+    )
+    N, T, EA = 40, 100.0, 1e7
+    model = LumpedModel.from_scenario(sc, "published", {"segments": N, "EA_numerical": EA, "damping_ratio": 0.0}, static=False)
+    a = np.asarray(sc.lower_end.position, dtype=float)
+    b = np.asarray(sc.winch.position, dtype=float)
+    D = float(np.linalg.norm(b - a))
+    ell = D / (1.0 + T / EA)
+    s = np.linspace(0.0, 1.0, N + 1)
+    r = a + np.outer(s, b - a)
+    r[:, 0] += 1e-3 * np.sin(np.pi * s)  # first mode, 1 mm
+    model.set_state(r, np.zeros((N + 1, 3)), np.full(N, ell / N))
+    model.boundary = fixed_boundary(a, ell)
+    mu = sc.cable.normal_inertia(sc.environment.water_density)
+    f_ref = float(R.string_frequencies(np.array([1]), D, T, mu)[0])
+    period = 1.0 / f_ref
+    dt_out = period / 200.0
+    x = []
+    for k in range(1, 501):
+        model.advance(k * dt_out)
+        x.append(model.r[N // 2, 0])
+    x = np.asarray(x)
+    tt = dt_out * np.arange(1, 501)
+    sgn = np.signbit(x)
+    idx = np.nonzero(sgn[1:] != sgn[:-1])[0]
+    # linear interpolation of the zero crossings; half a period between crossings
+    tz = tt[idx] - x[idx] * (tt[idx + 1] - tt[idx]) / (x[idx + 1] - x[idx])
+    f = 0.5 / np.mean(np.diff(tz))
+    assert abs(f / f_ref - 1.0) < FREQUENCY_TOL
+
+
+def test_two_point_current(load_named):
+    """Neutrally buoyant cable between two points in a 0.35 m/s current (§6.5) within 1 %."""
+    sc = load_named("current_two_point")
+    ref = R.reference_for(sc)
+    assert ref is not None and ref.case == "two_point_current"
+    uc = sc.environment.current.at(0.0)
+    q0 = R.normal_drag_intensity(sc.environment.water_density, sc.cable.drag_normal, sc.cable.diameter, float(np.linalg.norm(uc)))
+    a = np.asarray(sc.lower_end.position, dtype=float)
+    b = np.asarray(sc.winch.position, dtype=float)
+    tp = R.two_point_current(sc.cable.length, float(np.linalg.norm(b - a)), q0)
+    model = _relaxed(sc, segments=48)
+    ev = model.evaluate(uc)
+    assert np.max(np.abs(ev["seg_tension"] / tp.tension - 1.0)) < CURRENT_TOL
+    deflection = float(np.max(model.r[: model.n, 0]))
+    assert abs(deflection / tp.max_deflection - 1.0) < CURRENT_TOL
+    # the first segment's direction is the tangent at its midpoint: cot ψ(l/2) = c0 − k l/2
+    q_end = ev["seg_dir"][0]
+    psi = math.acos(abs(float(q_end @ uc) / float(np.linalg.norm(uc))))
+    psi_ref = math.atan2(1.0, tp.c0 - tp.k * 0.5 * model.seg_len[0])
+    assert abs(psi / psi_ref - 1.0) < CURRENT_TOL
+
+
+def test_terminal_angle_tank(load_named):
+    """Free lower end, pinned top, current ramped to 0.35 m/s: settles at β within 0.5°."""
+    sc = load_named("tank_pinned").override({"simulation": {"duration": 40.0, "output_interval": 0.5}})
+    ref = R.reference_for(sc)
+    beta_ref = math.degrees(ref.scalars["beta"])
+    res = run(sc, "lumped", variant="published", options={"segments": 20, "EA_numerical": 1e5})
+    chord = res.position[-1, -1] - res.position[-1, 0]
+    beta = math.degrees(math.atan2(float(np.hypot(chord[0], chord[1])), float(chord[2])))
+    assert abs(beta - beta_ref) < TERMINAL_ANGLE_TOL_DEG
+    # the free end carries no load; the top tension is the §6.6 value
+    assert res.tension[-1, 0] == 0.0
+    assert abs(res.tension[-1, -1] / ref.scalars["tension_upper"] - 1.0) < CURRENT_TOL
+
+
+@pytest.mark.parametrize("variant", ["published", "like-for-like"])
+def test_energy_conserved_without_drag_and_damping(load_named, variant):
+    """Drag, damping and air density off (no added mass, constant weight): energy drifts < 1e-6.
+
+    Measured relative to the kinetic energy given at t = 0 (0.93 J; the gravity energy is
+    1660 J): 2.2e-7 at Δt = 5e-4 s (1/7 of the limit), 3e-3 at the default 0.8 × limit
+    (RK4 damps the highest axial modes; drift ∝ Δt⁵).
+    """
+    sc = load_named("catenary_air").override(
+        {"cable": {"drag_normal": 0.0, "drag_binormal": 0.0, "drag_tangential": 0.0, "bending_stiffness": 50.0},
+         "environment": {"air_density": 0.0}, "winch": {"bending": "clamped"}}
+    )
+    model = _relaxed(sc, variant, segments=30, damping_ratio=0.0, dt=5e-4)
+    s = model.arc_length()
+    L = s[-1]
+    model.v[: model.n, 0] = 0.3 * np.sin(np.pi * s / L)
+    model.v[: model.n, 2] = 0.2 * np.sin(2 * np.pi * s / L)
+    model.v[[0, model.n - 1]] = 0.0
+    e0 = model.energy()
+    assert (e0["bending"] > 0.0) == (variant == "like-for-like")
+    drift = 0.0
+    for k in range(1, 11):
+        model.advance(float(k))
+        drift = max(drift, abs(model.energy()["total"] - e0["total"]))
+    assert drift / e0["kinetic"] < ENERGY_TOL
+
+
+def test_payout_and_retrieval_conserve_mass(load_named):
+    """Pay out 10 m and take it back: Σ m Λ = m ℓ(t) to 1e-9, node count back to its start."""
+    sc = load_named("paper_acceleration").override(
+        {"lower_end": {"motion": {"kind": "rest"}},
+         "winch": {"payout": {"time": [0.0, 10.0, 20.0, 22.0], "length": [30.0, 40.0, 30.0, 30.0]}},
+         "simulation": {"duration": 22.0, "output_interval": 0.5}}
+    )
+    model = LumpedModel.from_scenario(sc, "published", {"segments": 30, "EA_numerical": 1e6})
+    model.relax()
+    n0 = model.n
+    m = sc.cable.mass_per_length
+    counts = []
+    for t in sc.output_times()[1:]:
+        model.advance(float(t))
+        ell = float(sc.motion.length(t))
+        assert abs(model.total_mass() / (m * ell) - 1.0) < MASS_TOL
+        counts.append(model.n)
+    assert max(counts) == n0 + 10
+    assert model.n == n0
+    assert model.counters[0] == model.counters[1] == 10
+
+
+def test_dt_above_stability_limit_is_refused(load_named):
+    """A step above ω_max Δt < 2.8 raises SolverError naming the limit; just below it runs."""
+    sc = load_named("catenary_air").override({"simulation": {"duration": 1.0, "output_interval": 0.5}})
+    limit = resolve_settings(sc, "published", {"segments": 40}).dt_limit
+    with pytest.raises(SolverError, match="stability limit") as exc:
+        run(sc, "lumped", variant="published", options={"segments": 40, "dt": 1.05 * limit})
+    assert f"{limit:.6g}" in str(exc.value)
+    res = run(sc, "lumped", variant="published", options={"segments": 40, "dt": 0.95 * limit})
+    assert np.all(np.isfinite(res.tension))
+
+
+def test_blow_up_raises_with_time_and_step(load_named):
+    """Forcing an unstable step (bypassing the check) ends in SolverError with time and step, no NaN Result."""
+    sc = load_named("catenary_air")
+    model = _relaxed(sc, segments=40)
+    model.settings = type(model.settings)(**{**model.settings.__dict__, "dt": 3.0 * model.settings.dt_limit})
+    model.v[1 : model.n - 1, 2] = 0.1
+    with pytest.raises(SolverError) as exc:
+        model.advance(5.0)
+    assert exc.value.time is not None and exc.value.step is not None
+
+
+def test_paper_acceleration_against_shooting(load_named):
+    """Like-for-like on paper_acceleration: end tensions within 5 % of M1 over the whole run."""
+    try:
+        import tetherlab.solvers.shooting  # noqa: F401
+    except ImportError as exc:
+        pytest.skip(f"M1 (tetherlab.solvers.shooting) is not available yet: {exc}")
+    sc = load_named("paper_acceleration")
+    m1 = run(sc, "shooting")
+    m2 = run(sc, "lumped", variant="like-for-like", options={"segments": 30, "EA_numerical": 1e7})
+    assert np.allclose(m1.time, m2.time)
+    for k in (0, -1):
+        ref = m1.tension[:, k]
+        assert np.max(np.abs(m2.tension[:, k] - ref) / np.abs(ref)) < CROSS_CHECK_TOL
