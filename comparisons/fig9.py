@@ -17,6 +17,7 @@ the tables are printed, with the paper's own errors (20 %, 10 %, 3.5 %, 1.5 %) b
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from pathlib import Path
 
@@ -44,7 +45,7 @@ def main(argv: list[str] | None = None) -> int:
         for tab in tables:
             print()
             print(tab.markdown())
-            ok = ok or any(v == v for e in tab.errors.values() for v in e)
+            ok = ok or any(math.isfinite(v) for e in tab.errors.values() for v in e)
         for key, path in files.items():
             print(f"{key}: {path}")
     return 0 if ok else 1

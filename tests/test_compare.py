@@ -111,7 +111,7 @@ def test_tank_window_and_observation_errors():
     t = sc.output_times()
     cf = compare.closed_form_reference(sc, t, sc.sigma())
     # the steady closed form holds over the final 10 s only
-    assert cf.valid.sum() == int(round(compare.STEADY_WINDOW / sc.simulation.output_interval)) + 1
+    assert cf.valid.sum() == round(compare.STEADY_WINDOW / sc.simulation.output_interval) + 1
     assert cf.time[cf.valid][0] == pytest.approx(t[-1] - compare.STEADY_WINDOW)
     # a tension that is 2 % high at the end and drifts linearly over the window: the paper's
     # metric (mean over the final window) sees the mean of the drift

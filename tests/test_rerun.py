@@ -15,8 +15,13 @@ import pytest
 from rerun.chunk import RrdReader
 
 from tetherlab import cli, solvers
-from tetherlab.rerun_log import SCALAR_QUANTITIES, entity_label, location_label, write_recording
 from tetherlab.reference import TANK_OBSERVATION_POINTS
+from tetherlab.rerun_log import (
+    SCALAR_QUANTITIES,
+    entity_label,
+    location_label,
+    write_recording,
+)
 from tetherlab.result import ResultRecorder
 from tetherlab.scenario import load_scenario
 
@@ -95,7 +100,7 @@ def test_rrd_vehicle_scenario_and_verify(tmp_path):
     assert not any(p.startswith("/loads/tension/s") for p in chunks)  # no observation points for a vehicle
     exe = shutil.which("rerun") or str(Path(sys.executable).with_name("rerun"))
     assert Path(exe).exists(), "the rerun CLI (installed with rerun-sdk) is missing"
-    proc = subprocess.run([exe, "rrd", "verify", str(path)], capture_output=True, text=True, timeout=120)
+    proc = subprocess.run([exe, "rrd", "verify", str(path)], check=False, capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
 
 

@@ -31,15 +31,20 @@ import os
 import tempfile
 import time as _time
 import traceback
+from collections.abc import Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from tetherlab.reference import TANK_AVERAGE_WINDOW, TANK_OBSERVATION_POINTS, reference_for
+from tetherlab.reference import (
+    TANK_AVERAGE_WINDOW,
+    TANK_OBSERVATION_POINTS,
+    reference_for,
+)
 from tetherlab.result import LOAD_FIELDS, Result
 from tetherlab.scenario import Scenario, load_scenario
 
@@ -302,7 +307,7 @@ def _execute(
         return {"result": result, "error": None, "wall_time": _time.perf_counter() - start}
     except solvers.SolverError as exc:
         msg = str(exc)
-    except Exception as exc:  # reported in the table, the other methods still run
+    except Exception as exc:  # noqa: BLE001 -- reported in the table, the other methods still run
         msg = f"{type(exc).__name__}: {exc}"
         log.debug("method %s failed:\n%s", method, traceback.format_exc())
     return {"result": None, "error": msg, "wall_time": _time.perf_counter() - start}
@@ -375,10 +380,20 @@ def run_methods(
                 k = futures[fut]
                 try:
                     outcomes[k] = fut.result()
-                except Exception as exc:  # a worker that died (segfault, OOM) is a failed run
+                except Exception as exc:  # noqa: BLE001 -- a worker that died (segfault, OOM) is a failed run
                     outcomes[k] = {"result": None, "error": f"worker process failed: {type(exc).__name__}: {exc}", "wall_time": float("nan")}
                 bar.set_postfix_str(jobs[k].method)
                 bar.update()
+        # a worker that crashed breaks the whole pool: rerun each affected job alone so that
+        # only the job that crashes is reported as failed
+        for k, out in enumerate(outcomes):
+            if out is not None and out["result"] is None and "BrokenProcessPool" in str(out["error"]):
+                j = jobs[k]
+                with ProcessPoolExecutor(max_workers=1, mp_context=ctx, max_tasks_per_child=1) as solo:
+                    try:
+                        outcomes[k] = solo.submit(_execute, payload, j.method, j.variant, j.options, j.overrides).result()
+                    except Exception as exc:  # noqa: BLE001 -- the job itself kills its process
+                        outcomes[k]["error"] = f"worker process died: {type(exc).__name__}: {exc}"
     else:
         for k, j in enumerate(jobs):  # in process: each method may show its own progress bar
             outcomes[k] = _execute(payload, j.method, j.variant, j.options, j.overrides, progress)
@@ -631,14 +646,14 @@ def solver_counts(meta: Mapping[str, Any]) -> tuple[int | None, int | None]:
             steps = len(stats)
     if per_step is not None:
         steps = steps if steps is not None else len(per_step)
-        iters = iters if iters is not None else int(round(sum(per_step)))
+        iters = iters if iters is not None else round(sum(per_step))
     if steps is None:
         steps = _first_int(meta, _FALLBACK_STEP_KEYS)
     if iters is None and steps is not None:
         for p in places:
             mean = p.get(next((k for k in _ITER_MEAN_KEYS if k in p), ""), None)
             if isinstance(mean, (int, float)) and math.isfinite(float(mean)):
-                iters = int(round(float(mean) * steps))
+                iters = round(float(mean) * steps)
                 break
     return steps, iters
 

@@ -24,8 +24,8 @@ import logging
 import os
 import re
 import tempfile
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 import numpy as np
 from numpy.typing import NDArray
@@ -66,7 +66,7 @@ def _method_color(k: int) -> list[int]:
     from matplotlib import colormaps
 
     c = colormaps["tab10"](k % 10)
-    return [int(round(255 * v)) for v in c[:3]]
+    return [round(255 * v) for v in c[:3]]
 
 
 def write_recording(
