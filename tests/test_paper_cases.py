@@ -1,11 +1,12 @@
 """M1 on the paper's cases: time-step convergence (acceleration) and the compounded roll.
 
-The convergence study runs ``paper_acceleration`` to t = 40 s at Δt = 0.1 s (single shooting
-by the κℓ rule) and 0.05 s (which needs multiple shooting), plus Δt = 0.2 s for the observed
-order, which is reported through ``record_property`` (``pytest --junitxml``) and asserted only
-to be a finite number: at t = 40 s the Δt-dependence is at the 10⁻⁵ level, set by what is
-left of the start-up transient after BDF2's Δt-dependent damping, so it is not an asymptotic
-order (see the report of issue 2).
+The convergence study runs ``paper_acceleration`` to t = 40 s at Δt = 0.2, 0.1 and 0.05 s
+(the last beyond the single-shooting limit, so the κℓ rule switches to multiple shooting).
+The RK4 step in s is scaled with Δt (ds = 2.5 Δt, 0.25 m at Δt = 0.1 s): the implicit step
+makes the ODE in s stiffer as Δt shrinks (κ ∝ 1/Δt), and with a fixed ds the RK4 error
+∝ (κ ds)⁴ grows as Δt → 0 and hides the time error (measured: with ds = 0.25 m fixed the
+end tensions change by 6e-4 N from 0.4 → 0.2 s and by 1.1e-3 N from 0.2 → 0.1 s). With κ ds
+fixed the observed order is BDF2's (1.9 measured). It is reported through ``record_property``.
 """
 
 from __future__ import annotations
@@ -19,6 +20,8 @@ from tetherlab import reference as ref
 from tetherlab.solvers import run
 
 HALVING_TOL = 1e-2  # end tensions at t = 40 s change by less than 1 % when Δt is halved (issue 2)
+ORDER_RANGE = (1.5, 2.5)  # observed order in Δt at t = 40 s (BDF2)
+DS_PER_DT = 2.5  # RK4 step in s per time step, m/s (κ·ds constant across the study)
 TORSION_TOL = 2e-2  # compounded case: M_t(t) within 2 % of GJ·γ_v(t)/ℓ(t)
 ROLL_TENSION_TOL = 1e-2  # compounded case: tension with roll minus without roll, relative
 ROLL_SHEAR_TOL = 1e-2  # |S| at the vehicle with roll vs without, relative
@@ -32,7 +35,7 @@ def acceleration_runs(load_named):
     out = {}
     for dt in (0.2, 0.1, 0.05):
         sc = base.override({"simulation": {"dt": dt, "duration": T_CHECK, "output_interval": 0.4}})
-        out[dt] = run(sc, "shooting")
+        out[dt] = run(sc, "shooting", options={"ds": DS_PER_DT * dt})
     return out
 
 
@@ -60,7 +63,7 @@ def test_acceleration_converges_when_dt_is_halved(acceleration_runs, record_prop
     for end, k in (("lower", 0), ("upper", 1)):
         record_property(f"observed_order_{end}", float(order[k]))
         record_property(f"relative_change_{end}", float(change[k]))
-    assert np.all(np.isfinite(order))
+    assert np.all((order > ORDER_RANGE[0]) & (order < ORDER_RANGE[1]))
 
 
 @pytest.fixture(scope="module")

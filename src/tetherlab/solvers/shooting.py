@@ -147,8 +147,10 @@ class NodeProblem:
         γ_v, rad.
     par : ndarray, shape (N_PAR,)
         Kernel parameters (BDF coefficients, current, material).
-    coef : ndarray, shape (n_steps, 4, 6)
-        History coefficients.
+    hist : tuple of ndarray
+        The two stored time levels (knots, coefficients, extension rows) for the kernel.
+    breaks : ndarray, shape (nb,)
+        Kinks of the history (its waterline crossings), where the RK4 steps are split.
     """
 
     length: float
@@ -163,7 +165,8 @@ class NodeProblem:
     t_upper: FloatArray
     twist_lower: float
     par: FloatArray
-    coef: FloatArray
+    hist: tuple[FloatArray, FloatArray, FloatArray]
+    breaks: FloatArray
     EI: float
     GJ: float
     force_scale: float
@@ -302,6 +305,8 @@ class NodeSolution:
         Largest residual / tolerance at convergence.
     segments : int
         1 for single shooting, K for multiple shooting.
+    crossings : ndarray, shape (m, 1 + ny)
+        s and the state at each waterline crossing.
     """
 
     s: FloatArray
@@ -314,6 +319,7 @@ class NodeSolution:
     residual: float
     segments: int
     flexible: bool
+    crossings: FloatArray = field(default_factory=lambda: np.zeros((0, 16)))
 
     @property
     def position(self) -> FloatArray:
@@ -355,11 +361,14 @@ class _Shooter:
         self.J: FloatArray | None = None
         self.J_key: tuple[Any, ...] | None = None
         self.cross = np.zeros(4)
+        self.xrec = np.zeros((8, 16))
 
     def _integrate(self, pb: NodeProblem, y0: FloatArray, i0: int, i1: int, rec: FloatArray | None = None) -> FloatArray:
         record = 1 if rec is not None else 0
         buf = rec if rec is not None else np.empty((1, pb.ny))
-        return K.integrate(y0, i0, i1, pb.h, 1 if pb.flexible else 0, pb.par, pb.coef, buf, record, self.cross)
+        hk, hc, he = pb.hist
+        return K.integrate(y0, i0, i1, pb.h, 1 if pb.flexible else 0, pb.par, hk, hc, he, pb.breaks, buf, record,
+                           self.cross, self.xrec)
 
     def solve(self, pb: NodeProblem, x0: FloatArray, segments: int) -> tuple[FloatArray, int, int, float]:
         """Newton on the unknowns x (p, then the interior states for segments > 1).
@@ -491,9 +500,12 @@ class _Shooter:
         rec = np.empty((N + 1, ny))
         first_cross = math.nan
         tz = math.nan
+        crossings: list[FloatArray] = []
         for j in range(Kseg):
             y0 = pb.lower_state(x[:npar]) if j == 0 else x[npar + ny * (j - 1): npar + ny * j]
             self._integrate(pb, y0, nodes[j], nodes[j + 1], rec)
+            nc = min(int(self.cross[0]), self.xrec.shape[0])
+            crossings += [self.xrec[c, : 1 + ny].copy() for c in range(nc)]
             if self.cross[0] > 0 and not np.isfinite(first_cross):
                 first_cross, tz = float(self.cross[1]), float(self.cross[2])
         if pb.lower == "free" and not pb.flexible:
@@ -503,13 +515,17 @@ class _Shooter:
             g_top = float(_twist_of(t[-1:], d[-1:])[0])
             c, sn = math.cos(-g_top), math.sin(-g_top)
             rec[:, 12:15] = c * d + sn * np.cross(t, d)
+            for xc in crossings:
+                tc, dc = unit(xc[4:7]), xc[13:16].copy()
+                xc[13:16] = c * dc + sn * np.cross(tc, dc)
         s = np.linspace(0.0, pb.length, N + 1)
         if np.isfinite(first_cross):
             wet, entry = first_cross, math.asin(max(-1.0, min(1.0, tz)))
         else:
             wet, entry = (pb.length if rec[0, 2] < 0 else 0.0), math.nan
         return NodeSolution(s=s, y=rec, p=x[:npar].copy(), wet_length=wet, entry_angle=entry, iterations=0,
-                            jacobians=0, residual=0.0, segments=Kseg, flexible=pb.flexible)
+                            jacobians=0, residual=0.0, segments=Kseg, flexible=pb.flexible,
+                            crossings=np.array(sorted(crossings, key=lambda r: r[0])).reshape(-1, 1 + ny))
 
 
 # ---------------------------------------------------------------------------------------
@@ -566,44 +582,100 @@ def kappa_length(EI: float, T: float, mu_n: float, dt: float, c: float, ell: flo
 
 @dataclass
 class _History:
-    length: float
-    spline: CubicSpline  # columns r (0:3), V (3:6) over [0, length]
-    r_end: FloatArray
-    dr_end: FloatArray  # r' at the winch (virtual extension direction × stretch)
-    v_end: FloatArray
+    """One stored time level: (r, V) piecewise cubic in s, split at the waterline crossings.
+
+    The curvature jumps where the weight does, so one spline across the waterline would carry
+    an O(h²) interpolation error into 𝒟r and 𝒟²r (amplified by 1/Δt and 1/Δt²); splitting at
+    the crossings keeps the history O(h⁴) on each smooth piece.
+    """
+
+    knots: FloatArray  # (n,)
+    coef: FloatArray  # (n, 4, 6), the last row unused
+    ext: FloatArray  # (N_EXT,)
+    cuts: FloatArray  # (m,) the waterline crossings (kinks)
 
     def at(self, s: FloatArray) -> FloatArray:
-        """(r, V) at arc lengths s, with the virtual extension beyond ℓ^j; shape (n, 6)."""
-        out = self.spline(np.minimum(s, self.length))
-        beyond = s > self.length
-        if np.any(beyond):
-            ds = (s[beyond] - self.length)[:, None]
-            out[beyond, 0:3] = self.r_end + ds * self.dr_end
-            out[beyond, 3:6] = self.v_end
-        return out
+        """(r, V) at arc lengths s with the virtual extension beyond ℓ^j; shape (m, 6)."""
+        return K.piece_eval_many(np.ascontiguousarray(s, dtype=float), self.knots, self.coef, self.ext)
 
 
-def _history_of(sol: NodeSolution, V: FloatArray) -> _History:
+def _history_of(sol: NodeSolution, V_nodes: FloatArray, V_cross: FloatArray) -> _History:
+    """Piecewise-cubic history from a converged node solution and its material velocities."""
     y = sol.y
+    pts_s = [sol.s]
+    pts_r = [y[:, 0:3]]
+    pts_v = [V_nodes]
+    cut = [float(c[0]) for c in sol.crossings]
+    if cut:
+        pts_s.append(sol.crossings[:, 0])
+        pts_r.append(sol.crossings[:, 1:4])
+        pts_v.append(V_cross)
+    s_all = np.concatenate(pts_s)
+    vals = np.hstack([np.concatenate(pts_r), np.concatenate(pts_v)])
+    order = np.argsort(s_all, kind="stable")
+    s_all, vals = s_all[order], vals[order]
+    # drop nodes that nearly coincide with a crossing (keep the crossing)
+    h = sol.s[1] - sol.s[0]
+    keep = np.ones(s_all.size, dtype=bool)
+    for c in cut:
+        near = (np.abs(s_all - c) < 1e-6 * h) & (np.abs(s_all - c) > 0.0)
+        keep &= ~near
+    s_all, vals = s_all[keep], vals[keep]
+    breaks = [0.0] + cut + [float(sol.s[-1])]
+    knots_l: list[FloatArray] = []
+    coef_l: list[FloatArray] = []
+    for a, b in zip(breaks[:-1], breaks[1:]):
+        m = (s_all >= a - 1e-12) & (s_all <= b + 1e-12)
+        sp, vp = s_all[m], vals[m]
+        if sp.size < 2:
+            continue
+        if sp.size >= 4:
+            c = CubicSpline(sp, vp, axis=0).c  # (4, n-1, 6)
+        else:  # two or three points: piecewise linear
+            c = np.zeros((4, sp.size - 1, 6))
+            c[2] = np.diff(vp, axis=0) / np.diff(sp)[:, None]
+            c[3] = vp[:-1]
+        knots_l.append(sp[:-1])
+        coef_l.append(np.transpose(c, (1, 0, 2)))
+    knots = np.concatenate(knots_l + [np.array([float(sol.s[-1])])])
+    coef = np.concatenate(coef_l + [np.zeros((1, 4, 6))])
     if sol.flexible:
         F = y[-1, 3:6]
         T = float(np.linalg.norm(F))
-        dr = F / T  # stretch neglected here is below 1e-5 for the cables in use
+        dr = F / T  # the stretch (< 1e-5 for the cables in use) is left out of the extension
     else:
         dr = unit(y[-1, 3:6])
-    return _History(length=float(sol.s[-1]), spline=CubicSpline(sol.s, np.hstack([y[:, 0:3], V]), axis=0),
-                    r_end=y[-1, 0:3].copy(), dr_end=dr, v_end=V[-1].copy())
+    ext = np.zeros(K.N_EXT)
+    ext[0] = float(sol.s[-1])
+    ext[1:4] = y[-1, 0:3]
+    ext[4:7] = dr
+    ext[7:10] = V_nodes[-1]
+    ext[10] = knots.size
+    return _History(knots=np.ascontiguousarray(knots), coef=np.ascontiguousarray(coef), ext=ext,
+                    cuts=np.array(cut, dtype=float))
 
 
-def _coef(s: FloatArray, values: FloatArray) -> FloatArray:
-    """Piecewise-cubic coefficients (n−1, 4, 6) of values (n, 6) on the uniform grid s."""
-    cs = CubicSpline(s, values, axis=0)
-    return np.ascontiguousarray(np.transpose(cs.c, (1, 0, 2)))
+def _pack(levels: list[_History]) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """The kernel's history arrays (hk, hc, he) from up to two stored levels (newest first)."""
+    n = max(h.knots.size for h in levels)
+    hk = np.full((2, n), np.inf)
+    hc = np.zeros((2, n, 4, 6))
+    he = np.zeros((2, K.N_EXT))
+    for j, h in enumerate(levels[:2]):
+        hk[j, : h.knots.size] = h.knots
+        hc[j, : h.coef.shape[0]] = h.coef
+        he[j] = h.ext
+    if len(levels) == 1:
+        hk[1], hc[1], he[1] = hk[0], hc[0], he[0]
+    return hk, hc, he
+
+
+_NO_HISTORY = (np.full((2, 2), np.inf), np.zeros((2, 2, 4, 6)), np.zeros((2, K.N_EXT)))
 
 
 def _problem(scenario: Scenario, opts: dict[str, Any], par: FloatArray, t: float, ell: float, n_steps: int,
-             coef: FloatArray, t_lower_ref: FloatArray, t_upper: FloatArray, static: bool,
-             force_scale: float) -> NodeProblem:
+             hist: tuple[FloatArray, FloatArray, FloatArray], t_lower_ref: FloatArray, t_upper: FloatArray, static: bool,
+             force_scale: float, breaks: FloatArray | None = None) -> NodeProblem:
     c = scenario.cable
     flexible = c.EI == 0.0
     if scenario.lower_end_free:
@@ -618,7 +690,8 @@ def _problem(scenario: Scenario, opts: dict[str, Any], par: FloatArray, t: float
         r_upper=np.asarray(scenario.winch.position, dtype=float),
         t_lower_ref=t_lower_ref, t_upper=t_upper,
         twist_lower=0.0 if scenario.lower_end_free else float(scenario.motion.roll_angle(t)),
-        par=par, coef=coef, EI=c.EI, GJ=c.GJ, force_scale=force_scale,
+        par=par, hist=hist, breaks=np.zeros(0) if breaks is None else np.sort(np.asarray(breaks, dtype=float)),
+        EI=c.EI, GJ=c.GJ, force_scale=force_scale,
         tol_position=opts["tol_position"], tol_angle=opts["tol_angle"], tol_continuity=opts["tol_continuity"],
     )
 
@@ -672,7 +745,6 @@ def static_solve(scenario: Scenario, options: dict[str, Any] | None = None, *,
     ell = float(scenario.motion.length(t0))
     if n_steps is None:
         n_steps = max(int(opts["min_steps"]), int(math.ceil(ell / opts["ds"])))
-    coef = np.zeros((n_steps, 4, 6))
     if guess is None or "p" not in guess:
         st = static_state(scenario)
         y_low = np.concatenate([st.position[0], st.tangent[0], st.force[0], st.moment[0], np.zeros(3)])
@@ -687,7 +759,7 @@ def static_solve(scenario: Scenario, options: dict[str, Any] | None = None, *,
         t_up = t_ref
     if upper_tangent is not None:
         t_up = unit(np.asarray(upper_tangent, dtype=float))
-    pb = _problem(scenario, opts, par, t0, ell, n_steps, coef, t_ref, t_up, True, Fs)
+    pb = _problem(scenario, opts, par, t0, ell, n_steps, _NO_HISTORY, t_ref, t_up, True, Fs)
     if upper_tangent is not None or upper_bending is not None:
         pb.upper_bending = upper_bending or "clamped"
     if lower_twist is not None:
@@ -804,7 +876,7 @@ def solve(scenario: Scenario, *, variant: str | None = None, options: dict[str, 
     par0 = _base_par(scenario, opts)
     par0[K.P_DYN] = 1.0
     mu_n_w = float(par0[K.P_MUN_W])
-    hist: list[_History] = [_history_of(sol0, np.zeros((sol0.s.size, 3)))]
+    hist: list[_History] = [_history_of(sol0, np.zeros((sol0.s.size, 3)), np.zeros((sol0.crossings.shape[0], 3)))]
     sols: list[NodeSolution] = [sol0]
     shooter = _Shooter(opts)
     Fs = max(float(np.max(np.linalg.norm(sol0.force, axis=1))), 1e-6)
@@ -816,24 +888,27 @@ def solve(scenario: Scenario, *, variant: str | None = None, options: dict[str, 
     for i in iterator:
         t = float(times[i])
         ell = float(lengths[i])
-        s = np.linspace(0.0, ell, n_steps + 1)
         bdf2 = i >= 2
-        h1 = hist[-1].at(s)
         if bdf2:
-            h2 = hist[-2].at(s)
-            cv = 1.5 / dt
-            hv = (-4.0 * h1[:, 0:3] + h2[:, 0:3]) / (2.0 * dt)
-            ha = (-4.0 * h1[:, 3:6] + h2[:, 3:6]) / (2.0 * dt)
+            cv, w1, w2 = 1.5 / dt, -2.0 / dt, 0.5 / dt
         else:
-            cv = 1.0 / dt
-            hv = -h1[:, 0:3] / dt
-            ha = -h1[:, 3:6] / dt
-        hvals = np.hstack([hv, ha])
+            cv, w1, w2 = 1.0 / dt, -1.0 / dt, 0.0
+        levels = [hist[-1], hist[-2]] if bdf2 else [hist[-1]]
         par = par0.copy()
         par[K.P_CV] = cv
         par[K.P_CA] = cv
+        par[K.P_HW1] = w1
+        par[K.P_HW2] = w2
         par[K.P_UX:K.P_UZ + 1] = scenario.environment.current.at(t)
-        pb = _problem(scenario, opts, par, t, ell, n_steps, _coef(s, hvals), t_low, t_up, False, Fs)
+
+        def hv_at(sq: FloatArray) -> FloatArray:
+            out = w1 * levels[0].at(sq)[:, 0:3]
+            if bdf2:
+                out += w2 * levels[1].at(sq)[:, 0:3]
+            return out
+
+        pb = _problem(scenario, opts, par, t, ell, n_steps, _pack(levels), t_low, t_up, False, Fs,
+                      breaks=np.concatenate([lv.cuts for lv in levels]))
 
         # shooting variant by the κℓ rule
         T_max = float(np.max(np.linalg.norm(sols[-1].force, axis=1)))
@@ -844,16 +919,15 @@ def solve(scenario: Scenario, *, variant: str | None = None, options: dict[str, 
         segments = 1 if mode == "single" else (opts["ms_segments"] or max(2, int(math.ceil(kl / opts["segment_kappa"]))))
         x0 = _predict(pb, sols, segments)
         try:
-            x, it, nj, res = _solve_with_fallback(shooter, pb, sols, segments, kl, opts)
+            sol = _solve_with_fallback(shooter, pb, sols, segments, kl, opts)
         except _NewtonFailure as exc:
             raise SolverError(METHOD, f"{exc.reason} ({'single' if segments == 1 else f'multiple shooting, {segments} segments'}, κℓ = {kl:.3g})",
                               time=t, step=i, residual=exc.residual) from None
-        sol = shooter.finish(pb, x, segments)
-        sol.iterations, sol.jacobians, sol.residual = it, nj, res
-        if not np.all(np.isfinite(sol.y)):
-            raise SolverError(METHOD, "non-finite state after convergence", time=t, step=i, residual=res)
-        V = cv * sol.position + hv
-        hist.append(_history_of(sol, V))
+        it, nj, res = sol.iterations, sol.jacobians, sol.residual
+        V = cv * sol.position + hv_at(sol.s)
+        xc = sol.crossings
+        Vc = cv * xc[:, 1:4] + hv_at(xc[:, 0]) if xc.shape[0] else np.zeros((0, 3))
+        hist.append(_history_of(sol, V, Vc))
         if len(hist) > 2:
             hist.pop(0)
         sols.append(sol)
@@ -880,7 +954,7 @@ def solve(scenario: Scenario, *, variant: str | None = None, options: dict[str, 
 
 
 def _solve_with_fallback(shooter: _Shooter, pb: NodeProblem, sols: list[NodeSolution], segments: int, kl: float,
-                         opts: dict[str, Any]) -> tuple[FloatArray, int, int, float]:
+                         opts: dict[str, Any]) -> NodeSolution:
     """Solve one step; in ``auto`` mode a failure is retried with more segments (twice at most)."""
     tries = [segments]
     if opts["shooting"] == "auto" and not opts["ms_segments"]:
@@ -888,15 +962,23 @@ def _solve_with_fallback(shooter: _Shooter, pb: NodeProblem, sols: list[NodeSolu
         tries += [2 * k if segments > 1 else k, 4 * k if segments > 1 else 2 * k]
     its = 0
     njs = 0
+    F_prev = float(np.max(np.linalg.norm(sols[-1].force, axis=1)))
     for n, seg in enumerate(tries):
         try:
             x, it, nj, res = shooter.solve(pb, _predict(pb, sols, seg), seg)
-            return x, it + its, nj + njs, res
-        except _NewtonFailure:
+            its, njs = its + it, njs + nj
+            sol = shooter.finish(pb, x, seg)
+            # a converged root far from the previous state is another branch, not this one
+            F_new = float(np.max(np.linalg.norm(sol.force, axis=1)))
+            if not np.all(np.isfinite(sol.y)) or F_new > 10.0 * F_prev + 10.0 * pb.force_scale:
+                raise _NewtonFailure(f"implausible jump of the largest internal force ({F_prev:.4g} → {F_new:.4g} N)", res)
+            sol.iterations, sol.jacobians, sol.residual = its, njs, res
+            return sol
+        except _NewtonFailure as exc:
             shooter.J = None
             if n == len(tries) - 1:
                 raise
-            log.info("step at t = %.6g s: %s shooting failed, retrying with %d segments", 0.0, seg, tries[n + 1])
+            log.info("%s with %d segment(s); retrying with %d", exc.reason, seg, tries[n + 1])
     raise AssertionError("unreachable")
 
 
