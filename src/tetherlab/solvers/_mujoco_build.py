@@ -35,6 +35,8 @@ FloatArray = NDArray[np.float64]
 #: folder of the MJCF assets (ROV, winch, pool)
 MODELS_DIR = Path(__file__).resolve().parents[3] / "models"
 CABLE = "tether"
+#: EI and GJ given to MuJoCo for a flexible cable (EI = GJ = 0), N m² (bending length √(EI/T) of cm)
+FLEXIBLE_FLOOR = 0.05
 
 
 @dataclass
@@ -173,6 +175,7 @@ class SceneSpec:
     water_depth: float                # m
     dt: float                         # s
     edge_solref: float                # s (time constant of the edge equality)
+    edge_dampratio: float             # damping ratio of the edge equality (see DEFAULT_OPTIONS)
     weld_solref: float                # s (time constant of the ROV–target weld)
     rod_damping: float                # Rayleigh damping of the rod elasticity
     vertex_damping: float             # N s/m on every vertex (applied in the load callback)
@@ -183,10 +186,10 @@ class SceneSpec:
 def _section_moduli(EI: float, GJ: float, radius: float) -> tuple[float, float]:
     """young, shear such that E πr⁴/4 = EI and G πr⁴/2 = GJ (tiny floors for a flexible cable)."""
     I = math.pi * radius**4 / 4.0
-    young = EI / I
-    shear = GJ / (2.0 * I)
-    # MuJoCo needs positive moduli to build the rod; a flexible cable gets a negligible EI
-    return max(young, 1.0), max(shear, 0.5)
+    # MuJoCo needs positive moduli to build the rod: a flexible cable gets FLEXIBLE_FLOOR N m²
+    young = max(EI, FLEXIBLE_FLOOR) / I
+    shear = max(GJ, FLEXIBLE_FLOOR) / (2.0 * I)
+    return young, shear
 
 
 def build_model(sp: SceneSpec, layout: RodLayout) -> tuple[mujoco.MjSpec, mujoco.MjModel, dict[str, FloatArray]]:
@@ -267,7 +270,7 @@ def build_model(sp: SceneSpec, layout: RodLayout) -> tuple[mujoco.MjSpec, mujoco
                   elem=[int(x) for x in elem], young=young, shear=shear, damping=sp.rod_damping,
                   contype=0, conaffinity=0, selfcollide=mujoco.mjtFlexSelf.mjFLEXSELF_NONE,
                   rgba=[0.9, 0.3, 0.1, 1.0])
-    spec.add_equality(type=mujoco.mjtEq.mjEQ_FLEX, name="tether_edges", name1=CABLE, solref=[sp.edge_solref, 1.0])
+    spec.add_equality(type=mujoco.mjtEq.mjEQ_FLEX, name="tether_edges", name1=CABLE, solref=[sp.edge_solref, sp.edge_dampratio])
     if layout.has_rov and sp.with_target:
         # identity relative pose: the ROV frame follows the target frame
         spec.add_equality(type=mujoco.mjtEq.mjEQ_WELD, name="rov_weld", name1="rov_hull", name2="rov_target",

@@ -47,7 +47,7 @@ from tetherlab.result import Result, ResultRecorder
 from tetherlab.scenario import Scenario, ScenarioError
 from tetherlab.solvers import SolverError
 from tetherlab.solvers._mujoco_build import CABLE, RodLayout, SceneSpec, build_model, initial_layout
-from tetherlab.statics import static_state
+from tetherlab.statics import StaticState, static_state
 
 FloatArray = NDArray[np.float64]
 log = logging.getLogger(__name__)
@@ -60,6 +60,7 @@ DEFAULT_OPTIONS: dict[str, Any] = {
     "vertices": None,          # N; default: simulation.segments + 1
     "dt": 0.005,               # MuJoCo time step, s (the scenario dt is far too coarse for the rod)
     "edge_solref": 5e-4,       # time constant of the edge equality, s
+    "edge_dampratio": 1.0,     # damping ratio of the edge equality
     "weld_solref": 0.01,       # time constant of the ROV–target weld, s
     "rod_damping": 0.0,        # Rayleigh damping of the rod elasticity
     "vertex_damping": 0.0,     # numerical damping −c·v on every vertex, N s/m (0: physical damping only)
@@ -69,6 +70,7 @@ DEFAULT_OPTIONS: dict[str, Any] = {
     "stub_fraction": 0.1,      # clamped end stub length / nominal edge length
     "axial_elasticity": True,  # rest lengths l0 (1 + T/EA)
     "added_mass": True,        # lump C_a ρ A into the vertex masses
+    "elastic_tau": 1.0,        # low-pass time constant of the tension used for l0 (1 + T/EA), s
 }
 
 
@@ -182,9 +184,13 @@ class TetherScene:
     with_target : bool
         Weld the ROV to the prescribed-motion target (False: a free ROV, for the dm_control
         environment).
+    static : StaticState, optional
+        Initial shape (default: the shared :func:`tetherlab.statics.static_state`); tests use
+        it for set-ups the pinned–pinned statics does not cover (a horizontal cantilever).
     """
 
-    def __init__(self, scenario: Scenario, options: dict[str, Any] | None = None, *, with_target: bool = True) -> None:
+    def __init__(self, scenario: Scenario, options: dict[str, Any] | None = None, *, with_target: bool = True,
+                 static: StaticState | None = None) -> None:
         opts = dict(DEFAULT_OPTIONS)
         for k, v in (options or {}).items():
             if k not in DEFAULT_OPTIONS:
@@ -195,7 +201,7 @@ class TetherScene:
         self.cable = scenario.cable
         self.loads = scenario.loads
         self.env = scenario.environment
-        self.static = static_state(scenario)
+        self.static = static if static is not None else static_state(scenario)
         seg = int(opts["vertices"]) - 1 if opts["vertices"] else scenario.simulation.segments
         if seg < 2:
             raise ScenarioError(scenario.source, "[methods.mujoco] vertices", opts["vertices"], "at least 3 vertices")
@@ -225,6 +231,7 @@ class TetherScene:
             water_depth=self.env.water_depth,
             dt=float(opts["dt"]),
             edge_solref=float(opts["edge_solref"]),
+            edge_dampratio=float(opts["edge_dampratio"]),
             weld_solref=float(opts["weld_solref"]),
             rod_damping=float(opts["rod_damping"]),
             vertex_damping=float(opts["vertex_damping"]),
@@ -233,6 +240,9 @@ class TetherScene:
         )
         self.with_target = with_target and has_rov
         self.tension_edges = np.zeros(self.layout.rest.size)
+        self._T_filtered: FloatArray | None = None
+        self.payout_rate = 0.0      # dℓ/dt of the variable edge, m/s
+        self._damping_shift = 0.0   # B / (K imp) of the edge rows, s
         self.rebuilds = 0
         self.cb_time = 0.0
         self.cb_calls = 0
@@ -242,7 +252,9 @@ class TetherScene:
         self._build(_Carry(X0, np.zeros_like(X0), np.zeros(self.layout.rest.size), np.zeros(self.layout.rest.size),
                            None, None))
         self.tension_edges = np.interp(self._edge_mid_s(), self.static.s, self.static.tension)
+        self._T_filtered = self.tension_edges.copy()
         self._apply_rest_lengths()
+        self._T_filtered = None  # the feedback starts after settling
 
     # -- geometry bookkeeping --------------------------------------------------------
     def _vertex_s(self) -> FloatArray:
@@ -259,8 +271,9 @@ class TetherScene:
 
     # -- build / rebuild -----------------------------------------------------------------
     def _build(self, carry: _Carry) -> None:
-        self.spec, self.model, geo = build_model(self.spec_numbers, self.layout)
-        self.data = mujoco.MjData(self.model)
+        with passive_callback(None):  # compiling runs MuJoCo's setConst: keep our loads out of it
+            self.spec, self.model, geo = build_model(self.spec_numbers, self.layout)
+            self.data = mujoco.MjData(self.model)
         self.data.time = self.time
         m = self.model
         lay = self.layout
@@ -399,7 +412,7 @@ class TetherScene:
 
     def callback(self, m: mujoco.MjModel, d: mujoco.MjData) -> None:
         """``mjcb_passive``: add the shared external loads to ``qfrc_passive``."""
-        if m is not self.model and m.nbody != self.model.nbody:
+        if m.nv != self.model.nv or m.nbody != self.model.nbody:
             return  # another model in the process: leave it alone
         t0 = _time.perf_counter()
         X = self.vertex_positions()
@@ -427,35 +440,40 @@ class TetherScene:
         share[:-1] += 0.5 * rest
         share[1:] += 0.5 * rest
         mass = self.cable.mass_per_length * share
+        self._added = np.zeros(share.size)
         if self.opts["added_mass"]:
             z = np.ascontiguousarray(self.vertex_positions()[:, 2]) if d.xpos.any() else np.zeros(share.size)
             wet = point_wet_fraction(z, 0.5 * self.cable.diameter)
-            mass = mass + self.loads.added_mass(wet) * share
-        m.body_mass[self.free_body] = mass[self.free]
+            self._added = self.loads.added_mass(wet) * share
+        m.body_mass[self.free_body] = (mass + self._added)[self.free]
 
     def physical_mass(self) -> float:
-        """Physical cable mass the model holds in its free vertex bodies (without added mass), kg."""
-        rest = self.layout.rest
-        share = np.zeros(self.layout.n_vertices)
-        share[:-1] += 0.5 * rest
-        share[1:] += 0.5 * rest
-        total = float(np.sum(self.model.body_mass[self.free_body]))
-        if self.opts["added_mass"]:
-            z = np.ascontiguousarray(self.vertex_positions()[:, 2])
-            wet = point_wet_fraction(z, 0.5 * self.cable.diameter)
-            total -= float(np.sum((self.loads.added_mass(wet) * share)[self.free]))
-        return total
+        """Physical cable mass the model holds in its free vertex bodies (body masses minus the
+        lumped added mass they were given), kg."""
+        return float(np.sum(self.model.body_mass[self.free_body]) - np.sum(self._added[self.free]))
 
     def _apply_rest_lengths(self) -> None:
         """flexedge_length0 = l0 (1 + T/EA); bending/torsion records and twist inertia of the variable edge."""
         m = self.model
         rest = self.layout.rest
         if self.opts["axial_elasticity"]:
-            L0 = rest * (1.0 + np.maximum(self.tension_edges, 0.0) / self.cable.EA)
+            # relaxed towards l0 (1 + T/EA): the constraint answers a rest-length change
+            # impulsively, so the explicit update is low-pass filtered (time constant elastic_tau)
+            if self._T_filtered is None or self._T_filtered.shape != self.tension_edges.shape:
+                self._T_filtered = self.tension_edges.copy()
+            a = min(1.0, float(self.opts["dt"]) / float(self.opts["elastic_tau"]))
+            self._T_filtered += a * (np.clip(self.tension_edges, 0.0, None) - self._T_filtered)
+            L0 = rest * (1.0 + np.maximum(self._T_filtered, 0.0) / self.cable.EA)
         else:
             L0 = rest
-        m.flexedge_length0[self.eadr:self.eadr + self.ne] = L0
         ev = self.layout.variable_edge
+        # MuJoCo's equality damping acts on the rate of the *geometric* edge length, so an edge
+        # whose rest length grows at ℓ̇ would feel a spurious tension B·m·ℓ̇ (≈ 2.9 kN per m/s at
+        # solref 5e-4 1). Shifting its reference by Δ = B ℓ̇ / (K imp) cancels it exactly:
+        # aref = −B v − K imp (r − Δ) = −B (v − ℓ̇) − K imp r.
+        L0 = L0.copy()
+        L0[ev] += self._damping_shift * self.payout_rate
+        m.flexedge_length0[self.eadr:self.eadr + self.ne] = L0
         if self.bend_rec.shape[0]:
             fb = m.flex_bending
             for r, v in enumerate(self.bend_vertex):
@@ -487,6 +505,8 @@ class TetherScene:
             c.theta = np.insert(c.theta, ev, c.theta[ev])
             c.omega = np.insert(c.omega, ev, c.omega[ev])
             self.tension_edges = np.insert(self.tension_edges, ev, self.tension_edges[ev])
+            if self._T_filtered is not None:
+                self._T_filtered = np.insert(self._T_filtered, ev, self._T_filtered[ev])
             self.rebuilds += 1
             self._build(c)
         elif lv < 0.5 * l and ev >= 1 and (ev - 1) not in ((0,) if (lay.has_rov and lay.rov_clamped) else ()) \
@@ -499,6 +519,8 @@ class TetherScene:
             c.theta = np.delete(c.theta, ev)
             c.omega = np.delete(c.omega, ev)
             self.tension_edges = np.delete(self.tension_edges, ev)
+            if self._T_filtered is not None:
+                self._T_filtered = np.delete(self._T_filtered, ev)
             self.rebuilds += 1
             self._build(c)
         else:
@@ -525,6 +547,7 @@ class TetherScene:
             Keep the ends and ℓ where they are (settling).
         """
         if not hold:
+            self.payout_rate = float(self.sc.motion.length_rate(t_next))
             self.set_length(float(self.sc.motion.length(t_next)))
             if self.with_target:
                 pos, q = self.target_pose(t_next)
@@ -534,6 +557,13 @@ class TetherScene:
         mujoco.mj_step(self.model, self.data)
         if not hold:
             self.time = t_next
+        if hold:
+            # settling: keep the rest lengths of the shared static tension (no feedback yet)
+            self._read_tension()
+            return
+        if self._T_filtered is None:
+            self._read_tension()
+            self._T_filtered = self.tension_edges.copy()
         self._read_tension()
         if self.opts["axial_elasticity"]:
             self._apply_rest_lengths()
@@ -541,6 +571,10 @@ class TetherScene:
     def _read_tension(self) -> None:
         d = self.data
         rows = np.nonzero((d.efc_type == mujoco.mjtConstraint.mjCNSTR_EQUALITY) & (d.efc_id == self.eq_id))[0]
+        if rows.size:
+            K, B, imp = d.efc_KBIP[rows[-1], 0], d.efc_KBIP[rows[-1], 1], d.efc_KBIP[rows[-1], 2]
+            if K > 0 and imp > 0:
+                self._damping_shift = float(B / (K * imp))
         if rows.size == self.ne:
             self.tension_edges = -d.efc_force[rows]
         elif rows.size:
@@ -730,3 +764,166 @@ def solve(scenario: Scenario, *, variant: str | None = None, options: dict[str, 
         "wall_time_total_s": _time.perf_counter() - wall0,
     }
     return rec.build(meta)
+
+
+# ---------------------------------------------------------------------------------------
+# viewer and off-screen rendering (CLI hooks called by tetherlab.cli)
+# ---------------------------------------------------------------------------------------
+
+
+def _overview_camera(scene: TetherScene) -> mujoco.MjvCamera:
+    """A free camera looking at the middle of the cable from the side."""
+    cam = mujoco.MjvCamera()
+    X = scene.vertex_positions()
+    lo, hi = X.min(axis=0), X.max(axis=0)
+    cam.lookat[:] = 0.5 * (lo + hi)
+    cam.distance = float(1.6 * max(np.linalg.norm(hi - lo), 3.0))
+    cam.azimuth = 0.0
+    cam.elevation = -15.0
+    return cam
+
+
+def render_frames(scenario: Scenario, duration: float | None = None, fps: float = 10.0, *, width: int = 640,
+                  height: int = 480, options: dict[str, Any] | None = None) -> Iterator[NDArray[np.uint8]]:
+    """Simulate the scene and yield RGB frames (height, width, 3) off-screen.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    duration : float, optional
+        Simulated seconds from t_start (default: the scenario's duration).
+    fps : float
+        Frames per simulated second.
+    """
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    scene = TetherScene(scenario, options)
+    dt = float(scene.opts["dt"])
+    total = scenario.simulation.duration - scenario.t_start if duration is None else float(duration)
+    n_steps = int(round(total / dt))
+    every = max(1, int(round(1.0 / (fps * dt))))
+    renderer = mujoco.Renderer(scene.model, height, width)
+    try:
+        with passive_callback(scene.callback):
+            scene.forward()
+            cam = _overview_camera(scene)
+            renderer.update_scene(scene.data, cam)
+            yield renderer.render().copy()
+            for k in range(1, n_steps + 1):
+                scene.step(scenario.t_start + k * dt)
+                if k % every == 0:
+                    if renderer.model is not scene.model:  # rebuilt during pay-out
+                        renderer.close()
+                        renderer = mujoco.Renderer(scene.model, height, width)
+                    renderer.update_scene(scene.data, cam)
+                    yield renderer.render().copy()
+    finally:
+        renderer.close()
+
+
+def _write_png(path: Path, frame: NDArray[np.uint8]) -> None:
+    """Write one RGB frame as PNG atomically (matplotlib's writer)."""
+    import matplotlib.image as mpimg
+
+    tmp = path.with_name(path.name + ".tmp.png")
+    mpimg.imsave(tmp, frame)
+    os.replace(tmp, path)
+
+
+def render_to(scenario: Scenario, out: str | Path, duration: float | None = None, fps: float = 10.0) -> Path:
+    """Render to an .mp4 (if imageio with ffmpeg is available) or a PNG sequence folder, atomically.
+
+    Returns
+    -------
+    Path
+        The file or folder written. A requested ``.mp4`` without an encoder becomes the folder
+        ``<stem>_frames/``.
+    """
+    out = Path(out)
+    frames = render_frames(scenario, duration, fps)
+    if out.suffix.lower() == ".mp4":
+        try:
+            import imageio.v2 as imageio  # type: ignore[import-not-found]
+
+            out.parent.mkdir(parents=True, exist_ok=True)
+            tmp = out.with_name(out.stem + ".tmp.mp4")
+            with imageio.get_writer(tmp, fps=fps) as w:
+                for f in frames:
+                    w.append_data(f)
+            os.replace(tmp, out)
+            return out
+        except Exception as exc:  # no imageio / no ffmpeg: fall back to PNGs
+            log.warning("no mp4 encoder (%s); writing a PNG sequence instead", exc)
+            out = out.with_name(out.stem + "_frames")
+            frames = render_frames(scenario, duration, fps)
+    import shutil
+    import tempfile
+
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmpdir = Path(tempfile.mkdtemp(prefix=out.name + ".", dir=out.parent))
+    try:
+        for i, f in enumerate(frames):
+            _write_png(tmpdir / f"frame_{i:05d}.png", f)
+        if out.exists():
+            shutil.rmtree(out)
+        os.replace(tmpdir, out)
+    except BaseException:
+        shutil.rmtree(tmpdir, ignore_errors=True)
+        raise
+    return out
+
+
+def render_cli(args: Any) -> int:
+    """``tetherlab render SCENARIO --out P [--duration S] [--fps F]``."""
+    from tetherlab.scenario import load_scenario
+
+    import sys
+
+    sc = load_scenario(args.scenario)
+    try:
+        path = render_to(sc, args.out, getattr(args, "duration", None), float(getattr(args, "fps", 10.0) or 10.0))
+    except Exception as exc:  # rendering back-end missing: a clear message, no traceback
+        sys.stderr.write(f"error: off-screen rendering failed ({type(exc).__name__}: {exc}); "
+                         "MUJOCO_GL=egl needs libEGL (Mesa)\n")
+        return 1
+    sys.stdout.write(f"wrote {path}\n")
+    return 0
+
+
+def view_cli(args: Any) -> int:
+    """``tetherlab view SCENARIO``: MuJoCo's passive viewer, or a clear message without a display."""
+    import sys
+
+    from tetherlab.scenario import load_scenario
+
+    if not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY") and sys.platform.startswith("linux"):
+        sys.stderr.write("error: no display (DISPLAY is not set); use `tetherlab render SCENARIO --out logs/NAME.mp4`\n")
+        return 1
+    try:
+        import mujoco.viewer
+    except Exception as exc:
+        sys.stderr.write(f"error: mujoco.viewer is not available ({exc})\n")
+        return 1
+    sc = load_scenario(args.scenario)
+    scene = TetherScene(sc)
+    dt = float(scene.opts["dt"])
+    try:
+        with passive_callback(scene.callback):
+            viewer = mujoco.viewer.launch_passive(scene.model, scene.data)
+            k = 0
+            t_end = sc.simulation.duration
+            while viewer.is_running():
+                start = _time.perf_counter()
+                if sc.t_start + (k + 1) * dt <= t_end:
+                    k += 1
+                    model_before = scene.model
+                    scene.step(sc.t_start + k * dt)
+                    if scene.model is not model_before:  # rebuilt: reopen on the new model
+                        viewer.close()
+                        viewer = mujoco.viewer.launch_passive(scene.model, scene.data)
+                viewer.sync()
+                _time.sleep(max(0.0, dt - (_time.perf_counter() - start)))
+            viewer.close()
+    except Exception as exc:
+        sys.stderr.write(f"error: the viewer failed ({type(exc).__name__}: {exc})\n")
+        return 1
+    return 0
