@@ -40,6 +40,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from tetherlab.figures import publish
 from tetherlab.reference import (
     TANK_AVERAGE_WINDOW,
     TANK_OBSERVATION_POINTS,
@@ -1106,7 +1107,7 @@ def _atomic_text(path: Path, text: str) -> Path:
     try:
         with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
             fh.write(text)
-        os.replace(tmp, path)
+        publish(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
             os.unlink(tmp)

@@ -44,6 +44,22 @@ def file_label(label: str) -> str:
     return label.replace("[", "_").replace("]", "").replace("/", "_").replace(" ", "_")
 
 
+def publish(tmp: str | Path, path: str | Path) -> Path:
+    """Give a finished temporary file the usual permissions (0666 minus the umask, not
+    mkstemp's 0600) and rename it onto ``path`` atomically.
+
+    Returns
+    -------
+    Path
+        ``path``.
+    """
+    mask = os.umask(0)
+    os.umask(mask)
+    os.chmod(tmp, 0o666 & ~mask)
+    os.replace(tmp, path)
+    return Path(path)
+
+
 def save_figure(fig: Figure, path: str | Path) -> Path:
     """Write a figure atomically; the format follows the suffix (default ``.png``).
 
@@ -60,7 +76,7 @@ def save_figure(fig: Figure, path: str | Path) -> Path:
     try:
         with os.fdopen(fd, "wb") as fh:
             fig.savefig(fh, format=path.suffix.lstrip("."), dpi=_DPI, bbox_inches="tight")
-        os.replace(tmp, path)
+        publish(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
             os.unlink(tmp)

@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
+from tetherlab.figures import publish
 from tetherlab.result import LOAD_FIELDS, Result
 from tetherlab.scenario import Scenario
 
@@ -134,7 +135,7 @@ def write_recording(
         _log_vehicle(rec, scenario, results[0].time)
         rec.flush()
         rec.disconnect()
-        os.replace(tmp, path)
+        publish(tmp, path)
     except BaseException:
         try:
             rec.disconnect()
