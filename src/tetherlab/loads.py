@@ -445,3 +445,50 @@ def wet_fraction_of_segments(z0: FloatArray, z1: FloatArray) -> FloatArray:
         np.ascontiguousarray(np.asarray(z0, dtype=float).reshape(-1)),
         np.ascontiguousarray(np.asarray(z1, dtype=float).reshape(-1)),
     )
+
+
+# ---------------------------------------------------------------------------------------
+# rigid bodies (the ROV of the MuJoCo scene): a small, separate addition
+# ---------------------------------------------------------------------------------------
+
+
+def rigid_body_hydro(
+    relative_velocity_body: FloatArray,
+    wet_fraction: float,
+    volume: float,
+    drag_area: FloatArray,
+    drag_coefficient: float,
+    environment: Environment,
+) -> tuple[FloatArray, FloatArray]:
+    """Buoyancy and quadratic drag of a rigid body (the ROV), per body axis.
+
+    Buoyancy F_B = ρ(F) g V (world +z), ρ(F) = ρ_a + F (ρ_w − ρ_a); drag f_i = −½ ρ(F) C_d A_i |u_i| u_i on each body
+    axis i, with u the body's velocity relative to the fluid (body frame).
+
+    Parameters
+    ----------
+    relative_velocity_body : ndarray, shape (3,)
+        Body velocity minus fluid velocity, in the body frame, m/s.
+    wet_fraction : float
+        Submerged share of the body's volume (0 … 1).
+    volume : float
+        Displaced volume when fully submerged, m³.
+    drag_area : ndarray, shape (3,)
+        Projected areas normal to the body x, y, z axes, m².
+    drag_coefficient : float
+        C_d.
+    environment : Environment
+
+    Returns
+    -------
+    buoyancy_world : ndarray, shape (3,)
+        N, world frame.
+    drag_body : ndarray, shape (3,)
+        N, body frame.
+    """
+    F = float(min(1.0, max(0.0, wet_fraction)))
+    rho = environment.air_density + F * (environment.water_density - environment.air_density)
+    buoy = np.array([0.0, 0.0, rho * environment.gravity * volume])
+    u = np.asarray(relative_velocity_body, dtype=float)
+    drag = -0.5 * rho * drag_coefficient * np.asarray(drag_area, dtype=float) * np.abs(u) * u
+    return buoy, drag
