@@ -123,6 +123,25 @@ def test_tank_window_and_observation_errors():
     assert errs == pytest.approx(np.full(len(pts), 1.02 * (1 + drift * t_mean) - 1.0), rel=1e-6)
 
 
+def test_fig9_table_layout_and_errors(standin):
+    sc = _scenario("tank_clamped")
+    runs = compare.run_methods(sc, compare.plan_runs(["standin"]), parallel=False)
+    tables = compare.observation_tables(sc, runs)
+    # the clamped rig: axial tension and the resultant |F| the gauges read
+    assert [t.quantity for t in tables] == ["tension", "force_magnitude"]
+    tab = tables[0]
+    assert tab.points == TANK_OBSERVATION_POINTS
+    assert np.all(tab.errors["standin[exact]"] < EXACT)
+    assert tab.errors["standin[perturbed]"] == pytest.approx(np.full(4, PERTURBATION), rel=1e-6)
+    # the stand-in models no shears: no |F| error is claimed for it
+    assert np.all(np.isnan(tables[1].errors["standin[exact]"]))
+    md = tab.markdown()
+    assert "| point | s from free end (m) | reference (N) | standin[exact] | standin[perturbed] |" in md
+    assert "| 3 | 1.40 |" in md and "standin[broken]: FAILED" in md
+    rms = tab.rms_between[("standin[exact]", "standin[perturbed]")]
+    assert rms.shape == (4,) and np.all(rms > 0)
+
+
 def test_solver_counts_layouts():
     assert compare.solver_counts({"steps": 10, "iterations": 31}) == (10, 31)
     assert compare.solver_counts({"step_stats": {"newton_iterations": [1, 2, 3], "residual": [0, 0, 0]}}) == (3, 6)
