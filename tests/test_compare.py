@@ -121,6 +121,9 @@ def test_tank_window_and_observation_errors():
     errs = compare.observation_errors(res, pts, ref.tension(np.array(pts)))
     t_mean = float(np.mean(res.time[res.time >= res.time[-1] - compare.STEADY_WINDOW - 1e-9]))
     assert errs == pytest.approx(np.full(len(pts), 1.02 * (1 + drift * t_mean) - 1.0), rel=1e-6)
+    # the free end carries no tension: the end-tension error is the winch end's, over the window
+    sc_ = compare.score(compare.resample(res, t, sc.sigma()), cf)
+    assert sc_.end_tension_error == pytest.approx(1.02 * (1 + drift * t[-1]) - 1.0, rel=1e-6)
 
 
 def test_fig9_table_layout_and_errors(standin):

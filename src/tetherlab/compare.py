@@ -68,6 +68,8 @@ FIG9_TOLERANCE = 0.02
 FIG9_TOLERANCE_POINT1 = 0.05
 #: averaging window of the tank test's error metric (physics.md §7.2 C: the final 10 s), s
 STEADY_WINDOW = TANK_AVERAGE_WINDOW
+#: an end whose reference tension is below this fraction of the largest is a free end
+_FREE_END_FRACTION = 1e-9
 #: Δt refinement of the converged reference (physics.md §8.1)
 REFERENCE_REFINEMENT = 4
 #: the loads reported at the ends, with units
@@ -161,7 +163,8 @@ class Score:
     Attributes
     ----------
     end_tension_error : float
-        max over valid times and both ends of |T − T_ref| / |T_ref|.
+        max over valid times and both ends of |T − T_ref| / |T_ref| (an end where the reference
+        carries no tension, the tank's free end, is left out).
     tension_max, tension_rms : float
         max and RMS of |T − T_ref| over valid times and all σ, N.
     position_rms : float
@@ -577,8 +580,10 @@ def score(result: Result, reference: Reference, tolerance: float = float("nan"))
     v = np.asarray(reference.valid, dtype=bool)
     T, Tr = result.tension[v], reference.fields["tension"][v]
     d = T - Tr
-    ends = np.concatenate([np.abs(d[:, 0]) / np.abs(Tr[:, 0]), np.abs(d[:, -1]) / np.abs(Tr[:, -1])])
-    end_err = float(np.max(ends)) if ends.size else float("nan")
+    # a free end carries no tension (tank test): relative errors only where the reference is loaded
+    floor = _FREE_END_FRACTION * float(np.max(np.abs(Tr))) if Tr.size else 0.0
+    ends = [np.abs(d[:, j]) / np.abs(Tr[:, j]) for j in (0, -1) if np.all(np.abs(Tr[:, j]) > floor)]
+    end_err = float(np.max(np.concatenate(ends))) if ends and d.size else float("nan")
     pos_rms = float("nan")
     if reference.position is not None:
         dp = np.linalg.norm(result.position[v] - reference.position[v], axis=-1)
