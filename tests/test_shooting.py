@@ -88,6 +88,21 @@ def test_two_media_catenary(load_named):
     assert 0.0 < sol.wet_length < ell
 
 
+def test_two_media_catenary_stays_put_under_time_stepping(load_named):
+    # the flexible ODE of an implicit step is stiff (κℓ ≈ 80 here): multiple shooting and κ·ds ≤ 0.15
+    sc = load_named("catenary_two_media")
+    res = run(sc, "shooting")
+    Ww, Wa = sc.loads.net_weight(np.array([1.0, 0.0]))
+    ra, rw = sc.lower_end.position, np.asarray(sc.winch.position)
+    cat = ref.two_media_catenary(float(sc.motion.length(0.0)), float(np.hypot(*(rw - ra)[:2])), float(rw[2] - ra[2]),
+                                 float(ra[2]), float(Ww), float(Wa), sc.cable.EA)
+    TA, TB = cat.end_tensions
+    assert np.max(np.abs(res.tension[:, 0] / TA - 1.0)) < TWO_MEDIA_TOL
+    assert np.max(np.abs(res.tension[:, -1] / TB - 1.0)) < TWO_MEDIA_TOL
+    assert np.max(np.abs(res.wet_length / cat.s_P - 1.0)) < TWO_MEDIA_TOL
+    assert all(u.startswith("multiple") for u in res.meta["step_stats"]["shooting"])
+
+
 def test_catenary_supports_swapped_gives_mirrored_tensions(load_named):
     sc = load_named("catenary_two_media")
     a = shooting.static_solve(sc)

@@ -59,7 +59,9 @@ OPTIONS: dict[str, tuple[Any, str]] = {
     "segment_kappa": (8.0, "multiple shooting: segments of length ≲ segment_kappa/κ"),
     "ms_segments": (0, "number of multiple-shooting segments (0: from segment_kappa)"),
     "ds": (0.25, "largest RK4 step in s, m"),
+    "kappa_h_max": (0.15, "largest κ·ds of the implicit step (RK4 accuracy on the stiff modes)"),
     "min_steps": (40, "fewest RK4 steps along the cable"),
+    "max_steps": (4000, "most RK4 steps along the cable"),
     "tol_position": (1e-8, "Newton tolerance on the winch position residual, m"),
     "tol_angle": (1e-9, "Newton tolerance on angle residuals (and moments × ℓ/EI), rad"),
     "tol_continuity": (1e-10, "multiple shooting: tolerance on scaled continuity residuals"),
@@ -709,6 +711,27 @@ def _validate(scenario: Scenario) -> None:
                             "drag_binormal = drag_normal and the cross-flow law in the flexible limit (no material frame)")
 
 
+def _n_steps(scenario: Scenario, opts: dict[str, Any], ell_max: float, dt: float) -> int:
+    """RK4 steps along the cable: ds ≤ ``ds`` and κ·ds ≤ ``kappa_h_max``.
+
+    The implicit step turns the ODE in s into a stiff one with growth rate κ (largest where
+    the tension is lowest, estimated from the initial static state); RK4 resolves it to
+    O((κ ds)⁴), and this error is fed back through the 1/Δt² of the BDF acceleration.
+    """
+    n = max(int(opts["min_steps"]), int(math.ceil(ell_max / opts["ds"])))
+    st = static_state(scenario)
+    T_min = float(np.min(np.linalg.norm(st.force, axis=1)))
+    mu_n = float(scenario.loads.normal_inertia(np.array([1.0]))[0])
+    if scenario.cable.EI == 0.0:
+        T_min = max(T_min, 1e-6)
+    kappa = kappa_length(scenario.cable.EI, T_min, mu_n, dt, 2.25, 1.0)
+    n = max(n, int(math.ceil(ell_max * kappa / opts["kappa_h_max"])))
+    if n > opts["max_steps"]:
+        raise ScenarioError(scenario.source, "[methods.shooting] max_steps", opts["max_steps"],
+                            f"at least {n} RK4 steps (κ = {kappa:.3g} 1/m at Δt = {dt} s, κ·ds ≤ {opts['kappa_h_max']})")
+    return n
+
+
 def static_solve(scenario: Scenario, options: dict[str, Any] | None = None, *,
                  upper_tangent: FloatArray | None = None, upper_bending: str | None = None,
                  lower_twist: float | None = None, guess: dict[str, FloatArray] | None = None,
@@ -855,7 +878,7 @@ def solve(scenario: Scenario, *, variant: str | None = None, options: dict[str, 
 
     lengths = np.asarray(scenario.motion.length(times), dtype=float)
     ell_max = float(np.max(lengths))
-    n_steps = max(int(opts["min_steps"]), int(math.ceil(ell_max / opts["ds"])))
+    n_steps = _n_steps(scenario, opts, ell_max, dt)
 
     # static start-up (M1's own solve from the shared static state)
     sol0 = static_solve(scenario, options, n_steps=n_steps)
