@@ -247,7 +247,8 @@ class TetherScene:
         self.cb_time = 0.0
         self.cb_calls = 0
         self.time = float(scenario.t_start)
-        self.external_rov_wrench: FloatArray | None = None  # (6,) world force, body torque (env)
+        self.external_rov_wrench: FloatArray | None = None  # (6,) world force and torque on the ROV, N, N m
+        self.rebuild_hook: Callable[["TetherScene"], None] | None = None  # called after every rebuild
         X0 = self.static.interpolate(self._vertex_s())["position"]
         self._build(_Carry(X0, np.zeros_like(X0), np.zeros(self.layout.rest.size), np.zeros(self.layout.rest.size),
                            None, None))
@@ -346,6 +347,13 @@ class TetherScene:
         mujoco.mj_flex(m, d) if hasattr(mujoco, "mj_flex") else None
         self._update_masses()
 
+    def adopt_data(self, data: mujoco.MjData) -> None:
+        """Continue in another MjData of the same model (e.g. the one a dm_control Physics owns)."""
+        c = self._carry()
+        self.data = data
+        self.data.time = self.time
+        self._set_state(c)
+
     def _carry(self) -> _Carry:
         d = self.data
         X = self.vertex_positions()
@@ -410,26 +418,36 @@ class TetherScene:
         Fv[1:] += 0.5 * Fe
         return Fe, Fv
 
-    def callback(self, m: mujoco.MjModel, d: mujoco.MjData) -> None:
-        """``mjcb_passive``: add the shared external loads to ``qfrc_passive``."""
-        if m.nv != self.model.nv or m.nbody != self.model.nbody:
-            return  # another model in the process: leave it alone
+    def add_loads(self, m: mujoco.MjModel, d: mujoco.MjData, out: NDArray[np.float64]) -> None:
+        """Add the shared external loads (and the optional ROV wrench) to a generalised-force array.
+
+        Parameters
+        ----------
+        out : ndarray, shape (nv,)
+            ``d.qfrc_passive`` (callback) or ``d.qfrc_applied`` (step1/step2 or dm_control).
+        """
         t0 = _time.perf_counter()
         X = self.vertex_positions()
         V = self.vertex_velocities()
         _, Fv = self.edge_forces(self.time, X, V)
         if self.spec_numbers.vertex_damping > 0.0:
             Fv -= self.spec_numbers.vertex_damping * V
-        d.qfrc_passive[self.free_dof] += Fv[self.free]
+        out[self.free_dof] += Fv[self.free]
         if self.rov_vertices.size:
             zero = np.zeros(3)
             for i in self.rov_vertices:
-                mujoco.mj_applyFT(m, d, Fv[i], zero, X[i], self.rov_id, d.qfrc_passive)
+                mujoco.mj_applyFT(m, d, Fv[i], zero, X[i], self.rov_id, out)
         if self.external_rov_wrench is not None and self.rov_id >= 0:
             w = self.external_rov_wrench
-            mujoco.mj_applyFT(m, d, w[:3], w[3:], d.xipos[self.rov_id], self.rov_id, d.qfrc_passive)
+            mujoco.mj_applyFT(m, d, w[:3], w[3:], d.xipos[self.rov_id], self.rov_id, out)
         self.cb_time += _time.perf_counter() - t0
         self.cb_calls += 1
+
+    def callback(self, m: mujoco.MjModel, d: mujoco.MjData) -> None:
+        """``mjcb_passive``: add the shared external loads to ``qfrc_passive``."""
+        if m.nv != self.model.nv or m.nbody != self.model.nbody:
+            return  # another model in the process: leave it alone
+        self.add_loads(m, d, d.qfrc_passive)
 
     # -- runtime parameter updates ------------------------------------------------------
     def _update_masses(self) -> None:
@@ -509,6 +527,8 @@ class TetherScene:
                 self._T_filtered = np.insert(self._T_filtered, ev, self._T_filtered[ev])
             self.rebuilds += 1
             self._build(c)
+            if self.rebuild_hook is not None:
+                self.rebuild_hook(self)
         elif lv < 0.5 * l and ev >= 1 and (ev - 1) not in ((0,) if (lay.has_rov and lay.rov_clamped) else ()) \
                 and lay.rest.size > 2:
             c = self._carry()
@@ -523,6 +543,8 @@ class TetherScene:
                 self._T_filtered = np.delete(self._T_filtered, ev)
             self.rebuilds += 1
             self._build(c)
+            if self.rebuild_hook is not None:
+                self.rebuild_hook(self)
         else:
             lay.rest[ev] = lv
         if lay.rest[lay.variable_edge] <= 0.0:
@@ -538,6 +560,40 @@ class TetherScene:
         q = np.array([math.cos(ang / 2), *(math.sin(ang / 2) * ax / np.linalg.norm(ax))])
         return pos, q
 
+    def prepare_step(self, t_next: float, *, hold: bool = False, length: float | None = None,
+                     length_rate: float | None = None) -> None:
+        """Everything before ``mj_step``: pay-out to ℓ(t_next), the ROV target, the vertex masses.
+
+        Parameters
+        ----------
+        length, length_rate : float, optional
+            ℓ and dℓ/dt to use instead of the scenario's law (the dm_control winch).
+        """
+        if not hold:
+            ell = float(self.sc.motion.length(t_next)) if length is None else float(length)
+            rate = float(self.sc.motion.length_rate(t_next)) if length_rate is None else float(length_rate)
+            self.payout_rate = rate
+            self.set_length(ell)
+            if self.with_target:
+                pos, q = self.target_pose(t_next)
+                self.data.mocap_pos[self.mocap_id] = pos
+                self.data.mocap_quat[self.mocap_id] = q
+        self._update_masses()
+
+    def finish_step(self, t_next: float, *, hold: bool = False) -> None:
+        """Everything after ``mj_step``: the clock, the tension, the elastic rest lengths."""
+        if hold:
+            # settling: keep the rest lengths of the shared static tension (no feedback yet)
+            self._read_tension()
+            return
+        self.time = t_next
+        if self._T_filtered is None:
+            self._read_tension()
+            self._T_filtered = self.tension_edges.copy()
+        self._read_tension()
+        if self.opts["axial_elasticity"]:
+            self._apply_rest_lengths()
+
     def step(self, t_next: float, *, hold: bool = False) -> None:
         """Advance one MuJoCo step to ``t_next`` (the scenario clock).
 
@@ -546,27 +602,9 @@ class TetherScene:
         hold : bool
             Keep the ends and ℓ where they are (settling).
         """
-        if not hold:
-            self.payout_rate = float(self.sc.motion.length_rate(t_next))
-            self.set_length(float(self.sc.motion.length(t_next)))
-            if self.with_target:
-                pos, q = self.target_pose(t_next)
-                self.data.mocap_pos[self.mocap_id] = pos
-                self.data.mocap_quat[self.mocap_id] = q
-        self._update_masses()
+        self.prepare_step(t_next, hold=hold)
         mujoco.mj_step(self.model, self.data)
-        if not hold:
-            self.time = t_next
-        if hold:
-            # settling: keep the rest lengths of the shared static tension (no feedback yet)
-            self._read_tension()
-            return
-        if self._T_filtered is None:
-            self._read_tension()
-            self._T_filtered = self.tension_edges.copy()
-        self._read_tension()
-        if self.opts["axial_elasticity"]:
-            self._apply_rest_lengths()
+        self.finish_step(t_next, hold=hold)
 
     def _read_tension(self) -> None:
         d = self.data
