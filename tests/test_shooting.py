@@ -16,8 +16,7 @@ import pytest
 from tetherlab import reference as ref
 from tetherlab.cli import main as cli_main
 from tetherlab.scenario import Scenario, ScenarioError
-from tetherlab.solvers import SolverError, run
-from tetherlab.solvers import shooting
+from tetherlab.solvers import SolverError, run, shooting
 from tetherlab.statics import static_state
 
 CATENARY_AIR_TOL = 1e-3  # level catenary in air: H, end tension, sag (issue 2)

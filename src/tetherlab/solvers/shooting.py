@@ -29,6 +29,7 @@ fixed (γ = 0) or swivel (M_t = 0). Flexible limit (EI = GJ = 0): state (r, F), 
 
 from __future__ import annotations
 
+import itertools
 import logging
 import math
 import time as _time
@@ -415,7 +416,6 @@ class _Shooter:
         def jacobian(x: FloatArray, r: FloatArray, ends: list[FloatArray]) -> FloatArray:
             n = x.size
             J = np.zeros((r.size, n))
-            st = starts(x)
             fd = self.opts["fd_step"]
             for k in range(n):
                 hk = fd * max(abs(x[k]), xs[k])
@@ -626,7 +626,7 @@ def _history_of(sol: NodeSolution, V_nodes: FloatArray, V_cross: FloatArray) -> 
     breaks = [0.0] + cut + [float(sol.s[-1])]
     knots_l: list[FloatArray] = []
     coef_l: list[FloatArray] = []
-    for a, b in zip(breaks[:-1], breaks[1:]):
+    for a, b in itertools.pairwise(breaks):
         m = (s_all >= a - 1e-12) & (s_all <= b + 1e-12)
         sp, vp = s_all[m], vals[m]
         if sp.size < 2:
@@ -655,6 +655,14 @@ def _history_of(sol: NodeSolution, V_nodes: FloatArray, V_cross: FloatArray) -> 
     ext[10] = knots.size
     return _History(knots=np.ascontiguousarray(knots), coef=np.ascontiguousarray(coef), ext=ext,
                     cuts=np.array(cut, dtype=float))
+
+
+def _hv_at(levels: list[_History], w1: float, w2: float, s: FloatArray) -> FloatArray:
+    """History part of the velocity, w1 r^{i-1}(s) + w2 r^{i-2}(s); shape (m, 3)."""
+    out = w1 * levels[0].at(s)[:, 0:3]
+    if w2 != 0.0:
+        out += w2 * levels[1].at(s)[:, 0:3]
+    return out
 
 
 def _pack(levels: list[_History]) -> tuple[FloatArray, FloatArray, FloatArray]:
@@ -718,14 +726,14 @@ def _n_steps(scenario: Scenario, opts: dict[str, Any], ell_max: float, dt: float
     the tension is lowest, estimated from the initial static state); RK4 resolves it to
     O((κ ds)⁴), and this error is fed back through the 1/Δt² of the BDF acceleration.
     """
-    n = max(int(opts["min_steps"]), int(math.ceil(ell_max / opts["ds"])))
+    n = max(int(opts["min_steps"]), math.ceil(ell_max / opts["ds"]))
     st = static_state(scenario)
     T_min = float(np.min(np.linalg.norm(st.force, axis=1)))
     mu_n = float(scenario.loads.normal_inertia(np.array([1.0]))[0])
     if scenario.cable.EI == 0.0:
         T_min = max(T_min, 1e-6)
     kappa = kappa_length(scenario.cable.EI, T_min, mu_n, dt, 2.25, 1.0)
-    n = max(n, int(math.ceil(ell_max * kappa / opts["kappa_h_max"])))
+    n = max(n, math.ceil(ell_max * kappa / opts["kappa_h_max"]))
     if n > opts["max_steps"]:
         raise ScenarioError(scenario.source, "[methods.shooting] max_steps", opts["max_steps"],
                             f"at least {n} RK4 steps (κ = {kappa:.3g} 1/m at Δt = {dt} s, κ·ds ≤ {opts['kappa_h_max']})")
@@ -767,7 +775,7 @@ def static_solve(scenario: Scenario, options: dict[str, Any] | None = None, *,
     t0 = scenario.t_start
     ell = float(scenario.motion.length(t0))
     if n_steps is None:
-        n_steps = max(int(opts["min_steps"]), int(math.ceil(ell / opts["ds"])))
+        n_steps = max(int(opts["min_steps"]), math.ceil(ell / opts["ds"]))
     if guess is None or "p" not in guess:
         st = static_state(scenario)
         y_low = np.concatenate([st.position[0], st.tangent[0], st.force[0], st.moment[0], np.zeros(3)])
@@ -800,7 +808,7 @@ def static_solve(scenario: Scenario, options: dict[str, Any] | None = None, *,
     sh = _Shooter(opts)
     segments = 1
     if opts["shooting"] == "multiple" or (opts["shooting"] == "auto" and kl > opts["kappa_l_max"]):
-        segments = opts["ms_segments"] or max(2, int(math.ceil(kl / opts["segment_kappa"])))
+        segments = opts["ms_segments"] or max(2, math.ceil(kl / opts["segment_kappa"]))
     x0 = p0
     if segments > 1:
         x0 = _interior_guess_from_static(pb, p0, st, segments)
@@ -866,7 +874,7 @@ def solve(scenario: Scenario, *, variant: str | None = None, options: dict[str, 
     sim = scenario.simulation
     dt = sim.dt
     t_start = scenario.t_start
-    n_time = int(round((sim.duration + sim.prerun) / dt))
+    n_time = round((sim.duration + sim.prerun) / dt)
     times = t_start + dt * np.arange(n_time + 1)
     out_times = scenario.output_times()
     out_steps = np.round((out_times - t_start) / dt).astype(int)
@@ -924,32 +932,27 @@ def solve(scenario: Scenario, *, variant: str | None = None, options: dict[str, 
         par[K.P_HW2] = w2
         par[K.P_UX:K.P_UZ + 1] = scenario.environment.current.at(t)
 
-        def hv_at(sq: FloatArray) -> FloatArray:
-            out = w1 * levels[0].at(sq)[:, 0:3]
-            if bdf2:
-                out += w2 * levels[1].at(sq)[:, 0:3]
-            return out
-
         pb = _problem(scenario, opts, par, t, ell, n_steps, _pack(levels), t_low, t_up, False, Fs,
                       breaks=np.concatenate([lv.cuts for lv in levels]))
 
         # shooting variant by the κℓ rule
-        T_max = float(np.max(np.linalg.norm(sols[-1].force, axis=1)))
-        kl = kappa_length(pb.EI, T_max, mu_n_w, dt, 2.25 if bdf2 else 1.0, ell)
+        # (κ grows with T for a rod, and as 1/√T in the flexible limit)
+        T_prev = np.linalg.norm(sols[-1].force, axis=1)
+        T_kappa = float(np.min(T_prev)) if pb.flexible else float(np.max(T_prev))
+        kl = kappa_length(pb.EI, T_kappa, mu_n_w, dt, 2.25 if bdf2 else 1.0, ell)
         mode = opts["shooting"]
         if mode == "auto":
             mode = "single" if kl <= opts["kappa_l_max"] else "multiple"
-        segments = 1 if mode == "single" else (opts["ms_segments"] or max(2, int(math.ceil(kl / opts["segment_kappa"]))))
-        x0 = _predict(pb, sols, segments)
+        segments = 1 if mode == "single" else (opts["ms_segments"] or max(2, math.ceil(kl / opts["segment_kappa"])))
         try:
             sol = _solve_with_fallback(shooter, pb, sols, segments, kl, opts)
         except _NewtonFailure as exc:
             raise SolverError(METHOD, f"{exc.reason} ({'single' if segments == 1 else f'multiple shooting, {segments} segments'}, κℓ = {kl:.3g})",
                               time=t, step=i, residual=exc.residual) from None
         it, nj, res = sol.iterations, sol.jacobians, sol.residual
-        V = cv * sol.position + hv_at(sol.s)
+        V = cv * sol.position + _hv_at(levels, w1, w2, sol.s)
         xc = sol.crossings
-        Vc = cv * xc[:, 1:4] + hv_at(xc[:, 0]) if xc.shape[0] else np.zeros((0, 3))
+        Vc = cv * xc[:, 1:4] + _hv_at(levels, w1, w2, xc[:, 0]) if xc.shape[0] else np.zeros((0, 3))
         hist.append(_history_of(sol, V, Vc))
         if len(hist) > 2:
             hist.pop(0)
@@ -981,7 +984,7 @@ def _solve_with_fallback(shooter: _Shooter, pb: NodeProblem, sols: list[NodeSolu
     """Solve one step; in ``auto`` mode a failure is retried with more segments (twice at most)."""
     tries = [segments]
     if opts["shooting"] == "auto" and not opts["ms_segments"]:
-        k = max(2, int(math.ceil(kl / opts["segment_kappa"]))) if segments == 1 else segments
+        k = max(2, math.ceil(kl / opts["segment_kappa"])) if segments == 1 else segments
         tries += [2 * k if segments > 1 else k, 4 * k if segments > 1 else 2 * k]
     its = 0
     njs = 0
