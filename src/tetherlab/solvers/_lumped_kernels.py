@@ -39,7 +39,7 @@ P_CN = 9
 P_CT_LEN = 10  # C_t × reference length, m
 P_CA = 11
 P_L0 = 12  # nominal segment length, m
-P_LBAR_CLAMP = 13  # l̄ of a clamped end's virtual joint, m
+P_LBAR_CLAMP = 13  # l̄ of a clamped lower end's virtual joint (l0/2), m
 N_PAR = 14
 
 # indices of ipar
@@ -61,6 +61,8 @@ TOO_SHORT = 4
 #: a strain beyond this (or a node faster than MAX_SPEED) is a blow-up, not physics
 MAX_STRAIN = 0.5
 MAX_SPEED = 1.0e3
+#: nodes re-placed after an insertion (the new one and those below it)
+INSERT_NODES = 4
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -226,7 +228,10 @@ def nodal_forces(
             kb = EI / joint_length(seg_len, i, ns, par[P_L0])
             _joint(force, seg_dir, seg_stretch, i, kb)
         if ipar[I_CLAMP_TOP] != 0:
-            kb = EI / par[P_LBAR_CLAMP]
+            # l̄ = l_top/2 (physics.md §4 has l0/2): the top segment's length varies in
+            # [0.5, 1.5) l0 and the joint angle to the clamp scales with it, so a fixed l̄ would
+            # make the clamp moment jump threefold at every insertion
+            kb = EI / (0.5 * seg_len[ns - 1])
             k = ns - 1
             # E = kb (1 − q_k · t_top); force on node k: −kb P_k t_top / λ_k, node k+1 the opposite
             dot = seg_dir[k, 0] * t_top[0] + seg_dir[k, 1] * t_top[1] + seg_dir[k, 2] * t_top[2]
@@ -325,6 +330,82 @@ def make_work(cap: int) -> tuple:
 
 
 @numba.njit(cache=True, error_model="numpy")
+def _consistent_insertion(
+    r: FloatArray,
+    v: FloatArray,
+    n: int,
+    seg_len: FloatArray,
+    f: float,
+    a_old: FloatArray,
+    rate: float,
+    uc: FloatArray,
+    par: FloatArray,
+    ipar: IntArray,
+    t_top: FloatArray,
+    t_bot: FloatArray,
+    work: tuple,
+) -> None:
+    """Re-place the newest node and the two below it so that the accelerations are continuous.
+
+    A node inserted on the chord of a straight top segment carries weight that no kink
+    supports: released there, it falls and, with a stiff EA, sets the whole line ringing. Here
+    a few Gauss–Newton steps (central-difference Jacobian) move the new node and the
+    ``INSERT_NODES`` − 1 below it (sub-millimetre) so that their accelerations, and those of
+    the next node down, match those of the same material just before the insertion (``a_old``, with the new node's target interpolated between node n−3 and the
+    winch). Unstretched lengths, velocities and hence mass and momentum are untouched.
+    """
+    first = 0 if ipar[I_FREE_BOTTOM] != 0 else 1
+    j0 = max(n - 1 - INSERT_NODES, first)  # moved nodes j0 .. n−2
+    k0 = max(j0 - 1, first)  # checked nodes k0 .. n−2 (one more below: least squares)
+    m = 3 * (n - 1 - j0)
+    mr = 3 * (n - 1 - k0)
+    if m <= 0:
+        return
+    target = np.empty(mr)
+    for j in range(k0, n - 1):
+        for c in range(3):
+            if j == n - 2:
+                val = (1.0 - f) * a_old[n - 3, c]  # material between node n−3 and the winch (a ≈ 0)
+            else:
+                val = a_old[j, c]
+            target[3 * (j - k0) + c] = val
+    acc = np.zeros_like(r)
+    h = 1e-7 * par[P_L0]
+    J = np.empty((mr, m))
+    res = np.empty(mr)
+    for it in range(4):
+        accelerations(r, v, n, seg_len, rate, uc, par, ipar, t_top, t_bot, acc, work)
+        for j in range(k0, n - 1):
+            for c in range(3):
+                res[3 * (j - k0) + c] = acc[j, c] - target[3 * (j - k0) + c]
+        for col in range(m):
+            jn = j0 + col // 3
+            cc = col % 3
+            x0 = r[jn, cc]
+            r[jn, cc] = x0 + h
+            accelerations(r, v, n, seg_len, rate, uc, par, ipar, t_top, t_bot, acc, work)
+            for j in range(k0, n - 1):
+                for c in range(3):
+                    J[3 * (j - k0) + c, col] = acc[j, c]
+            r[jn, cc] = x0 - h
+            accelerations(r, v, n, seg_len, rate, uc, par, ipar, t_top, t_bot, acc, work)
+            for j in range(k0, n - 1):
+                for c in range(3):
+                    J[3 * (j - k0) + c, col] = (J[3 * (j - k0) + c, col] - acc[j, c]) / (2.0 * h)
+            r[jn, cc] = x0
+        dx = np.linalg.lstsq(J, -res)[0]
+        big = 0.0
+        for col in range(m):
+            big = max(big, abs(dx[col]))
+        if big > 0.05 * par[P_L0]:  # not a small correction: leave the nodes where they are
+            return
+        for col in range(m):
+            r[j0 + col // 3, col % 3] += dx[col]
+        if big < 1e-12 * par[P_L0]:
+            return
+
+
+@numba.njit(cache=True, error_model="numpy")
 def integrate(
     r: FloatArray,
     v: FloatArray,
@@ -344,6 +425,7 @@ def integrate(
     variable_length: bool,
     kinetic_damping: bool,
     counters: IntArray,
+    smooth_insertion: bool = True,
 ) -> tuple:
     """Classical RK4 over ``nsteps`` fixed steps, with node insertion and merging.
 
@@ -369,6 +451,9 @@ def integrate(
         Zero all velocities whenever the kinetic energy passes a maximum (relaxation).
     counters : ndarray, shape (2,)
         Insertions and merges, incremented in place.
+    smooth_insertion : bool
+        After inserting a node, nudge it and the two nodes below so that their accelerations
+        equal those of the same material just before (see :func:`_consistent_insertion`).
 
     Returns
     -------
@@ -395,6 +480,7 @@ def integrate(
     k3r = np.empty_like(r)
     k3v = np.empty_like(v)
     k4v = np.empty_like(v)
+    a_old = np.zeros_like(v)
     ke_prev = 0.0
     for step in range(nsteps):
         j0 = 2 * step
@@ -484,6 +570,8 @@ def integrate(
             if top >= 1.5 * l0:
                 if n + 1 > cap:
                     return n, CAPACITY, step
+                if smooth_insertion:
+                    accelerations(r, v, n, seg_len, tab_rate[j0 + 2], tab_uc[j0 + 2], par, ipar, t_top, t_bot, a_old, work)
                 # new node at unstretched distance l0 above node n−2, on the chord; its velocity
                 # interpolates between node n−2 and the material leaving the winch, −(dℓ/dt) q_top
                 # (the winch node itself is a fixed point, not a material point)
@@ -507,6 +595,9 @@ def integrate(
                 fixed += l0
                 n += 1
                 counters[0] += 1
+                if smooth_insertion:
+                    _consistent_insertion(r, v, n, seg_len, f, a_old, tab_rate[j0 + 2], tab_uc[j0 + 2],
+                                          par, ipar, t_top, t_bot, work)
             elif top < 0.5 * l0:
                 if n <= 3:
                     return n, TOO_SHORT, step

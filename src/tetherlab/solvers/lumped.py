@@ -2,7 +2,8 @@
 
 Nodes i = 0..N (0 at the lower end, N at the winch) joined by axial springs with the
 no-compression switch and internal damping B_A = ζ l √(EA m); bending through the discrete
-energy Σ EI/l̄ (1 − q_{i−1}·q_i) with a virtual segment at clamped ends (variant
+energy Σ EI/l̄ (1 − q_{i−1}·q_i) with a virtual segment at clamped ends (l̄ = half the
+adjacent segment; at the winch that is half the variable top segment) (variant
 ``like-for-like``; ``published`` is flexible, as Du). Weight, buoyancy, drag and added mass
 come from the compiled kernels of :mod:`tetherlab.loads`, with MoorDyn's partial
 submergence of the segments that cross the waterline.
@@ -10,7 +11,11 @@ submergence of the segments that cross the waterline.
 Time integration is classical RK4 with a fixed step below the axial (and bending) stability
 limit; the whole step loop between two output times is one compiled call
 (:mod:`._lumped_kernels`). The deployed length ℓ(t) is followed by the top segment, with
-node insertion and merging (physics.md §3). The initial state is the shared static state
+node insertion and merging (physics.md §3). An inserted node starts on the chord with the
+velocity interpolated between the node below and the material leaving the winch
+(−ℓ̇ q_top); then a few Gauss–Newton steps nudge it and the nodes below (sub-millimetre) so
+that the accelerations are continuous — released on the chord its weight would be carried by
+no kink and, with a stiff EA, ring the whole line. The initial state is the shared static state
 interpolated onto the nodes and relaxed with the ends held (kinetic damping plus critical
 axial damping) before the run starts at ``scenario.t_start``; a pre-run is simulated as
 motion.
@@ -587,7 +592,7 @@ class LumpedModel:
             lbar = np.array([K.joint_length(self.seg_len, i, n - 1, self.settings.l0) for i in range(1, n - 1)])
             bend = float(np.sum(self.settings.EI / lbar * (1.0 - np.sum(qd[1:] * qd[:-1], axis=1))))
             if self.ipar[K.I_CLAMP_TOP]:
-                bend += self.settings.EI / self.par[K.P_LBAR_CLAMP] * (1.0 - float(qd[-1] @ self.t_top))
+                bend += self.settings.EI / (0.5 * l[-1]) * (1.0 - float(qd[-1] @ self.t_top))
             if self.ipar[K.I_CLAMP_BOTTOM]:
                 bend += self.settings.EI / self.par[K.P_LBAR_CLAMP] * (1.0 - float(qd[0] @ self.t_bot))
         # static nodal force without the axial/bending parts = weight + buoyancy (drag is zero at v = 0 only)
@@ -634,7 +639,7 @@ class LumpedModel:
         M[1 : n - 1] = joint(seg_dir[:-1], seg_dir[1:], lbar)
         lc = self.par[K.P_LBAR_CLAMP]
         if self.ipar[K.I_CLAMP_TOP]:
-            M[n - 1] = joint(seg_dir[-1][None], self.t_top[None], np.array([lc]))[0]
+            M[n - 1] = joint(seg_dir[-1][None], self.t_top[None], np.array([0.5 * l[-1]]))[0]
         if self.ipar[K.I_CLAMP_BOTTOM]:
             M[0] = joint(self.t_bot[None], seg_dir[0][None], np.array([lc]))[0]
         return M
