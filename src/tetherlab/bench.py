@@ -103,6 +103,9 @@ FULL_SCALING_DURATION: float = 1.0
 MOORDYN_SCENARIO: str = "catenary_submerged"
 MOORDYN_SEGMENTS: tuple[int, ...] = (20, 40, 80)
 MOORDYN_DT: float = 1.0e-4
+#: simulated time d of each MoorDyn / M2 run (None: the scenario's 2 s); runs over d and 2d
+QUICK_MOORDYN_DURATION: float | None = None
+FULL_MOORDYN_DURATION: float | None = 10.0
 
 #: accuracy regression: (scenario, segments) run at the scenario's dt, per method and variant
 #: (tank_pinned is the closed form that also applies with bending: every variant meets one case)
@@ -602,6 +605,7 @@ def moordyn_section(
     dt: float = MOORDYN_DT,
     repeats: int = 3,
     scenario: Scenario | None = None,
+    duration: float | None = None,
 ) -> dict[str, Any]:
     """MoorDyn and M2 at the same N and Δt on the submerged catenary; or why it was skipped.
 
@@ -627,7 +631,7 @@ def moordyn_section(
         out["closed_form_tension_lower"], out["closed_form_tension_upper"] = float(tt[0]), float(tt[1])
     try:
         for n in segments:
-            row = compare_with_lumped(sc, n, dt, repeats=repeats)
+            row = compare_with_lumped(sc, n, dt, repeats=repeats, duration=duration)
             if tgt is not None:
                 row["lumped_vs_closed_form"] = max(
                     abs(row["tension_lower_lumped"] / out["closed_form_tension_lower"] - 1),
@@ -666,6 +670,7 @@ class BenchConfig:
     quick: bool = True
     #: documented method options per (scenario, method); shown in the table
     method_options: dict[tuple[str, str], dict[str, Any]] = field(default_factory=dict)
+    moordyn_duration: float | None = QUICK_MOORDYN_DURATION
 
     @classmethod
     def default(cls, methods: Sequence[str] | None = None, scenarios: Sequence[str] | None = None, quick: bool = True) -> "BenchConfig":
@@ -682,6 +687,7 @@ class BenchConfig:
             moordyn_segments=MOORDYN_SEGMENTS,
             quick=quick,
             method_options=dict(QUICK_METHOD_OPTIONS) if quick else {},
+            moordyn_duration=QUICK_MOORDYN_DURATION if quick else FULL_MOORDYN_DURATION,
         )
 
 
@@ -729,7 +735,7 @@ def run_bench(config: BenchConfig, runner: Runner | None = None, with_moordyn: b
                 )
             )
     orders = []
-    for name in {p.scenario for p in points}:
+    for name in dict.fromkeys(p.scenario for p in points):
         for method, variant in config.methods:
             mine = [p for p in points if p.scenario == name and p.method == method and p.variant == variant]
             for kind in ("space", "time"):
@@ -757,7 +763,7 @@ def run_bench(config: BenchConfig, runner: Runner | None = None, with_moordyn: b
             default_variants, segments=config.scaling_segments, duration=config.scaling_duration, repeats=config.repeats, runner=runner
         )
     md = (
-        moordyn_section(segments=config.moordyn_segments, repeats=config.repeats)
+        moordyn_section(segments=config.moordyn_segments, repeats=config.repeats, duration=config.moordyn_duration)
         if with_moordyn and config.moordyn_segments
         else {"status": "skipped", "reason": "not requested", "rows": []}
     )
@@ -922,7 +928,8 @@ def markdown_report(report: dict[str, Any]) -> str:
     if md["status"] != "ok":
         out += [f"{md['status']}: {md.get('reason')}", ""]
     else:
-        out.append(f"Scenario {md['scenario']}, Δt = {md['dt']:g} s; closed-form end tensions "
+        d_ = md["rows"][0].get("duration") if md["rows"] else None
+        out.append(f"Scenario {md['scenario']}, Δt = {md['dt']:g} s, d = {_fmt(d_, 'g')} s; closed-form end tensions "
                    f"{_fmt(md.get('closed_form_tension_lower'), '.4f')} / {_fmt(md.get('closed_form_tension_upper'), '.4f')} N.")
         out.append("")
         out.append("Speed: cost of the time stepping per simulated second, each code's initial equilibrium excluded "

@@ -333,6 +333,7 @@ def compare_with_lumped(
     *,
     variant: str | None = None,
     repeats: int = 1,
+    duration: float | None = None,
 ) -> dict[str, Any]:
     """Run M2 (``lumped``) and MoorDyn at the same N, Δt and axial damping ratio; speed ratio and
     tension difference, measured in the same call.
@@ -356,11 +357,13 @@ def compare_with_lumped(
         M2 variant (default: its first).
     repeats : int
         Runs of each at each duration; wall times are medians.
+    duration : float, optional
+        d, s (default: the scenario's); longer runs make the marginal cost less noisy.
 
     Returns
     -------
     dict
-        ``segments``, ``dt``, ``zeta``; ``wall_lumped_s``, ``wall_moordyn_s`` (totals over d,
+        ``segments``, ``dt``, ``zeta``, ``duration``; ``wall_lumped_s``, ``wall_moordyn_s`` (totals over d,
         medians); ``marginal_lumped_s_per_s``, ``marginal_moordyn_s_per_s``; ``speed_ratio``
         (M2 / MoorDyn marginal cost; > 1: MoorDyn is faster) and ``total_ratio``; end tensions of
         both at the last output time (``tension_lower_*``, ``tension_upper_*``, N) and
@@ -370,8 +373,8 @@ def compare_with_lumped(
 
     from tetherlab.solvers import run
 
-    d = float(scenario.simulation.duration)
-    sc = scenario.override({"simulation": {"segments": int(segments)}})
+    d = float(duration if duration is not None else scenario.simulation.duration)
+    sc = scenario.override({"simulation": {"segments": int(segments), "duration": d}})
     sc2 = scenario.override({"simulation": {"segments": int(segments), "duration": 2.0 * d}})
     first = run(sc, "lumped", variant=variant, options={"dt": dt})  # also compiles; untimed
     zeta = float(first.meta.get("damping_ratio", DEFAULT_ZETA))
@@ -397,6 +400,7 @@ def compare_with_lumped(
         "segments": int(segments),
         "dt": float(dt),
         "zeta": zeta,
+        "duration": d,
         "wall_lumped_s": med[("l", 1)],
         "wall_moordyn_s": med[("m", 1)],
         "marginal_lumped_s_per_s": marg_l,
