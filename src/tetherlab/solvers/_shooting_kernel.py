@@ -13,8 +13,9 @@ Equations (physics.md §2.3–2.4 in global-vector form, Form B):
     M' = −(1+ε) t × F,  F' = μ_t (a·t) t + μ_n (a − (a·t) t) − f(r, t, V, ε),
     ε = F·t/EA,  V = c_v r + h_v(s),  a = c_a V + h_a(s),
 
-where (c_v, c_a) are the BDF coefficients of the time step and h_v, h_a the history parts
-(piecewise cubic in s on the uniform integration grid). The load f (weight, buoyancy, drag)
+where (c_v, c_a) are the BDF coefficients of the time step and h_v = w1 r^{i-1} + w2 r^{i-2},
+h_a = w1 V^{i-1} + w2 V^{i-2} the history parts, each stored level piecewise cubic in s (split
+at its waterline crossings, where the RK4 steps are split too). The load f (weight, buoyancy, drag)
 comes from the shared kernels of :mod:`tetherlab.loads`. The medium switches sharply at
 z = 0: the RK4 step that crosses the surface is split at the crossing, located by a
 root-find on the step length.

@@ -2,7 +2,8 @@
 
 At each time node t_i the rod equations become an ODE in s (physics.md §2.4, Form B:
 positions are states, V^i = 𝒟r^i and a^i = 𝒟V^i with BDF1 on the first step and BDF2
-after, the history r^{i-1}, r^{i-2}, V^{i-1}, V^{i-2} interpolated in s by cubic splines).
+after, the history r^{i-1}, r^{i-2}, V^{i-1}, V^{i-2} interpolated in s by cubic splines split
+at each level's waterline crossings, where the curvature jumps).
 The ODE is integrated from the vehicle end (s = 0) to the winch (s = ℓ) by a compiled
 fixed-step RK4 (:mod:`tetherlab.solvers._shooting_kernel`) in global vectors (r, t, F, M and
 the material normal d), which avoids the Euler-angle gimbal lock at a vertical tangent; the
@@ -13,17 +14,21 @@ residuals (position, tangent or moments, twist or torsion), with a forward-diffe
 Jacobian that is reused across steps while it keeps converging, a linear predictor from the
 two previous steps and residuals scaled by their tolerances. Implicit inertia makes single
 shooting ill-conditioned when κℓ is large (EI κ⁴ − T κ² − c μ_n/Δt² = 0); multiple shooting
-(segments ≲ 12/κ, full states at the interior nodes, continuity residuals) is used then,
-chosen per step by the κℓ rule (option ``shooting``).
+(segments ≲ 8/κ by default — 12/κ proved too long for the forward-difference Jacobian at
+Δt = 0.025 s —, full states at the interior nodes, continuity residuals) is used then, chosen
+per step by the κℓ rule (option ``shooting``); in ``auto`` mode a step that fails is retried
+with twice and four times the segments. The RK4 step in s keeps κ·ds ≤ 0.15: the implicit
+step makes the ODE in s stiff, and the RK4 error ∝ (κ ds)⁴ is fed back through 1/Δt².
 
 Start-up: the pinned–pinned static state from :func:`tetherlab.statics.static_state` is the
 initial guess of M1's own static solve (same shooting, ∂/∂t dropped); the history starts at
 rest (r^{-1} = r^{-2} = r^0, V = 0). New material paid out at the winch gets the virtual
-history r^j(s) = r_w + (s − ℓ^j)(1+ε_w) t_w (physics.md §3).
+history r^j(s) = r_w + (s − ℓ^j) t_w, V^j(s) = V^j(ℓ^j) (physics.md §3).
 
 Boundary conditions (physics.md §2.5): vehicle pinned (M⊥ = 0, tangent unknown) or clamped
 (tangent fixed at the static one, moments unknown), twist γ(0) = γ_v(t); or a free lower
-end (F = M = 0, position unknown). Winch clamped at the static tangent or pinned; torsion
+end (F = M = 0, position and tangent unknown; M_t ≡ 0, so the twist is a rigid turn, set by
+γ(ℓ) = 0 after the solve). Winch clamped at the static tangent or pinned; torsion
 fixed (γ = 0) or swivel (M_t = 0). Flexible limit (EI = GJ = 0): state (r, F), t = F/|F|.
 """
 
