@@ -85,4 +85,5 @@ def test_lumped_beside_moordyn_same_n_and_dt(submerged, closed_form_ends) -> Non
     assert row["tension_rel_diff"] < END_TENSION_TOL, row
     lumped = np.array([row["tension_lower_lumped"], row["tension_upper_lumped"]])
     assert np.all(np.abs(lumped / closed_form_ends - 1.0) < END_TENSION_TOL), (lumped, closed_form_ends)
-    assert row["speed_ratio"] > 0 and np.isfinite(row["speed_ratio"])
+    # the speed ratio is reported by `tetherlab bench` and comparisons/bench_moordyn.py, never asserted
+    assert row["segments"] == SEGMENTS and row["dt"] == DT and row["zeta"] > 0
