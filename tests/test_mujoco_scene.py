@@ -14,13 +14,13 @@ import pytest
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-import mujoco  # noqa: E402
+import mujoco
 
-from tetherlab import reference as ref  # noqa: E402
-from tetherlab.scenario import Scenario, load_scenario  # noqa: E402
-from tetherlab.solvers import SolverError, run  # noqa: E402
-from tetherlab.solvers import mujoco_scene as ms  # noqa: E402
-from tetherlab.statics import StaticState  # noqa: E402
+from tetherlab import reference as ref
+from tetherlab.scenario import Scenario, load_scenario
+from tetherlab.solvers import SolverError, run
+from tetherlab.solvers import mujoco_scene as ms
+from tetherlab.statics import StaticState
 
 SCENARIOS = Path(__file__).resolve().parents[1] / "comparisons" / "scenarios"
 
@@ -194,7 +194,7 @@ def test_payout_out_and_back_in_keeps_length_and_mass() -> None:
     dt = float(scene.opts["dt"])
     worst_len = worst_mass = 0.0
     with ms.passive_callback(scene.callback):
-        for k in range(1, int(round(20.0 / dt)) + 1):
+        for k in range(1, round(20.0 / dt) + 1):
             t = k * dt
             scene.step(t)
             if k % 100 == 0:

@@ -134,7 +134,7 @@ def initial_layout(length: float, segments: int, *, rov_clamped: bool, winch_cla
     if winch_clamped:
         stubs.append(stub_fraction * nominal)
     free_len = length - sum(stubs)
-    k = max(int(math.floor(free_len / nominal - 0.5)), 0)
+    k = max(math.floor(free_len / nominal - 0.5), 0)
     variable = free_len - k * nominal
     mid = [nominal] * k + [variable]
     rest = ([stub_fraction * nominal] if has_rov and rov_clamped else []) + mid + (

@@ -33,9 +33,10 @@ import logging
 import math
 import os
 import time as _time
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Iterator
+from typing import Any
 
 import mujoco
 import numpy as np
@@ -46,7 +47,12 @@ from tetherlab.loads import point_wet_fraction, segment_wet_fraction
 from tetherlab.result import Result, ResultRecorder
 from tetherlab.scenario import Scenario, ScenarioError
 from tetherlab.solvers import SolverError
-from tetherlab.solvers._mujoco_build import CABLE, RodLayout, SceneSpec, build_model, initial_layout
+from tetherlab.solvers._mujoco_build import (
+    CABLE,
+    SceneSpec,
+    build_model,
+    initial_layout,
+)
 from tetherlab.statics import StaticState, static_state
 
 FloatArray = NDArray[np.float64]
@@ -248,7 +254,7 @@ class TetherScene:
         self.cb_calls = 0
         self.time = float(scenario.t_start)
         self.external_rov_wrench: FloatArray | None = None  # (6,) world force and torque on the ROV, N, N m
-        self.rebuild_hook: Callable[["TetherScene"], None] | None = None  # called after every rebuild
+        self.rebuild_hook: Callable[[TetherScene], None] | None = None  # called after every rebuild
         X0 = self.static.interpolate(self._vertex_s())["position"]
         self._build(_Carry(X0, np.zeros_like(X0), np.zeros(self.layout.rest.size), np.zeros(self.layout.rest.size),
                            None, None))
@@ -309,7 +315,7 @@ class TetherScene:
         self.mocap_id = int(m.body_mocapid[m.body("rov_target").id]) if self.with_target else -1
         # bending records: stride 10 after a leading count; k1 at 4, kt at 8 (mujoco.md §1)
         fb = m.flex_bending
-        nrec = int(round(fb[0])) if fb.size else 0
+        nrec = round(fb[0]) if fb.size else 0
         self.bend_rec = fb[1:1 + 10 * nrec].reshape(nrec, 10) if nrec else np.zeros((0, 10))
         self.bend_vertex = self.bend_rec[:, 1].astype(np.int64) if nrec else np.zeros(0, np.int64)
         self.EI_rec = self.bend_rec[:, 4].copy()
@@ -730,7 +736,7 @@ def solve(scenario: Scenario, *, variant: str | None = None, options: dict[str, 
     rec = ResultRecorder(scenario.sigma())
     out_times = scenario.output_times()
     t0 = scenario.t_start
-    n_steps = int(math.ceil((scenario.simulation.duration - t0) / dt - 1e-9))
+    n_steps = math.ceil((scenario.simulation.duration - t0) / dt - 1e-9)
     max_strain = 0.0
     max_path = 0.0
     bar = None
@@ -742,7 +748,7 @@ def solve(scenario: Scenario, *, variant: str | None = None, options: dict[str, 
         except ImportError:  # pragma: no cover
             bar = None
     with passive_callback(scene.callback):
-        n_settle = int(round(float(opts["settle"]) / dt))
+        n_settle = round(float(opts["settle"]) / dt)
         for k in range(n_settle):
             scene.step(t0, hold=True)
             if not np.all(np.isfinite(scene.data.qpos)):
@@ -837,8 +843,8 @@ def render_frames(scenario: Scenario, duration: float | None = None, fps: float 
     scene = TetherScene(scenario, options)
     dt = float(scene.opts["dt"])
     total = scenario.simulation.duration - scenario.t_start if duration is None else float(duration)
-    n_steps = int(round(total / dt))
-    every = max(1, int(round(1.0 / (fps * dt))))
+    n_steps = round(total / dt)
+    every = max(1, round(1.0 / (fps * dt)))
     renderer = mujoco.Renderer(scene.model, height, width)
     try:
         with passive_callback(scene.callback):
@@ -889,7 +895,7 @@ def render_to(scenario: Scenario, out: str | Path, duration: float | None = None
                     w.append_data(f)
             os.replace(tmp, out)
             return out
-        except Exception as exc:  # no imageio / no ffmpeg: fall back to PNGs
+        except Exception as exc:  # noqa: BLE001 - no imageio / no ffmpeg: fall back to PNGs
             log.warning("no mp4 encoder (%s); writing a PNG sequence instead", exc)
             out = out.with_name(out.stem + "_frames")
             frames = render_frames(scenario, duration, fps)
@@ -912,14 +918,14 @@ def render_to(scenario: Scenario, out: str | Path, duration: float | None = None
 
 def render_cli(args: Any) -> int:
     """``tetherlab render SCENARIO --out P [--duration S] [--fps F]``."""
-    from tetherlab.scenario import load_scenario
-
     import sys
+
+    from tetherlab.scenario import load_scenario
 
     sc = load_scenario(args.scenario)
     try:
         path = render_to(sc, args.out, getattr(args, "duration", None), float(getattr(args, "fps", 10.0) or 10.0))
-    except Exception as exc:  # rendering back-end missing: a clear message, no traceback
+    except Exception as exc:  # noqa: BLE001 - any back-end failure becomes a clear message  # rendering back-end missing: a clear message, no traceback
         sys.stderr.write(f"error: off-screen rendering failed ({type(exc).__name__}: {exc}); "
                          "MUJOCO_GL=egl needs libEGL (Mesa)\n")
         return 1
@@ -938,7 +944,7 @@ def view_cli(args: Any) -> int:
         return 1
     try:
         import mujoco.viewer
-    except Exception as exc:
+    except Exception as exc:  # noqa: BLE001 - any back-end failure becomes a clear message
         sys.stderr.write(f"error: mujoco.viewer is not available ({exc})\n")
         return 1
     sc = load_scenario(args.scenario)
@@ -961,7 +967,7 @@ def view_cli(args: Any) -> int:
                 viewer.sync()
                 _time.sleep(max(0.0, dt - (_time.perf_counter() - start)))
             viewer.close()
-    except Exception as exc:
+    except Exception as exc:  # noqa: BLE001 - any back-end failure becomes a clear message
         sys.stderr.write(f"error: the viewer failed ({type(exc).__name__}: {exc})\n")
         return 1
     return 0
