@@ -58,6 +58,9 @@ BLOW_UP = 2
 CAPACITY = 3
 TOO_SHORT = 4
 
+#: fast-math flags of the force kernels: no 'nnan'/'ninf', so NaN still propagates to the checks
+_FASTMATH = {"nsz", "arcp", "contract", "afn", "reassoc"}
+
 #: a strain beyond this (or a node faster than MAX_SPEED) is a blow-up, not physics
 MAX_STRAIN = 0.5
 MAX_SPEED = 1.0e3
@@ -65,7 +68,7 @@ MAX_SPEED = 1.0e3
 INSERT_NODES = 4
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", fastmath=_FASTMATH)
 def nodal_forces(
     r: FloatArray,
     v: FloatArray,
@@ -248,7 +251,7 @@ def nodal_forces(
                 force[0, c] -= f
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", fastmath=_FASTMATH)
 def joint_length(seg_len: FloatArray, i: int, ns: int, l0: float) -> float:
     """l̄_i of joint i (between segments i−1 and i), m.
 
@@ -263,7 +266,7 @@ def joint_length(seg_len: FloatArray, i: int, ns: int, l0: float) -> float:
     return 0.5 * (a + b)
 
 
-@numba.njit(cache=True, inline="always", error_model="numpy")
+@numba.njit(cache=True, inline="always", error_model="numpy", fastmath=_FASTMATH)
 def _joint(force: FloatArray, q: FloatArray, lam: FloatArray, i: int, kb: float) -> None:
     """Bending forces of joint i (between segments i−1 and i) with stiffness kb = EI/l̄_i."""
     dot = q[i - 1, 0] * q[i, 0] + q[i - 1, 1] * q[i, 1] + q[i - 1, 2] * q[i, 2]
@@ -275,7 +278,7 @@ def _joint(force: FloatArray, q: FloatArray, lam: FloatArray, i: int, kb: float)
         force[i, c] -= fp + fm
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", fastmath=_FASTMATH)
 def accelerations(
     r: FloatArray,
     v: FloatArray,
