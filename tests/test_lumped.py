@@ -211,6 +211,21 @@ def test_terminal_angle_tank(load_named):
     assert abs(res.tension[-1, -1] / ref.scalars["tension_upper"] - 1.0) < CURRENT_TOL
 
 
+def test_clamped_stiff_rod_in_current(load_named):
+    """Tank rig clamped vertically (paper EI): resultant |F|(s) = s√(W² + q0²) and the root moment
+    q0 L²/2 within 1 %, averaged over the reference window (§6.6, stiff-rod closed form)."""
+    sc = load_named("tank_clamped")
+    ref = R.reference_for(sc)
+    assert ref is not None and ref.case == "clamped_rod_current"
+    res = run(sc, "lumped", variant="like-for-like", options={"segments": 10, "EA_numerical": 1e6})
+    window = (res.time >= ref.window[0]) & (res.time <= ref.window[1])
+    s = np.array([0.3, 0.85, 1.4, 1.95, 2.5])
+    force = np.array([res.at_arc_length("force_magnitude", x)[window].mean() for x in s])
+    assert np.max(np.abs(force / ref.fields["resultant_force"](s) - 1.0)) < CURRENT_TOL
+    moment = float(np.hypot(res.moment_normal, res.moment_binormal)[window, -1].mean())
+    assert abs(moment / ref.scalars["moment_upper"] - 1.0) < CURRENT_TOL
+
+
 @pytest.mark.parametrize("variant", ["published", "like-for-like"])
 def test_energy_conserved_without_drag_and_damping(load_named, variant):
     """Drag, damping and air density off (no added mass, constant weight): energy drifts < 1e-6.
