@@ -313,6 +313,8 @@ class TetherScene:
             self.rov_dadr = int(m.jnt_dofadr[fj])
         self.rov_vertices = np.array([i for i, b in enumerate(vb) if b == "rov_hull"], dtype=np.int64)
         self.mocap_id = int(m.body_mocapid[m.body("rov_target").id]) if self.with_target else -1
+        self._rows: NDArray[np.int64] | None = None   # efc rows of the edge equality (cached per nefc)
+        self._rows_nefc = -1
         # bending records: stride 10 after a leading count; k1 at 4, kt at 8 (mujoco.md §1)
         fb = m.flex_bending
         nrec = round(fb[0]) if fb.size else 0
@@ -499,12 +501,11 @@ class TetherScene:
         L0[ev] += self._damping_shift * self.payout_rate
         m.flexedge_length0[self.eadr:self.eadr + self.ne] = L0
         if self.bend_rec.shape[0]:
-            fb = m.flex_bending
-            for r, v in enumerate(self.bend_vertex):
-                if v == ev or v == ev + 1:
-                    lsum = rest[v - 1] + rest[v]
-                    fb[1 + 10 * r + 4] = self.EI_model / lsum
-                    fb[1 + 10 * r + 8] = self.GJ_model / lsum
+            r = np.nonzero((self.bend_vertex == ev) | (self.bend_vertex == ev + 1))[0]
+            v = self.bend_vertex[r]
+            lsum = rest[v - 1] + rest[v]
+            m.flex_bending[1 + 10 * r + 4] = self.EI_model / lsum
+            m.flex_bending[1 + 10 * r + 8] = self.GJ_model / lsum
         k = np.nonzero(self.tw_edges == ev)[0]
         if k.size:
             jr = 0.5 * self.cable.mass_per_length * rest[ev] * (0.5 * self.cable.diameter) ** 2
@@ -614,7 +615,10 @@ class TetherScene:
 
     def _read_tension(self) -> None:
         d = self.data
-        rows = np.nonzero((d.efc_type == mujoco.mjtConstraint.mjCNSTR_EQUALITY) & (d.efc_id == self.eq_id))[0]
+        rows = self._rows
+        if rows is None or self._rows_nefc != d.nefc or (rows.size and rows[-1] >= d.nefc):
+            rows = np.nonzero((d.efc_type == mujoco.mjtConstraint.mjCNSTR_EQUALITY) & (d.efc_id == self.eq_id))[0]
+            self._rows, self._rows_nefc = rows, int(d.nefc)
         if rows.size:
             K, B, imp = d.efc_KBIP[rows[-1], 0], d.efc_KBIP[rows[-1], 1], d.efc_KBIP[rows[-1], 2]
             if K > 0 and imp > 0:
