@@ -80,13 +80,7 @@ def nodal_forces(
     ipar: IntArray,
     t_top: FloatArray,
     t_bot: FloatArray,
-    force: FloatArray,
-    mass_axial: FloatArray,
-    mass_added: FloatArray,
-    node_tangent: FloatArray,
-    seg_dir: FloatArray,
-    seg_stretch: FloatArray,
-    seg_tension: FloatArray,
+    work: tuple,
 ) -> None:
     """Total force on every node and the nodal mass data (physics.md §4).
 
@@ -107,6 +101,8 @@ def nodal_forces(
         Packed parameters (module constants P_*, I_*).
     t_top, t_bot : ndarray, shape (3,)
         Clamp tangents (pointing from the lower end to the winch) of clamped ends.
+    work : tuple
+        From :func:`make_work`: the outputs below, then scratch arrays.
     force : ndarray, shape (cap, 3)
         Output: total force on each node (internal + bending + weight + drag), N.
     mass_axial, mass_added : ndarray, shape (cap,)
@@ -120,6 +116,15 @@ def nodal_forces(
     seg_tension : ndarray, shape (cap − 1,)
         Output: segment tensions T_k, N.
     """
+    force, mass_axial, mass_added, node_tangent, seg_dir, seg_stretch, seg_tension = work[:7]
+    lam_tot = work[7][:n]
+    wet_node = work[8][:n]
+    strain_node = work[9][:n]
+    stretch = work[10][:n]
+    rho_w = work[11][:n]
+    rho_a = work[12][:n]
+    vrw = work[13][:n]
+    vra = work[14][:n]
     ns = n - 1
     EA = par[P_EA]
     damp = par[P_DAMP]
@@ -149,9 +154,6 @@ def nodal_forces(
 
     # partial submergence (shared kernel) and nodal lengths
     wet = segment_wet_fraction(r[0:ns, 2], r[1:n, 2])
-    lam_tot = np.empty(n)
-    wet_node = np.empty(n)
-    strain_node = np.empty(n)
     for i in range(n):
         lt = 0.0
         lw = 0.0
@@ -198,13 +200,10 @@ def nodal_forces(
 
     # drag (shared kernel): wet share in water relative to the current, dry share in still air
     if ipar[I_DRAG] != 0:
-        tang = np.ascontiguousarray(node_tangent[0:n])
-        stretch = np.empty(n)
-        vrw = np.empty((n, 3))
-        vra = np.empty((n, 3))
-        rho_w = np.full(n, par[P_RHO_W])
-        rho_a = np.full(n, par[P_RHO_A])
+        tang = node_tangent[0:n]
         for i in range(n):
+            rho_w[i] = par[P_RHO_W]
+            rho_a[i] = par[P_RHO_A]
             stretch[i] = math.sqrt(1.0 + strain_node[i])
             for c in range(3):
                 vrw[i, c] = uc[c] - v[i, c]
@@ -298,9 +297,8 @@ def accelerations(
     The nodal mass matrix m Λ I + a (I − q̂q̂ᵀ) is inverted in closed form:
     M⁻¹ f = (f·q̂) q̂ / (mΛ) + (f − (f·q̂) q̂) / (mΛ + a).
     """
-    force, mass_axial, mass_added, node_tangent, seg_dir, seg_stretch, seg_tension = work
-    nodal_forces(r, v, n, seg_len, top_rate, uc, par, ipar, t_top, t_bot, force, mass_axial, mass_added,
-                 node_tangent, seg_dir, seg_stretch, seg_tension)
+    nodal_forces(r, v, n, seg_len, top_rate, uc, par, ipar, t_top, t_bot, work)
+    force, mass_axial, mass_added, node_tangent = work[0], work[1], work[2], work[3]
     first = 0 if ipar[I_FREE_BOTTOM] != 0 else 1
     for c in range(3):
         acc[n - 1, c] = 0.0
@@ -320,7 +318,7 @@ def accelerations(
 
 @numba.njit(cache=True, error_model="numpy")
 def make_work(cap: int) -> tuple:
-    """Work arrays of :func:`nodal_forces` for ``cap`` nodes."""
+    """Work arrays of :func:`nodal_forces` for ``cap`` nodes: seven outputs, then scratch."""
     return (
         np.zeros((cap, 3)),
         np.zeros(cap),
@@ -329,6 +327,14 @@ def make_work(cap: int) -> tuple:
         np.zeros((cap - 1, 3)),
         np.ones(cap - 1),
         np.zeros(cap - 1),
+        np.zeros(cap),
+        np.zeros(cap),
+        np.zeros(cap),
+        np.zeros(cap),
+        np.zeros(cap),
+        np.zeros(cap),
+        np.zeros((cap, 3)),
+        np.zeros((cap, 3)),
     )
 
 

@@ -450,7 +450,7 @@ class LumpedModel:
 
     def _static_force(self, uc: FloatArray) -> FloatArray:
         w = self._work
-        K.nodal_forces(self.r, self.v, self.n, self.seg_len, 0.0, uc, self.par, self.ipar, self.t_top, self.t_bot, *w)
+        K.nodal_forces(self.r, self.v, self.n, self.seg_len, 0.0, uc, self.par, self.ipar, self.t_top, self.t_bot, w)
         return w[0][self._free_slice()].ravel().copy()
 
     def _newton(self, uc: FloatArray, max_iter: int = 60) -> tuple[bool, int]:
@@ -537,7 +537,7 @@ class LumpedModel:
         """
         w = self._work
         K.nodal_forces(self.r, self.v, self.n, self.seg_len, top_rate, np.asarray(uc, dtype=float),
-                       self.par, self.ipar, self.t_top, self.t_bot, *w)
+                       self.par, self.ipar, self.t_top, self.t_bot, w)
         n = self.n
         return {
             "force": w[0][:n].copy(),
