@@ -98,6 +98,10 @@ REPEAT_WALL_LIMIT: float = 5.0
 SCALING_SEGMENTS: tuple[int, ...] = (25, 50, 100, 200)
 SCALING_SCENARIO: str = "flexible_tether"
 QUICK_SCALING_DURATION: float = 0.5
+#: documented method options in the scaling study, which measures the time stepping only: M2's
+#: initial relaxation (option relax) is skipped, so its seconds of set-up (and their jitter on a
+#: loaded machine) do not swamp the difference wall(2d) − wall(d)
+SCALING_OPTIONS: dict[str, dict[str, Any]] = {"lumped": {"relax": False}}
 FULL_SCALING_DURATION: float = 1.0
 #: MoorDyn beside M2: scenario, N values and the common RK4 step (s), stable for the finest N
 MOORDYN_SCENARIO: str = "catenary_submerged"
@@ -535,7 +539,7 @@ class ScalingRow:
 def _median_wall(runner: Runner, sc: Scenario, method: str, variant: str | None, repeats: int) -> float:
     walls = []
     for _ in range(max(1, repeats)):
-        res = runner(sc, method, variant=variant)
+        res = runner(sc, method, variant=variant, options=SCALING_OPTIONS.get(method))
         walls.append(float(res.meta.get("wall_time_s", float("nan"))))
         if walls[-1] > REPEAT_WALL_LIMIT:
             break
@@ -554,7 +558,8 @@ def scaling(
     """Wall time per simulated second against N for each method, and the fitted exponent p in
     cost ∝ N^p (least squares on log–log of the marginal cost).
 
-    Each N runs over ``duration`` and ``2 × duration`` (see :class:`ScalingRow`).
+    Each N runs over ``duration`` and ``2 × duration`` (see :class:`ScalingRow`), with the options
+    of :data:`SCALING_OPTIONS`.
 
     Returns
     -------
@@ -569,7 +574,8 @@ def scaling(
     for method, variant in methods:
         label = f"{method}[{variant}]" if variant else method
         try:  # warm-up (JIT), untimed
-            runner(with_resolution(base, segments=min(segments), duration=duration), method, variant=variant)
+            runner(with_resolution(base, segments=min(segments), duration=duration), method, variant=variant,
+                   options=SCALING_OPTIONS.get(method))
         except Exception:
             pass
         mrows = []
@@ -910,7 +916,8 @@ def markdown_report(report: dict[str, Any]) -> str:
     sc = report["scaling"]
     if sc["rows"]:
         out += ["## Scaling: marginal wall time per simulated second against N", "",
-                f"Scenario {SCALING_SCENARIO}; (wall(2d) − wall(d)) / d, set-up and relaxation excluded.", ""]
+                f"Scenario {SCALING_SCENARIO}; (wall(2d) − wall(d)) / d, set-up and relaxation excluded; "
+                f"options {SCALING_OPTIONS}.", ""]
         ns = sorted({r["segments"] for r in sc["rows"]})
         out.append("| method | " + " | ".join(f"N = {n}" for n in ns) + " | exponent p (cost ∝ N^p) |")
         out.append("|---|" + "---:|" * (len(ns) + 1))
