@@ -20,7 +20,12 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
-from tetherlab.loads import added_mass_kernel, drag_kernel, net_weight_kernel, segment_wet_fraction
+from tetherlab.loads import (
+    added_mass_kernel,
+    drag_kernel,
+    net_weight_kernel,
+    segment_wet_fraction,
+)
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]

@@ -16,9 +16,9 @@ velocity interpolated between the node below and the material leaving the winch
 (−ℓ̇ q_top); then a few Gauss–Newton steps nudge it and the nodes below (sub-millimetre) so
 that the accelerations are continuous — released on the chord its weight would be carried by
 no kink and, with a stiff EA, ring the whole line. The initial state is the shared static state
-interpolated onto the nodes and relaxed with the ends held (kinetic damping plus critical
-axial damping) before the run starts at ``scenario.t_start``; a pre-run is simulated as
-motion.
+interpolated onto the nodes and relaxed with the ends held before the run starts at
+``scenario.t_start`` (a Newton solve of the discrete statics; kinetic-damping dynamic
+relaxation where Newton does not converge); a pre-run is simulated as motion.
 
 Torsion is not a degree of freedom: M_t = GJ (γ_v − γ_w)/ℓ is reported quasi-statically
 (flagged in ``meta["torsion"]``). Shears come from the moments, F⊥ = t × M'/(1+ε) (§2.7),
@@ -56,8 +56,9 @@ from __future__ import annotations
 
 import logging
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -168,7 +169,7 @@ def resolve_settings(scenario: Scenario, variant: str | None, options: dict[str,
     opts = dict(options or {})
     unknown = set(opts) - _OPTIONS
     if unknown:
-        k = sorted(unknown)[0]
+        k = min(unknown)
         raise ScenarioError(scenario.source, f"[methods.lumped] {k}", opts[k], f"no such option; known: {sorted(_OPTIONS)}")
     cable = scenario.cable
     bending = _bool(opts, "bending", variant == "like-for-like") and cable.EI > 0
@@ -333,7 +334,7 @@ class LumpedModel:
         options: dict[str, Any] | None = None,
         *,
         static: bool = True,
-    ) -> "LumpedModel":
+    ) -> LumpedModel:
         """Nodes on the shared static state at ``t_start`` (not yet relaxed).
 
         With ``static=False`` the nodes start on the straight chord (for set-ups that have no
@@ -342,7 +343,7 @@ class LumpedModel:
         settings = resolve_settings(scenario, variant, options)
         t = np.linspace(scenario.t_start, scenario.simulation.duration, 4001)
         ell_max = float(np.max(scenario.motion.length(t)))
-        capacity = int(math.ceil(ell_max / settings.l0)) + 4
+        capacity = math.ceil(ell_max / settings.l0) + 4
         model = cls(scenario, settings, capacity)
         n = settings.segments + 1
         if not static:
@@ -381,7 +382,7 @@ class LumpedModel:
         span = t_end - self.t
         if span <= 0:
             return
-        nsteps = max(1, int(math.ceil(span / self.settings.dt - 1e-9)))
+        nsteps = max(1, math.ceil(span / self.settings.dt - 1e-9))
         dt = span / nsteps
         ts = self.t + 0.5 * dt * np.arange(2 * nsteps + 1)
         rb, vb, ell, rate, uc = (boundary or self.boundary)(ts)
@@ -655,7 +656,7 @@ class LumpedModel:
         """
         sc = self.scenario
         n = self.n
-        rb, vb, ell_t, rate, uc = self.boundary(np.array([t]))
+        _, _, _, rate, uc = self.boundary(np.array([t]))
         ev = self.evaluate(uc[0], float(rate[0]))
         q = ev["seg_dir"]
         l = self.seg_len[: n - 1]
