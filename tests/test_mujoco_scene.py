@@ -281,8 +281,9 @@ def _shooting_available() -> bool:
 
 @pytest.mark.slow
 @pytest.mark.skipif(not _shooting_available(), reason="M1 (tetherlab.solvers.shooting) cannot be imported")
-@pytest.mark.xfail(strict=True, reason="known defect: the variable top edge of the MuJoCo pay-out carries a "
-                   "spurious rate-dependent tension (see the M4 report); end tensions differ from M1 by > 5 %")
+@pytest.mark.xfail(strict=True, reason="known defect: when a cable end moves along the cable (pay-out, or a moving "
+                   "anchor) the discrete-integrator edge equality carries a spurious rate-dependent tension "
+                   "(+130 N at the winch for 0.05 m/s); end tensions differ from M1 by 30-200 % (M4 report)")
 def test_end_tensions_agree_with_m1_on_paper_acceleration() -> None:
     sc = load_scenario(SCENARIOS / "paper_acceleration.toml")
     m1 = run(sc, "shooting")

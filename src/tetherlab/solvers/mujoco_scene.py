@@ -24,6 +24,15 @@ Newton solver. Everything else follows the common ground:
 
 Failures (strain above ``max_strain``, ROV path error above ``max_path_error``, NaN) raise
 :class:`~tetherlab.solvers.SolverError` with the time, the step and the value.
+
+Known limitation (measured, not solved): while a cable end moves along the cable — the
+pay-out edge growing, or equally a winch anchor moved at runtime with fixed rest lengths — the
+edge equality under ``integrator="discrete"`` produces a spurious tension that grows with the
+rate and towards the moving end (flexible 30 m cable, 0.05 m/s: +130 N at the winch, +10 N at
+the vehicle; the shape stays within 2 cm of the static one and the tension returns to the
+static value within ~1 s after the motion stops). It depends on the edge solref/dampratio
+(dampratio 0.2: ×3 worse; 5: nearly gone but the strain rises to 3 %). Static and slowly
+varying cases (catenary, cantilever, torsion, wet weight, terminal angle) are unaffected.
 """
 
 from __future__ import annotations
