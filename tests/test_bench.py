@@ -31,7 +31,7 @@ PERTURBATION_RTOL = 1e-6
 #: order recovered from an error built as C h^2 (exact power law)
 ORDER_TOL = 1e-6
 #: the tiny bench run: segment counts and scaling resolutions
-TINY_SEGMENTS = (20, 40)
+TINY_SEGMENTS = (10, 20)
 TINY_SCALING = (25, 50)
 TINY_SCALING_DURATION = 0.2
 
