@@ -648,8 +648,25 @@ class TetherScene:
         return np.array([e for e in range(self.ne) if e not in skip], dtype=np.int64)
 
     # -- measurements -------------------------------------------------------------------
-    def forward(self) -> None:
-        """mj_forward at the current state (positions, constraint forces); refreshes the tension."""
+    def forward(self, t_next: float | None = None) -> None:
+        """mj_forward at the current state (positions, constraint forces); refreshes the tension.
+
+        Parameters
+        ----------
+        t_next : float, optional
+            The time of the next step. Under ``integrator="discrete"`` MuJoCo's reference
+            acceleration of a soft equality row is −(B v + K I (r + h v)) / (1 + h B + h² K I):
+            it uses the residual *predicted* at the end of the step, r + h v. A moving end (the
+            pay-out edge growing at ℓ̇, the ROV weld target moving at the vehicle speed) then
+            needs the rest length / target of t + h to read a consistent force; with those of
+            t the predicted residual h·ℓ̇ is resisted by the stiffness K I and the edge forces
+            are inflated (the "moving-end tension", ≈ +50 N at the winch per 0.03 m/s). So the
+            loads are measured with the parameters of the next step (``prepare_step(t_next)``,
+            idempotent: the following :meth:`step` to ``t_next`` applies the same values), which
+            is exactly the constraint solve of that step.
+        """
+        if t_next is not None:
+            self.prepare_step(t_next)
         mujoco.mj_forward(self.model, self.data)
         self._read_tension()
 
@@ -770,7 +787,7 @@ def solve(scenario: Scenario, *, variant: str | None = None, options: dict[str, 
         scene.cb_calls = 0
         step_wall0 = _time.perf_counter()
         k_out = 0
-        scene.forward()
+        scene.forward(t0 + dt)
         if out_times.size and abs(out_times[0] - t0) < 0.5 * dt:
             record_scene(rec, scene, float(out_times[0]))
             k_out = 1
@@ -788,7 +805,7 @@ def solve(scenario: Scenario, *, variant: str | None = None, options: dict[str, 
                 raise SolverError(METHOD, f"edge strain {strain:.3e} exceeds max_strain = {opts['max_strain']:.1e} "
                                           f"(reduce dt or edge_solref)", time=t, step=k)
             while k_out < out_times.size and out_times[k_out] <= t + 0.5 * dt:
-                scene.forward()
+                scene.forward(t + dt)
                 perr = scene.path_error()
                 max_path = max(max_path, perr)
                 if perr > float(opts["max_path_error"]):
