@@ -83,6 +83,10 @@ FULL_SEGMENTS: tuple[int, ...] = (10, 20, 40, 80, 160)
 #: (halvings, so that every Δt divides the output interval and the reference's output times match)
 QUICK_DT_FACTORS: tuple[float, ...] = (1.0, 0.5)
 FULL_DT_FACTORS: tuple[float, ...] = (1.0, 0.5, 0.25)
+#: methods whose time step is their own documented option rather than [simulation] dt:
+#: method -> (option name, meta key of the step it used); the time sweep scales that option
+#: (M2: its RK4 step, default a safety factor times the axial stability limit, physics.md §4)
+OWN_TIME_STEP: dict[str, tuple[str, str]] = {"lumped": ("dt", "dt_s")}
 #: duration of dynamic scenarios in the sweeps, s (None: the scenario's own)
 QUICK_DYNAMIC_DURATION: float = 5.0
 FULL_DYNAMIC_DURATION: float | None = None
@@ -474,9 +478,22 @@ def sweep(
         sc = with_resolution(scenario, segments=n)
         points.append(run_point(sc, method, variant, target, sweep="space", h=ell / n, repeats=repeats, runner=runner, options=options))
     dt0 = scenario.simulation.dt
+    own = OWN_TIME_STEP.get(method)
+    own_dt = None
+    if own is not None and dt_factors:
+        try:  # the method's own default step, read from its meta
+            res = runner(scenario, method, variant=variant, options=options)
+            own_dt = float(res.meta[own[1]])
+        except Exception as exc:
+            log.warning("%s: could not read its own time step (%s)", method, exc)
     for f in dt_factors:
         sc = with_resolution(scenario, dt=dt0 * f)
-        points.append(run_point(sc, method, variant, target, sweep="time", h=dt0 * f, repeats=repeats, runner=runner, options=options))
+        opts = dict(options or {})
+        h = dt0 * f
+        if own_dt is not None:
+            opts[own[0]] = own_dt * f
+            h = own_dt * f
+        points.append(run_point(sc, method, variant, target, sweep="time", h=h, repeats=repeats, runner=runner, options=opts))
     return points
 
 
