@@ -258,6 +258,7 @@ class TetherScene:
         self._T_filtered: FloatArray | None = None
         self.payout_rate = 0.0      # dℓ/dt of the variable edge, m/s
         self._damping_shift = 0.0   # B / (K imp) of the edge rows, s
+        self._weld_lead = 0.0       # B / (K imp) of the weld rows, s (time lead of the ROV target)
         self.rebuilds = 0
         self.cb_time = 0.0
         self.cb_calls = 0
@@ -324,6 +325,9 @@ class TetherScene:
         self.mocap_id = int(m.body_mocapid[m.body("rov_target").id]) if self.with_target else -1
         self._rows: NDArray[np.int64] | None = None   # efc rows of the edge equality (cached per nefc)
         self._rows_nefc = -1
+        self.weld_id = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_EQUALITY, "rov_weld") if self.with_target else -1
+        self._weld_rows: NDArray[np.int64] | None = None
+        self._weld_rows_nefc = -1
         # bending records: stride 10 after a leading count; k1 at 4, kt at 8 (mujoco.md §1)
         fb = m.flex_bending
         nrec = round(fb[0]) if fb.size else 0
@@ -591,7 +595,10 @@ class TetherScene:
             self.payout_rate = rate
             self.set_length(ell)
             if self.with_target:
-                pos, q = self.target_pose(t_next)
+                # a mocap body has no velocity, so the weld's damping resists the vehicle speed
+                # (steady lag B v / (K imp), 8 mm at 0.4 m/s with solref 0.01): lead the target
+                # by that time so that aref = −B (v − v_target) − … and the ROV is on its path
+                pos, q = self.target_pose(t_next + self._weld_lead)
                 self.data.mocap_pos[self.mocap_id] = pos
                 self.data.mocap_quat[self.mocap_id] = q
         self._update_masses()
@@ -632,6 +639,15 @@ class TetherScene:
             K, B, imp = d.efc_KBIP[rows[-1], 0], d.efc_KBIP[rows[-1], 1], d.efc_KBIP[rows[-1], 2]
             if K > 0 and imp > 0:
                 self._damping_shift = float(B / (K * imp))
+        if self.with_target and self.layout.has_rov:
+            if self._weld_rows is None or self._weld_rows_nefc != d.nefc:
+                self._weld_rows = np.nonzero((d.efc_type == mujoco.mjtConstraint.mjCNSTR_EQUALITY)
+                                             & (d.efc_id == self.weld_id))[0]
+                self._weld_rows_nefc = int(d.nefc)
+            if self._weld_rows.size:
+                K, B, imp = d.efc_KBIP[self._weld_rows[0], :3]
+                if K > 0 and imp > 0:
+                    self._weld_lead = float(B / (K * imp))
         if rows.size == self.ne:
             self.tension_edges = -d.efc_force[rows]
         elif rows.size:
