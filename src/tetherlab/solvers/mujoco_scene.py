@@ -47,7 +47,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import mujoco
+os.environ.setdefault("MUJOCO_GL", "egl")  # headless unless a backend is chosen; read when mujoco loads GL
+
+import mujoco  # noqa: E402
 import numpy as np
 from numpy.typing import NDArray
 
@@ -534,8 +536,22 @@ class TetherScene:
         if lv >= 1.5 * l:
             c = self._carry()
             frac = l / lv
-            Xn = c.X[ev] + frac * (c.X[ev + 1] - c.X[ev])
-            Vn = c.V[ev] + frac * (c.V[ev + 1] - c.V[ev])
+            # at the new edge's rest length from vertex ev (not at the fraction l/lv of the
+            # current edge: under the discrete integrator the growing edge is short of its rest
+            # length by the lead (h + B/(K imp)) ℓ̇, and a fraction of it would start the new
+            # fixed edge compressed by ≈ 5e-4 m, which its stiff row answers with a kick of
+            # hundreds of newtons)
+            grow = 1.0
+            if self.opts["axial_elasticity"] and self._T_filtered is not None:
+                grow += max(float(self._T_filtered[ev]), 0.0) / self.cable.EA
+            Xn = c.X[ev] + l * grow * unit(c.X[ev + 1] - c.X[ev])
+            # the new vertex is a material point at distance l from vertex ev on the growing edge:
+            # it turns with the edge but does not share its growth (a linearly interpolated
+            # velocity would make the new fixed-length edge extend at frac·ℓ̇, which its
+            # equality row resists with a tension kick)
+            dV = c.V[ev + 1] - c.V[ev]
+            te = unit(c.X[ev + 1] - c.X[ev])
+            Vn = c.V[ev] + frac * (dV - float(dV @ te) * te)
             lay.rest = np.insert(lay.rest, ev, l)
             lay.rest[ev + 1] = lv - l
             c.X = np.insert(c.X, ev + 1, Xn, axis=0)
