@@ -306,7 +306,7 @@ def paper_pair(load_named):
         pytest.skip(f"M1 (tetherlab.solvers.shooting) is not available yet: {exc}")
     sc = load_named("paper_acceleration")
     m1 = run(sc, "shooting")
-    m2 = run(sc, "lumped", variant="like-for-like", options={"segments": 30, "EA_numerical": 1e7})
+    m2 = run(sc, "lumped", variant="like-for-like", options={"segments": 30})  # the cable's EA
     assert np.allclose(m1.time, m2.time)
     return m1, m2
 
@@ -319,7 +319,7 @@ def _relative_deviation(m1, m2, k):
 def test_paper_acceleration_against_shooting_rms(paper_pair):
     """Like-for-like on paper_acceleration: RMS relative deviation of the end tensions from M1 < 5 %.
 
-    Measured (N = 30, EA_numerical = 1e7 N): 2.7 % at the vehicle, 2.1 % at the winch (mean).
+    Measured (N = 30, the cable's EA): 1.7 % at the vehicle, 1.3 % at the winch.
     """
     m1, m2 = paper_pair
     for k in (0, -1):
@@ -327,14 +327,14 @@ def test_paper_acceleration_against_shooting_rms(paper_pair):
         assert float(np.sqrt(np.mean(e**2))) < CROSS_CHECK_TOL
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="known: every node insertion (23 in 50 s at N = 30) leaves a transient of ±5–10 % in the "
-    "taut, stiff line; the largest deviation from M1 is 18 % (vehicle) and 14 % (winch) at N = 30, "
-    "12 % at N = 60 (near t = 36–42 s)",
-)
 def test_paper_acceleration_against_shooting_max(paper_pair):
-    """Like-for-like on paper_acceleration: end tensions within 5 % of M1 over the whole run."""
+    """Like-for-like on paper_acceleration: end tensions within 5 % of M1 over the whole run.
+
+    Measured (N = 30, the cable's EA, 11 node insertions): largest deviation 4.2 % at the vehicle
+    and 3.5 % at the winch (t = 42.5 s, just after the vehicle stops accelerating). With
+    EA_numerical = 1e7 N the line is softer and the deviation reaches 8.5 %: the axial softening
+    is not neutral once the line is taut (600 N).
+    """
     m1, m2 = paper_pair
     for k in (0, -1):
         assert float(np.max(_relative_deviation(m1, m2, k))) < CROSS_CHECK_TOL

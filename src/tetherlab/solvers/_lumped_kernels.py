@@ -70,7 +70,7 @@ _FASTMATH = {"nsz", "arcp", "contract", "afn", "reassoc"}
 MAX_STRAIN = 0.5
 MAX_SPEED = 1.0e3
 #: nodes re-placed after an insertion (the new one and those below it)
-INSERT_NODES = 4
+INSERT_NODES = 16
 
 
 @numba.njit(cache=True, error_model="numpy", fastmath=_FASTMATH)
