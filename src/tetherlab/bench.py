@@ -38,7 +38,6 @@ import os
 import platform
 import statistics
 import sys
-import tempfile
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Iterable, Sequence
@@ -46,6 +45,7 @@ from typing import Any, Callable, Iterable, Sequence
 import numpy as np
 from numpy.typing import NDArray
 
+from tetherlab.atomic import atomic_savefig, atomic_write_text, jsonable
 from tetherlab.result import Result
 from tetherlab.scenario import Scenario, load_scenario
 
@@ -794,12 +794,12 @@ def run_bench(config: BenchConfig, runner: Runner | None = None, with_moordyn: b
         "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
         "machine": machine_info(),
         "versions": package_versions(),
-        "config": _jsonable({**asdict(config), "method_options": {f"{k[0]}/{k[1]}": v for k, v in config.method_options.items()}}),
+        "config": jsonable({**asdict(config), "method_options": {f"{k[0]}/{k[1]}": v for k, v in config.method_options.items()}}),
         "targets": targets,
-        "points": [_jsonable(asdict(p)) for p in points],
-        "orders": _jsonable(orders),
-        "scaling": {"rows": [_jsonable(asdict(r)) for r in srows], "exponents": _jsonable(exps)},
-        "moordyn": _jsonable(md),
+        "points": [jsonable(asdict(p)) for p in points],
+        "orders": jsonable(orders),
+        "scaling": {"rows": [jsonable(asdict(r)) for r in srows], "exponents": jsonable(exps)},
+        "moordyn": jsonable(md),
     }
 
 
@@ -844,49 +844,6 @@ def package_versions() -> dict[str, str | None]:
     return out
 
 
-def _jsonable(obj: Any) -> Any:
-    if isinstance(obj, dict):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return _jsonable(obj.tolist())
-    if isinstance(obj, (np.floating, float)):
-        v = float(obj)
-        return v if math.isfinite(v) else None
-    if isinstance(obj, np.integer):
-        return int(obj)
-    if isinstance(obj, Path):
-        return str(obj)
-    return obj
-
-
-def _atomic_write_text(path: Path, text: str) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
-
-
-def _atomic_savefig(fig: Any, path: Path) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix, dir=path.parent)
-    os.close(fd)
-    try:
-        fig.savefig(tmp, dpi=120, bbox_inches="tight")
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
 
 
 def _fmt(v: Any, spec: str = ".3e") -> str:
@@ -1011,7 +968,7 @@ def write_plots(report: dict[str, Any], out_dir: Path) -> list[Path]:
             if ax.get_legend_handles_labels()[0]:
                 ax.legend(fontsize=7)
         fig.suptitle(f"{name}: error against cost")
-        paths.append(_atomic_savefig(fig, out_dir / f"pareto_{name}.png"))
+        paths.append(atomic_savefig(fig, out_dir / f"pareto_{name}.png"))
         # convergence
         kinds = [k for k in ("space", "time") if any(p.sweep == k for p in mine)]
         if not kinds:
@@ -1039,7 +996,7 @@ def write_plots(report: dict[str, Any], out_dir: Path) -> list[Path]:
                 ax.set_ylabel("max rel. end-tension error" if metric == "tension_error" else "RMS shape error (m)")
                 ax.grid(True, which="both", alpha=0.3)
         fig.suptitle(f"{name}: convergence")
-        paths.append(_atomic_savefig(fig, out_dir / f"convergence_{name}.png"))
+        paths.append(atomic_savefig(fig, out_dir / f"convergence_{name}.png"))
     rows = report["scaling"]["rows"]
     if rows:
         fig = Figure(figsize=(6, 4.5))
@@ -1056,7 +1013,7 @@ def write_plots(report: dict[str, Any], out_dir: Path) -> list[Path]:
         if ax.get_legend_handles_labels()[0]:
             ax.legend(fontsize=7)
         ax.set_title("cost against resolution")
-        paths.append(_atomic_savefig(fig, out_dir / "scaling.png"))
+        paths.append(atomic_savefig(fig, out_dir / "scaling.png"))
     return paths
 
 
@@ -1069,8 +1026,8 @@ def write_report(report: dict[str, Any], out_dir: str | Path) -> dict[str, Any]:
         ``json``, ``table`` (Paths) and ``plots`` (list of Paths).
     """
     out = Path(out_dir)
-    j = _atomic_write_text(out / "results.json", json.dumps(_jsonable(report), indent=1, allow_nan=False) + "\n")
-    t = _atomic_write_text(out / "table.md", markdown_report(report))
+    j = atomic_write_text(out / "results.json", json.dumps(jsonable(report), indent=1, allow_nan=False) + "\n")
+    t = atomic_write_text(out / "table.md", markdown_report(report))
     plots = write_plots(report, out)
     return {"json": j, "table": t, "plots": plots}
 
@@ -1158,7 +1115,7 @@ def update_baselines(methods: Sequence[str] | None = None, path: str | Path = BA
         "versions": package_versions(),
         "entries": entries,
     }
-    _atomic_write_text(Path(path), json.dumps(data, indent=1, allow_nan=False) + "\n")
+    atomic_write_text(Path(path), json.dumps(data, indent=1, allow_nan=False) + "\n")
     return data
 
 

@@ -28,7 +28,6 @@ import logging
 import math
 import multiprocessing
 import os
-import tempfile
 import time as _time
 import traceback
 from collections.abc import Mapping, Sequence
@@ -40,7 +39,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from tetherlab.figures import publish
+from tetherlab.atomic import atomic_write_text
 from tetherlab.reference import (
     TANK_AVERAGE_WINDOW,
     TANK_OBSERVATION_POINTS,
@@ -886,8 +885,8 @@ def fig9(
             quantity=tab.quantity.replace("_", " "), window=tab.window,
             title=f"{scenario.name}: {tab.quantity.replace('_', ' ')} at the observation points",
         )
-    files["markdown"] = _atomic_text(out / f"fig9_{scenario.name}.md", "\n".join(t.markdown() for t in tables))
-    files["csv"] = _atomic_text(out / f"fig9_{scenario.name}.csv", _csv_text([row for t in tables for row in t.rows()]))
+    files["markdown"] = atomic_write_text(out / f"fig9_{scenario.name}.md", "\n".join(t.markdown() for t in tables))
+    files["csv"] = atomic_write_text(out / f"fig9_{scenario.name}.csv", _csv_text([row for t in tables for row in t.rows()]))
     return tables, files
 
 
@@ -1106,18 +1105,6 @@ def comparison_markdown(cmp: Comparison) -> str:
     return out.getvalue()
 
 
-def _atomic_text(path: Path, text: str) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix + ".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
-            fh.write(text)
-        publish(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
 
 
 def _csv_text(rows: list[dict[str, Any]]) -> str:
@@ -1161,12 +1148,12 @@ def write_outputs(cmp: Comparison, out_dir: Path) -> dict[str, Path]:
     out_dir.mkdir(parents=True, exist_ok=True)
     files: dict[str, Path] = {}
     t = _time.perf_counter()
-    files["markdown"] = _atomic_text(out_dir / "comparison.md", cmp.markdown())
-    files["csv"] = _atomic_text(out_dir / "comparison.csv", _csv_text(summary_rows(cmp)))
+    files["markdown"] = atomic_write_text(out_dir / "comparison.md", cmp.markdown())
+    files["csv"] = atomic_write_text(out_dir / "comparison.csv", _csv_text(summary_rows(cmp)))
     labels = [r.label for r in cmp.runs if r.ok]
     pw = [{"method": a, "statistic": stat, **{b: (0.0 if a == b else table.get((a, b))) for b in labels}}
           for stat, table in (("max_abs_dT_N", cmp.pairwise), ("rms_dT_N", cmp.pairwise_rms)) for a in labels]
-    files["pairwise"] = _atomic_text(out_dir / "pairwise.csv", _csv_text(pw))
+    files["pairwise"] = atomic_write_text(out_dir / "pairwise.csv", _csv_text(pw))
     cmp.timings["log_tables"] = _time.perf_counter() - t
     results = cmp.results
     t = _time.perf_counter()

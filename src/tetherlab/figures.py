@@ -12,8 +12,6 @@ state) and written atomically (temporary file in the same folder, then rename).
 
 from __future__ import annotations
 
-import os
-import tempfile
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
@@ -21,6 +19,7 @@ import numpy as np
 from matplotlib.figure import Figure
 from numpy.typing import NDArray
 
+from tetherlab.atomic import atomic_savefig
 from tetherlab.result import Result
 
 FloatArray = NDArray[np.float64]
@@ -44,22 +43,6 @@ def file_label(label: str) -> str:
     return label.replace("[", "_").replace("]", "").replace("/", "_").replace(" ", "_")
 
 
-def publish(tmp: str | Path, path: str | Path) -> Path:
-    """Give a finished temporary file the usual permissions (0666 minus the umask, not
-    mkstemp's 0600) and rename it onto ``path`` atomically.
-
-    Returns
-    -------
-    Path
-        ``path``.
-    """
-    mask = os.umask(0)
-    os.umask(mask)
-    os.chmod(tmp, 0o666 & ~mask)
-    os.replace(tmp, path)
-    return Path(path)
-
-
 def save_figure(fig: Figure, path: str | Path) -> Path:
     """Write a figure atomically; the format follows the suffix (default ``.png``).
 
@@ -71,17 +54,7 @@ def save_figure(fig: Figure, path: str | Path) -> Path:
     path = Path(path)
     if not path.suffix:
         path = path.with_suffix(".png")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix + ".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fig.savefig(fh, format=path.suffix.lstrip("."), dpi=_DPI, bbox_inches="tight")
-        publish(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
+    return atomic_savefig(fig, path, dpi=_DPI)
 
 
 def _colors(n: int) -> list[tuple[float, float, float, float]]:

@@ -21,16 +21,14 @@ The file is written atomically (temporary file in the same folder, then rename).
 from __future__ import annotations
 
 import logging
-import os
 import re
-import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
 
-from tetherlab.figures import publish
+from tetherlab.atomic import atomic_path
 from tetherlab.result import LOAD_FIELDS, Result
 from tetherlab.scenario import Scenario
 
@@ -124,25 +122,17 @@ def write_recording(
         ),
         collapse_panels=True,
     )
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".rrd.tmp", dir=path.parent)
-    os.close(fd)
     rec = rr.RecordingStream(APP_ID, recording_id=recording_id or scenario.name)
-    try:
-        rec.save(tmp, default_blueprint=blueprint)
-        _log_static(rec, scenario, results, tmin, tmax)
-        for k, (res, label) in enumerate(zip(results, labels)):
-            _log_result(rec, res, label, k, tmin, tmax, observation_points)
-        _log_vehicle(rec, scenario, results[0].time)
-        rec.flush()
-        rec.disconnect()
-        publish(tmp, path)
-    except BaseException:
+    with atomic_path(path, suffix=".rrd.tmp") as tmp:
         try:
-            rec.disconnect()
+            rec.save(str(tmp), default_blueprint=blueprint)
+            _log_static(rec, scenario, results, tmin, tmax)
+            for k, (res, label) in enumerate(zip(results, labels)):
+                _log_result(rec, res, label, k, tmin, tmax, observation_points)
+            _log_vehicle(rec, scenario, results[0].time)
+            rec.flush()
         finally:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-        raise
+            rec.disconnect()
     return path
 
 

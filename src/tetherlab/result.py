@@ -9,8 +9,6 @@ model is NaN and listed in ``meta["not_modelled"]``; any other NaN is an error.
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -18,6 +16,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from tetherlab.atomic import atomic_path, jsonable
 from tetherlab.frames import to_geometric_frame, unit
 
 FloatArray = NDArray[np.float64]
@@ -180,7 +179,7 @@ class Result:
         out: dict[str, Any] = {name: getattr(self, name) for name in SERIES_FIELDS + PROFILE_FIELDS}
         out["sigma"] = self.sigma
         out["position"] = self.position
-        out["meta"] = np.array(json.dumps(_jsonable(self.meta)))
+        out["meta"] = np.array(json.dumps(jsonable(self.meta)))
         return out
 
     def save(self, path: str | Path) -> Path:
@@ -194,16 +193,8 @@ class Result:
         path = Path(path)
         if path.suffix != ".npz":
             path = path.with_suffix(".npz")
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".npz.tmp", dir=path.parent)
-        try:
-            with os.fdopen(fd, "wb") as fh:
-                np.savez_compressed(fh, **self.to_arrays())
-            os.replace(tmp, path)
-        except BaseException:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-            raise
+        with atomic_path(path) as tmp, open(tmp, "wb") as fh:
+            np.savez_compressed(fh, **self.to_arrays())
         return path
 
 
@@ -226,24 +217,6 @@ def load_result(path: str | Path) -> Result:
         return Result(meta=meta, **kwargs)
     except ValueError as exc:
         raise ValueError(f"{path}: {exc}") from None
-
-
-def _jsonable(obj: Any) -> Any:
-    if isinstance(obj, dict):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return _jsonable(obj.tolist())
-    if isinstance(obj, (np.floating,)):
-        return _jsonable(float(obj))
-    if isinstance(obj, (np.integer,)):
-        return int(obj)
-    if isinstance(obj, float) and not np.isfinite(obj):
-        return None
-    if isinstance(obj, Path):
-        return str(obj)
-    return obj
 
 
 # ---------------------------------------------------------------------------------------
