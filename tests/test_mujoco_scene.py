@@ -33,6 +33,8 @@ MASS_TOL = 1e-6              # total cable mass vs m ℓ(t), relative
 LENGTH_TOL_SEGMENTS = 0.01   # deployed length vs ℓ(t), in segment lengths
 STIFFNESS_TOL = 1e-9         # compiled flex_bending EI, GJ vs the scenario's
 M1_TENSION_TOL = 0.05        # end tensions vs M1 on paper_acceleration
+PATH_TOL = 1e-3              # ROV distance from its prescribed path on paper_acceleration, m
+STRAIN_TOL = 1e-3            # numerical edge strain on paper_acceleration (issue: below 1e-3)
 
 
 def _cable(**over: float) -> dict:
@@ -271,24 +273,26 @@ def test_view_without_display_exits_1(monkeypatch: pytest.MonkeyPatch, capsys: p
 # ---------------------------------------------------------------------------------------
 
 
-def _shooting_available() -> bool:
-    try:
-        import tetherlab.solvers.shooting  # noqa: F401
-    except ImportError:
-        return False
-    return True
-
-
-@pytest.mark.slow
-@pytest.mark.skipif(not _shooting_available(), reason="M1 (tetherlab.solvers.shooting) cannot be imported")
-@pytest.mark.xfail(strict=True, reason="known defect: when a cable end moves along the cable (pay-out, or a moving "
-                   "anchor) the discrete-integrator edge equality carries a spurious rate-dependent tension "
-                   "(+130 N at the winch for 0.05 m/s); end tensions differ from M1 by 30-200 % (M4 report)")
-def test_end_tensions_agree_with_m1_on_paper_acceleration() -> None:
+@pytest.fixture(scope="module")
+def paper_runs() -> tuple:
+    """M1 and M4 on paper_acceleration (M4 with its default options and guards)."""
     sc = load_scenario(SCENARIOS / "paper_acceleration.toml")
-    m1 = run(sc, "shooting")
-    m4 = run(sc, "mujoco", options={"max_strain": 1.0})
+    return run(sc, "shooting"), run(sc, "mujoco")
+
+
+def test_end_tensions_agree_with_m1_on_paper_acceleration(paper_runs: tuple) -> None:
+    """Vehicle accelerating to 0.4 m/s with chord pay-out: both end tensions within 5 % of M1 at every
+    M1 output time (measured at dt = 0.005: 1.2 % at the vehicle, 1.6 % at the winch)."""
+    m1, m4 = paper_runs
+    assert m4.meta["rebuilds"] > 10                   # the pay-out really moved the end along the cable
     for k in (0, -1):
         a = np.interp(m1.time, m4.time, m4.tension[:, k])
         err = np.max(np.abs(a / m1.tension[:, k] - 1.0))
         assert err < M1_TENSION_TOL, (k, err)
+
+
+def test_rov_follows_its_path_and_strain_stays_small_on_paper_acceleration(paper_runs: tuple) -> None:
+    """The weld target lead keeps the ROV on its path; the edge strain guard is not relaxed."""
+    _, m4 = paper_runs
+    assert m4.meta["max_path_error_m"] < PATH_TOL
+    assert m4.meta["max_edge_strain"] < STRAIN_TOL

@@ -25,14 +25,31 @@ Newton solver. Everything else follows the common ground:
 Failures (strain above ``max_strain``, ROV path error above ``max_path_error``, NaN) raise
 :class:`~tetherlab.solvers.SolverError` with the time, the step and the value.
 
-Known limitation (measured, not solved): while a cable end moves along the cable — the
-pay-out edge growing, or equally a winch anchor moved at runtime with fixed rest lengths — the
-edge equality under ``integrator="discrete"`` produces a spurious tension that grows with the
-rate and towards the moving end (flexible 30 m cable, 0.05 m/s: +130 N at the winch, +10 N at
-the vehicle; the shape stays within 2 cm of the static one and the tension returns to the
-static value within ~1 s after the motion stops). It depends on the edge solref/dampratio
-(dampratio 0.2: ×3 worse; 5: nearly gone but the strain rises to 3 %). Static and slowly
-varying cases (catenary, cantilever, torsion, wet weight, terminal angle) are unaffected.
+Moving ends (measured, fixed). Under ``integrator="discrete"`` MuJoCo's reference acceleration of
+a soft equality row is aref = −(B v + K I (r + h v)) / (1 + h B + h² K I) (fitted to ``efc_aref``
+to 4 digits): it uses the residual predicted at the end of the step. A straight cable whose
+rest length is ramped, or whose anchor moves, carries exactly its tension (zero spurious
+force at 0.05–0.4 m/s for solref dampratio 0.2–5): the step itself is consistent. The old
+"+130 N at the winch" came from four defects of this module, each measured on
+paper_acceleration:
+
+1. the loads were read by an ``mj_forward`` with the rest lengths and weld target of time t
+   while the state moves at ℓ̇ (predicted residual h·ℓ̇): the edge forces of that solve are
+   not those of the step (+50 N at the winch at 0.03 m/s, +200 % at 0.4 m/s). They are now
+   measured with the next step's parameters (:meth:`TetherScene.forward` with ``t_next``),
+   which is that step's own constraint solve;
+2. a mocap body has no velocity, so the weld damping resisted the vehicle speed: the ROV lagged
+   B v/(K I) = 8 mm at 0.4 m/s, shortening the chord of an almost taut cable (−4 % tension);
+   the target now leads by B/(K I);
+3. the compliance of the edge rows (solref 5e-4) added ≈ 4 mm of length at 600 N (−3 %):
+   the default is now 1e-4;
+4. a rebuild read the vertex positions before refreshing the kinematics (one step stale) and
+   split the growing edge at a fraction of its (lead-shortened) length: kicks of ±1 kN for
+   ~50 ms after each split. Both fixed.
+
+A 1 s settling phase also left −27 % at t = 0 (the settle is 5 s now). With these fixes the
+end tensions agree with M1 within 1.2 % (vehicle) and 1.6 % (winch) over the whole run at
+dt = 0.005 (60 edges, 23 rebuilds).
 """
 
 from __future__ import annotations
@@ -76,12 +93,12 @@ VARIANTS: tuple[str, ...] = ("default",)
 DEFAULT_OPTIONS: dict[str, Any] = {
     "vertices": None,          # N; default: simulation.segments + 1
     "dt": 0.005,               # MuJoCo time step, s (the scenario dt is far too coarse for the rod)
-    "edge_solref": 5e-4,       # time constant of the edge equality, s
+    "edge_solref": 1e-4,       # time constant of the edge equality, s (its compliance adds length: 5e-4 -> -3 % tension on paper_acceleration)
     "edge_dampratio": 1.0,     # damping ratio of the edge equality
     "weld_solref": 0.01,       # time constant of the ROV–target weld, s
     "rod_damping": 0.0,        # Rayleigh damping of the rod elasticity
     "vertex_damping": 0.0,     # numerical damping −c·v on every vertex, N s/m (0: physical damping only)
-    "settle": 1.0,             # settling time with the ends held before t_start, s
+    "settle": 5.0,             # settling time with the ends held before t_start, s (1 s leaves -27 % at t = 0 on paper_acceleration)
     "max_strain": 2e-3,        # numerical edge strain that aborts the run
     "max_path_error": 0.05,    # ROV distance from its prescribed path that aborts the run, m
     "stub_fraction": 0.1,      # clamped end stub length / nominal edge length
@@ -379,6 +396,11 @@ class TetherScene:
 
     def _carry(self) -> _Carry:
         d = self.data
+        # after mj_step the position-dependent data belong to the previous state (mujoco.md
+        # pitfall 7): refresh them, or a rebuild moves the cable back by h·v
+        mujoco.mj_kinematics(self.model, d)
+        mujoco.mj_comPos(self.model, d)
+        mujoco.mj_comVel(self.model, d)
         X = self.vertex_positions()
         V = self.vertex_velocities()
         ne = self.layout.rest.size
@@ -726,6 +748,19 @@ class TetherScene:
         out["s_edge"] = self._edge_mid_s()
         return out
 
+    def step_strain(self) -> float:
+        """Largest numerical edge strain right after ``mj_step``, without the pay-out lead.
+
+        After ``mj_step`` the edge lengths belong to the state before the step, while the
+        rest length of the growing edge is already that of the new time plus the damping shift
+        B/(K imp)·ℓ̇ (see :meth:`forward`); that lead, (h + B/(K imp))·ℓ̇, is a prescribed
+        offset, not a stretch, and is added back before comparing.
+        """
+        L = self.data.flexedge_length[self.eadr:self.eadr + self.ne].copy()
+        L0 = self.model.flexedge_length0[self.eadr:self.eadr + self.ne]
+        L[self.layout.variable_edge] += (float(self.opts["dt"]) + self._damping_shift) * self.payout_rate
+        return float(np.max(np.abs(L / L0 - 1.0)))
+
     def edge_strain(self) -> FloatArray:
         """Numerical strain |e| / (l0 (1 + T/EA)) − 1 of every edge; shape (ne,)."""
         X = self.vertex_positions()
@@ -828,8 +863,7 @@ def solve(scenario: Scenario, *, variant: str | None = None, options: dict[str, 
             scene.step(t)
             if bar is not None:
                 bar.update(1)
-            strain = float(np.max(np.abs(scene.data.flexedge_length[scene.eadr:scene.eadr + scene.ne]
-                                         / scene.model.flexedge_length0[scene.eadr:scene.eadr + scene.ne] - 1.0)))
+            strain = scene.step_strain()
             if not math.isfinite(strain) or not np.all(np.isfinite(scene.data.qpos)):
                 raise SolverError(METHOD, "non-finite state", time=t, step=k)
             max_strain = max(max_strain, strain)
