@@ -66,7 +66,7 @@ from typing import Any
 
 os.environ.setdefault("MUJOCO_GL", "egl")  # headless unless a backend is chosen; read when mujoco loads GL
 
-import mujoco  # noqa: E402
+import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
