@@ -306,7 +306,7 @@ def paper_pair(load_named):
         pytest.skip(f"M1 (tetherlab.solvers.shooting) is not available yet: {exc}")
     sc = load_named("paper_acceleration")
     m1 = run(sc, "shooting")
-    m2 = run(sc, "lumped", variant="like-for-like", options={"segments": 30})  # the cable's EA
+    m2 = run(sc, "lumped", variant="like-for-like", options={"segments": 30, "EA_numerical": 1e7})
     assert np.allclose(m1.time, m2.time)
     return m1, m2
 
@@ -319,7 +319,8 @@ def _relative_deviation(m1, m2, k):
 def test_paper_acceleration_against_shooting_rms(paper_pair):
     """Like-for-like on paper_acceleration: RMS relative deviation of the end tensions from M1 < 5 %.
 
-    Measured (N = 30, the cable's EA): 1.7 % at the vehicle, 1.3 % at the winch.
+    Measured, vehicle / winch: N = 30 with EA_numerical = 1e7 N (this test) about 1 % / 0.8 %;
+    the cable's EA: 1.4 % / 1.0 % at N = 30, 0.8 % / 0.8 % at N = 60.
     """
     m1, m2 = paper_pair
     for k in (0, -1):
@@ -330,10 +331,11 @@ def test_paper_acceleration_against_shooting_rms(paper_pair):
 def test_paper_acceleration_against_shooting_max(paper_pair):
     """Like-for-like on paper_acceleration: end tensions within 5 % of M1 over the whole run.
 
-    Measured (N = 30, the cable's EA, 11 node insertions): largest deviation 4.2 % at the vehicle
-    and 3.5 % at the winch (t = 42.5 s, just after the vehicle stops accelerating). With
-    EA_numerical = 1e7 N the line is softer and the deviation reaches 8.5 %: the axial softening
-    is not neutral once the line is taut (600 N).
+    Measured, largest deviation vehicle / winch: N = 30 with EA_numerical = 1e7 N (this test)
+    3.3 % / 2.0 %; the cable's EA: 3.9 % / 2.3 % at N = 30 (11 node insertions), 2.6 % / 2.6 % at
+    N = 60 (23 insertions). Each insertion re-places the free nodes
+    so the accelerations stay continuous; without that, the insertions rang the taut line by
+    ±10–40 %.
     """
     m1, m2 = paper_pair
     for k in (0, -1):

@@ -69,8 +69,9 @@ _FASTMATH = {"nsz", "arcp", "contract", "afn", "reassoc"}
 #: a strain beyond this (or a node faster than MAX_SPEED) is a blow-up, not physics
 MAX_STRAIN = 0.5
 MAX_SPEED = 1.0e3
-#: nodes re-placed after an insertion (the new one and those below it)
-INSERT_NODES = 16
+#: nodes re-placed after an insertion (the new one and those below it); with bending the
+#: correction is not local (16 nodes left 15 % transients at N = 60), so by default all free nodes
+INSERT_NODES = 10**6
 
 
 @numba.njit(cache=True, error_model="numpy", fastmath=_FASTMATH)
