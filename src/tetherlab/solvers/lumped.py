@@ -202,7 +202,7 @@ def resolve_settings(scenario: Scenario, variant: str | None, options: dict[str,
             f"(ω_max = {omega:.6g} rad/s, ω_max Δt < {RK4_LIMIT}; EA = {EA:.6g} N, l0 = {l0:.6g} m); "
             f"use dt ≤ {limit:.6g} s or a smaller EA_numerical",
             step=0,
-            time=scenario.t_start,
+            time=scenario.t_start + 0.0,  # no "-0"
         )
     return LumpedSettings(
         variant=variant,
