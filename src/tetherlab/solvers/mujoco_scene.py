@@ -98,13 +98,14 @@ DEFAULT_OPTIONS: dict[str, Any] = {
     "weld_solref": 0.01,       # time constant of the ROV–target weld, s
     "rod_damping": 0.0,        # Rayleigh damping of the rod elasticity
     "vertex_damping": 0.0,     # numerical damping −c·v on every vertex, N s/m (0: physical damping only)
+    "settle_damping": 2.0,     # mass-proportional damping rate on the vertices while settling only, 1/s
     "settle": 5.0,             # settling time with the ends held before t_start, s (1 s leaves -27 % at t = 0 on paper_acceleration)
     "max_strain": 2e-3,        # numerical edge strain that aborts the run
     "max_path_error": 0.05,    # ROV distance from its prescribed path that aborts the run, m
     "stub_fraction": 0.1,      # clamped end stub length / nominal edge length
     "axial_elasticity": True,  # rest lengths l0 (1 + T/EA)
     "added_mass": True,        # lump C_a ρ A into the vertex masses
-    "elastic_tau": 1.0,        # low-pass time constant of the tension used for l0 (1 + T/EA), s
+    "elastic_tau": 5.0,        # low-pass time constant of the tension used for l0 (1 + T/EA), s (1 s with edge_solref 1e-4 makes the rest-length feedback unstable on a soft cable: catenary_two_media, EA = 1e5 N, went to −2.4 kN)
 }
 
 
@@ -279,6 +280,7 @@ class TetherScene:
         self._damping_shift = 0.0   # B / (K imp) of the edge rows, s
         self._weld_lead = 0.0       # B / (K imp) of the weld rows, s (time lead of the ROV target)
         self.rebuilds = 0
+        self.settling = False       # True inside a settling step (extra damping in the load callback)
         self.cb_time = 0.0
         self.cb_calls = 0
         self.time = float(scenario.t_start)
@@ -290,7 +292,11 @@ class TetherScene:
         self.tension_edges = np.interp(self._edge_mid_s(), self.static.s, self.static.tension)
         self._T_filtered = self.tension_edges.copy()
         self._apply_rest_lengths()
-        self._T_filtered = None  # the feedback starts after settling
+        # the static tension that sets the rest lengths while settling; the feedback starts from
+        # it after settling, so the first step sees no rest-length jump (a jump there put a
+        # one-step transient of up to 50 % into the t = 0 output)
+        self._T_hold = self._T_filtered.copy()
+        self._T_filtered = None
 
     # -- geometry bookkeeping --------------------------------------------------------
     def _vertex_s(self) -> FloatArray:
@@ -475,8 +481,13 @@ class TetherScene:
         X = self.vertex_positions()
         V = self.vertex_velocities()
         _, Fv = self.edge_forces(self.time, X, V)
-        if self.spec_numbers.vertex_damping > 0.0:
-            Fv -= self.spec_numbers.vertex_damping * V
+        c = self.spec_numbers.vertex_damping
+        if self.settling:
+            # settling towards the shared static state only: the hanging cable's slow swing is
+            # nearly undamped in still fluid, and a residual swing at t = 0 shows in every output
+            c += float(self.opts["settle_damping"]) * self.cable.mass_per_length * float(np.mean(self.layout.rest))
+        if c > 0.0:
+            Fv -= c * V
         out[self.free_dof] += Fv[self.free]
         if self.rov_vertices.size:
             zero = np.zeros(3)
@@ -515,6 +526,13 @@ class TetherScene:
         lumped added mass they were given), kg."""
         return float(np.sum(self.model.body_mass[self.free_body]) - np.sum(self._added[self.free]))
 
+    def _initial_filtered_tension(self) -> FloatArray:
+        """Start of the rest-length feedback: the settling tension where the layout is unchanged."""
+        hold = getattr(self, "_T_hold", None)
+        if hold is not None and hold.shape == self.tension_edges.shape:
+            return hold.copy()
+        return self.tension_edges.copy()
+
     def _apply_rest_lengths(self) -> None:
         """flexedge_length0 = l0 (1 + T/EA); bending/torsion records and twist inertia of the variable edge."""
         m = self.model
@@ -523,7 +541,7 @@ class TetherScene:
             # relaxed towards l0 (1 + T/EA): the constraint answers a rest-length change
             # impulsively, so the explicit update is low-pass filtered (time constant elastic_tau)
             if self._T_filtered is None or self._T_filtered.shape != self.tension_edges.shape:
-                self._T_filtered = self.tension_edges.copy()
+                self._T_filtered = self._initial_filtered_tension()
             a = min(1.0, float(self.opts["dt"]) / float(self.opts["elastic_tau"]))
             self._T_filtered += a * (np.clip(self.tension_edges, 0.0, None) - self._T_filtered)
             L0 = rest * (1.0 + np.maximum(self._T_filtered, 0.0) / self.cable.EA)
@@ -650,7 +668,7 @@ class TetherScene:
         self.time = t_next
         if self._T_filtered is None:
             self._read_tension()
-            self._T_filtered = self.tension_edges.copy()
+            self._T_filtered = self._initial_filtered_tension()
         self._read_tension()
         if self.opts["axial_elasticity"]:
             self._apply_rest_lengths()
@@ -664,7 +682,11 @@ class TetherScene:
             Keep the ends and ℓ where they are (settling).
         """
         self.prepare_step(t_next, hold=hold)
-        mujoco.mj_step(self.model, self.data)
+        self.settling = hold
+        try:
+            mujoco.mj_step(self.model, self.data)
+        finally:
+            self.settling = False
         self.finish_step(t_next, hold=hold)
 
     def _read_tension(self) -> None:
