@@ -143,8 +143,14 @@ def rod_internal_loads(
     torsion_angle: FloatArray,
     EI: float,
     GJ: float,
+    clamped: tuple[bool, bool] = (False, False),
 ) -> dict[str, FloatArray]:
     """Internal force and moment of a discrete elastic rod, at the edge midpoints.
+
+    The DER gives moments at interior vertices only. At a pinned end the end-vertex moment is
+    zero; at a clamped end (a short rigid stub inside the end body) it is the clamp moment,
+    taken by linear extrapolation from the two nearest interior vertices — a zero there would
+    put a spurious shear of M/l_stub (≈ 10⁴ N on the paper case) into the end edge.
 
     Parameters
     ----------
@@ -159,6 +165,8 @@ def rod_internal_loads(
         (θ_e − θ_{e−1} + reference twist), rad.
     EI, GJ : float
         Bending and torsional stiffness, N m².
+    clamped : (bool, bool)
+        Whether the lower (s = 0) and upper ends are clamped.
 
     Returns
     -------
@@ -178,6 +186,12 @@ def rod_internal_loads(
         tv = unit(t[:-1] + t[1:])
         Mt = GJ * torsion_angle / lbar
         Mv[1:-1] = EI * kb / lbar[:, None] + Mt[:, None] * tv
+        if N > 3:
+            sv = np.concatenate([[0.0], np.cumsum(rest)])
+            if clamped[0]:
+                Mv[0] = Mv[1] + (Mv[1] - Mv[2]) * (sv[1] - sv[0]) / (sv[2] - sv[1])
+            if clamped[1]:
+                Mv[-1] = Mv[-2] + (Mv[-2] - Mv[-3]) * (sv[-1] - sv[-2]) / (sv[-2] - sv[-3])
         # twist γ at edge midpoints: γ' = Mt/GJ integrated from the winch end (γ = 0 there)
         dgam = torsion_angle  # = γ' · lbar
         gam_edges = np.zeros(N - 1)
@@ -764,7 +778,8 @@ class TetherScene:
         X = self.vertex_positions()
         out = rod_internal_loads(X, self.layout.rest, self.tension_edges, self.torsion_angles(),
                                  self.EI_model if self.cable.EI > 0 else 0.0,
-                                 self.GJ_model if self.cable.GJ > 0 else 0.0)
+                                 self.GJ_model if self.cable.GJ > 0 else 0.0,
+                                 clamped=(self.layout.has_rov and self.layout.rov_clamped, self.layout.winch_clamped))
         out["position"] = X
         out["s_vertex"] = self._vertex_s()
         out["s_edge"] = self._edge_mid_s()
