@@ -33,6 +33,8 @@ MASS_TOL = 1e-6              # total cable mass vs m ℓ(t), relative
 LENGTH_TOL_SEGMENTS = 0.01   # deployed length vs ℓ(t), in segment lengths
 STIFFNESS_TOL = 1e-9         # compiled flex_bending EI, GJ vs the scenario's
 M1_TENSION_TOL = 0.05        # end tensions vs M1 on paper_acceleration
+M1_CLAMP_MOMENT_TOL = 0.05   # winch-end (clamped) bending moment vs M1 once it exceeds 100 N·m
+M1_CLAMP_SHEAR_TOL = 15.0    # winch-end normal shear vs M1, N (shear from moment differences on the edges)
 PATH_TOL = 1e-3              # ROV distance from its prescribed path on paper_acceleration, m
 STRAIN_TOL = 1e-3            # numerical edge strain on paper_acceleration (issue: below 1e-3)
 
@@ -289,6 +291,19 @@ def test_end_tensions_agree_with_m1_on_paper_acceleration(paper_runs: tuple) -> 
         a = np.interp(m1.time, m4.time, m4.tension[:, k])
         err = np.max(np.abs(a / m1.tension[:, k] - 1.0))
         assert err < M1_TENSION_TOL, (k, err)
+
+
+def test_clamped_winch_moment_and_shear_agree_with_m1(paper_runs: tuple) -> None:
+    """At the clamped winch the moment is the clamp's: M_b within 5 % of M1 where |M_b| > 100 N·m
+    (measured 0.2 % at 50 s) and S_n within 15 N (measured ≤ 11 N); a zero end moment gave
+    M_b = 288 against 661 N·m and S_n = 1.5e4 N."""
+    m1, m4 = paper_runs
+    mb = np.interp(m1.time, m4.time, m4.moment_binormal[:, -1])
+    big = np.abs(m1.moment_binormal[:, -1]) > 100.0
+    assert big.sum() > 10
+    assert np.max(np.abs(mb[big] / m1.moment_binormal[big, -1] - 1.0)) < M1_CLAMP_MOMENT_TOL
+    sn = np.interp(m1.time, m4.time, m4.shear_normal[:, -1])
+    assert np.max(np.abs(sn - m1.shear_normal[:, -1])) < M1_CLAMP_SHEAR_TOL
 
 
 def test_rov_follows_its_path_and_strain_stays_small_on_paper_acceleration(paper_runs: tuple) -> None:
