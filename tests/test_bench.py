@@ -178,8 +178,7 @@ def test_bench_cli_quick_on_one_method(tmp_path: Path, monkeypatch: pytest.Monke
     from tetherlab.cli import main
 
     avail = available_methods()
-    if not avail:
-        pytest.skip("no method imports yet")
+    assert avail, "no method imports"
     monkeypatch.setattr(bench, "QUICK_SEGMENTS", TINY_SEGMENTS)
     monkeypatch.setattr(bench, "SCALING_SEGMENTS", TINY_SCALING)
     monkeypatch.setattr(bench, "QUICK_SCALING_DURATION", TINY_SCALING_DURATION)

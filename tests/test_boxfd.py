@@ -251,10 +251,6 @@ def test_payout_inserts_nodes_and_keeps_winch_closed(load_named: Callable[[str],
 
 def test_end_tensions_agree_with_shooting(load_named: Callable[[str], Scenario]) -> None:
     """Like-for-like on paper_acceleration: end tensions within 5 % of M1 over the whole run."""
-    try:
-        import tetherlab.solvers.shooting  # noqa: F401
-    except ImportError as exc:
-        pytest.skip(f"M1 (tetherlab.solvers.shooting) cannot be imported yet: {exc}")
     sc = load_named("paper_acceleration")
     box = run(sc, "boxfd", variant="like-for-like")
     m1 = run(sc, "shooting")

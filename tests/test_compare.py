@@ -234,8 +234,7 @@ def _available() -> list[str]:
 
 def test_compare_every_available_method_within_tolerance(tmp_path):
     methods = _available()
-    if not methods:
-        pytest.skip("no solver module imports yet (shooting, lumped, boxfd, mujoco): nothing to run end to end")
+    assert methods == list(solvers.METHODS), f"every registered method must import, have {methods}"
     cmp = compare.compare(_scenario("catenary_two_media"), methods=methods, out_dir=tmp_path, parallel=True)
     md = (tmp_path / "comparison.md").read_text()
     failures = []
@@ -258,8 +257,7 @@ def test_compare_every_available_method_within_tolerance(tmp_path):
 
 def test_compare_method_made_to_fail_others_finish(tmp_path):
     methods = _available()
-    if len(methods) < 2:
-        pytest.skip(f"needs two importable methods, have {methods}")
+    assert len(methods) >= 2, f"needs two importable methods, have {methods}"
     victim = methods[0]
     methods = [victim, methods[-1]]  # the victim fails at once on its options; one other method runs
     cmp = compare.compare(_scenario("catenary_two_media"), methods=methods, out_dir=tmp_path, parallel=True,
@@ -274,8 +272,6 @@ def test_compare_method_made_to_fail_others_finish(tmp_path):
 
 
 def test_fig9_shooting_on_tank_pinned():
-    if "shooting" not in _available():
-        pytest.skip("tetherlab.solvers.shooting does not import yet (M1 lands in parallel)")
     sc = _scenario("tank_pinned")
     runs = compare.run_methods(sc, [("shooting", None)], parallel=False)
     assert runs[0].ok, runs[0].error

@@ -299,11 +299,7 @@ def test_blow_up_raises_with_time_and_step(load_named):
 
 @pytest.fixture(scope="module")
 def paper_pair(load_named):
-    """(M1, M2 like-for-like) Results on paper_acceleration; skips without M1."""
-    try:
-        import tetherlab.solvers.shooting  # noqa: F401
-    except ImportError as exc:
-        pytest.skip(f"M1 (tetherlab.solvers.shooting) is not available yet: {exc}")
+    """(M1, M2 like-for-like) Results on paper_acceleration."""
     sc = load_named("paper_acceleration")
     m1 = run(sc, "shooting")
     m2 = run(sc, "lumped", variant="like-for-like", options={"segments": 30, "EA_numerical": 1e7})

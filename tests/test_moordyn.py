@@ -13,7 +13,6 @@ pytest.importorskip("moordyn", reason="moordyn is not installed (pip install -e 
 from tetherlab import bench  # noqa: E402
 from tetherlab.peers.moordyn_peer import compare_with_lumped, not_representable, run_moordyn, write_deck  # noqa: E402
 from tetherlab.scenario import ScenarioError  # noqa: E402
-from tetherlab.solvers import available_methods  # noqa: E402
 
 pytestmark = pytest.mark.peers
 
@@ -79,7 +78,6 @@ def test_moving_vehicle_end_follows_its_path(submerged) -> None:
     assert res.tension[-1, -1] < res.tension[0, -1]
 
 
-@pytest.mark.skipif("lumped" not in available_methods(), reason="the lumped method (M2) does not import yet")
 def test_lumped_beside_moordyn_same_n_and_dt(submerged, closed_form_ends) -> None:
     row = compare_with_lumped(submerged, SEGMENTS, DT)
     assert row["tension_rel_diff"] < END_TENSION_TOL, row

@@ -1,0 +1,29 @@
+"""Every registered method imports and fills the solver contract (no method may vanish silently)."""
+
+from __future__ import annotations
+
+import inspect
+
+import pytest
+
+from tetherlab.solvers import METHODS, available_methods, load_method
+
+
+@pytest.mark.parametrize("name", sorted(METHODS))
+def test_method_imports_and_declares_the_contract(name: str) -> None:
+    module = load_method(name)  # an ImportError fails here, it is not skipped
+    variants = getattr(module, "VARIANTS")
+    assert isinstance(variants, tuple) and variants and all(isinstance(v, str) for v in variants)
+    params = inspect.signature(module.solve).parameters
+    assert list(params)[0] == "scenario"
+    for kw in ("variant", "options", "progress"):
+        assert params[kw].kind is inspect.Parameter.KEYWORD_ONLY, (name, kw)
+
+
+def test_available_methods_are_all_registered_methods() -> None:
+    assert available_methods() == list(METHODS)
+
+
+def test_unknown_method_is_named() -> None:
+    with pytest.raises(KeyError, match="unknown method 'nope'"):
+        load_method("nope")
