@@ -27,3 +27,16 @@ def test_available_methods_are_all_registered_methods() -> None:
 def test_unknown_method_is_named() -> None:
     with pytest.raises(KeyError, match="unknown method 'nope'"):
         load_method("nope")
+
+
+def test_run_fills_steps_and_iterations() -> None:
+    from pathlib import Path
+
+    from tetherlab.scenario import load_scenario
+    from tetherlab.solvers import run
+
+    sc = load_scenario(Path(__file__).resolve().parents[1] / "comparisons" / "scenarios" / "catenary_two_media.toml")
+    res = run(sc, "boxfd", variant="published")
+    n_steps = round((sc.simulation.duration - sc.t_start) / sc.simulation.dt)
+    assert res.meta["steps"] == n_steps
+    assert res.meta["iterations"] >= n_steps  # at least one Newton iteration per step

@@ -47,6 +47,7 @@ from tetherlab.reference import (
 )
 from tetherlab.result import LOAD_FIELDS, Result
 from tetherlab.scenario import Scenario, load_scenario
+from tetherlab.solvers import solver_counts  # noqa: F401  (re-exported: compare.solver_counts)
 
 FloatArray = NDArray[np.float64]
 log = logging.getLogger(__name__)
@@ -610,65 +611,6 @@ def pairwise_differences(results: Mapping[str, Result], rms: bool = False) -> di
                 d = ra.tension - rb.tension
                 out[(a, b)] = float(np.sqrt(np.mean(d**2)) if rms else np.max(np.abs(d)))
     return out
-
-
-_STEP_KEYS = ("steps", "n_steps", "time_steps", "num_steps")
-#: step counts used only when no per-step statistics exist (an explicit scheme's RK4 steps)
-_FALLBACK_STEP_KEYS = ("rk4_steps",)
-_ITER_TOTAL_KEYS = ("iterations", "newton_iterations", "total_iterations", "iterations_total", "newton_iterations_total")
-_ITER_LIST_KEYS = ("iterations", "newton_iterations", "iters", "newton")
-_ITER_MEAN_KEYS = ("newton_iterations_mean", "iterations_mean")
-
-
-def solver_counts(meta: Mapping[str, Any]) -> tuple[int | None, int | None]:
-    """(time steps, solver iterations) from a Result's meta, whatever the method's layout.
-
-    Looks in ``meta`` and in ``meta["step_stats"]`` for step counts (``steps``, ``n_steps`` …,
-    else the length of the per-step lists, else ``rk4_steps``), iteration totals (``iterations``, ``newton_iterations`` …), per-step
-    lists (``step_stats`` as a dict of lists or a list of dicts) and per-step means times the
-    step count. None where the method reports nothing (e.g. no iterations in an explicit scheme).
-    """
-    stats = meta.get("step_stats")
-    places: list[Mapping[str, Any]] = [meta] + ([stats] if isinstance(stats, Mapping) else [])
-    steps = next((v for p in places if (v := _first_int(p, _STEP_KEYS)) is not None), None)
-    iters = next((v for p in places if (v := _first_int(p, _ITER_TOTAL_KEYS)) is not None), None)
-    per_step: list[float] | None = None
-    if isinstance(stats, Mapping):
-        for key in _ITER_LIST_KEYS:
-            vals = stats.get(key)
-            if isinstance(vals, (list, tuple)) and vals:
-                per_step = [float(v) for v in vals if v is not None]
-                break
-        if per_step is None and steps is None:
-            lens = [len(v) for v in stats.values() if isinstance(v, (list, tuple))]
-            steps = max(lens) if lens else None
-    elif isinstance(stats, (list, tuple)) and stats:
-        if isinstance(stats[0], Mapping):
-            key = next((k for k in _ITER_LIST_KEYS if k in stats[0]), None)
-            if key is not None:
-                per_step = [float(st.get(key) or 0) for st in stats]
-        if steps is None:
-            steps = len(stats)
-    if per_step is not None:
-        steps = steps if steps is not None else len(per_step)
-        iters = iters if iters is not None else round(sum(per_step))
-    if steps is None:
-        steps = _first_int(meta, _FALLBACK_STEP_KEYS)
-    if iters is None and steps is not None:
-        for p in places:
-            mean = p.get(next((k for k in _ITER_MEAN_KEYS if k in p), ""), None)
-            if isinstance(mean, (int, float)) and math.isfinite(float(mean)):
-                iters = round(float(mean) * steps)
-                break
-    return steps, iters
-
-
-def _first_int(meta: Mapping[str, Any], keys: Sequence[str]) -> int | None:
-    for k in keys:
-        v = meta.get(k)
-        if isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool) and math.isfinite(float(v)):
-            return int(v)
-    return None
 
 
 # ---------------------------------------------------------------------------------------
