@@ -85,8 +85,8 @@ def cmd_info(args: argparse.Namespace) -> int:
         print(f"  {name + ' (' + unit + ')':<26}{L[name][0]:>14.4f}{L[name][-1]:>14.4f}")
     phi = np.degrees(np.arcsin(np.clip(st.tangent[[0, -1], 2], -1, 1)))
     print(f"  {'elevation (deg)':<26}{phi[0]:>14.4f}{phi[1]:>14.4f}")
-    ea = math.degrees(st.entry_angle) if np.isfinite(st.entry_angle) else float("nan")
-    print(f"  wet length {st.wet_length:.4f} m, dry length {st.length - st.wet_length:.4f} m, entry angle {ea:.4f} deg")
+    ea = f"{math.degrees(st.entry_angle):.4f} deg" if np.isfinite(st.entry_angle) else "none (no waterline crossing)"
+    print(f"  wet length {st.wet_length:.4f} m, dry length {st.length - st.wet_length:.4f} m, entry angle {ea}")
     return 0
 
 
