@@ -181,6 +181,7 @@ class SceneSpec:
     vertex_damping: float             # N s/m on every vertex (applied in the load callback)
     extent: FloatArray = field(default_factory=lambda: np.array([40.0, 40.0]))  # pool half sizes, m
     with_target: bool = True          # weld the ROV to a mocap target (prescribed motion)
+    gravity: float = 9.81             # m/s², the scenario's (MuJoCo's gravity acts on the ROV body)
 
 
 def _section_moduli(EI: float, GJ: float, radius: float) -> tuple[float, float]:
@@ -208,7 +209,7 @@ def build_model(sp: SceneSpec, layout: RodLayout) -> tuple[mujoco.MjSpec, mujoco
     opt.timestep = sp.dt
     opt.integrator = mujoco.mjtIntegrator.mjINT_DISCRETE
     opt.solver = mujoco.mjtSolver.mjSOL_NEWTON
-    opt.gravity = [0.0, 0.0, -9.81]
+    opt.gravity = [0.0, 0.0, -sp.gravity]
     opt.density = 0.0
     opt.viscosity = 0.0
     spec.visual.global_.offwidth = 1280

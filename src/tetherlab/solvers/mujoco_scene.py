@@ -278,6 +278,7 @@ class TetherScene:
             GJ=self.cable.GJ,
             mass_per_length=self.cable.mass_per_length,
             water_depth=self.env.water_depth,
+            gravity=self.env.gravity,
             dt=float(opts["dt"]),
             edge_solref=float(opts["edge_solref"]),
             edge_dampratio=float(opts["edge_dampratio"]),
