@@ -1,23 +1,34 @@
 """External loads on the tether: weight, buoyancy, Morison drag and added mass.
 
 This module is the single source of truth for external loads; every method (shooting,
-lumped mass, box scheme, MuJoCo) calls it. All forces are **per unit unstretched length**
-(N/m) in the global frame unless said otherwise (physics.md §2.2).
+lumped mass, box scheme, MuJoCo) and the statics call it. All forces are **per unit
+unstretched length** (N/m) in the global frame unless said otherwise (physics.md §2.2).
 
-The kernels are ``numba.njit`` functions over arrays, free of I/O, callable from Python and
-from other compiled kernels. :class:`CableLoads` binds them to one cable and environment.
+The cable and medium parameters travel as one record, :class:`LoadParams`, built once from
+the Scenario by :func:`load_params` and passed as an argument into compiled kernels. The
+combined kernel is :func:`point_load` (one point) and :func:`distributed_load` (a batch);
+:class:`CableLoads` is the Python convenience over the same building blocks.
 
 Medium model
 ------------
-A point or segment has a wet fraction F ∈ [0, 1]. Its density is ρ_a + F (ρ_w − ρ_a) for
-weight, buoyancy and added mass. Drag is the wet share of the water drag (relative to the
+A point or segment has a wet fraction F ∈ [0, 1]. Its density is ρ(F) = ρ_a + F (ρ_w − ρ_a)
+for weight, buoyancy and added mass. Drag is the wet share of the water drag (relative to the
 current) plus the dry share of the air drag (still air): F·D(ρ_w, U_c − V) + (1−F)·D(ρ_a, −V),
 which is MoorDyn's partial-submergence rule.
+
+Drag law (DA-6)
+---------------
+With V_r the relative velocity, V_rt = V_r·t its tangential part and V_rN its normal part,
+the drag per unit unstretched length is D(ρ, V_r) = ½ρ √(1+ε) [C_n d |V_rN| V_rN +
+C_t ℓ_t |V_rt| V_rt t] (isotropic, cross-flow). With C_b ≠ C_n, or the component-wise law,
+the normal part is split on the material frame (n, b = t × n): f_n = ½ρ√(1+ε) C_n d W V_rn,
+f_b = ½ρ√(1+ε) C_b d W V_rb, with W = |V_rN| (cross-flow) or W = |V_rn|, |V_rb| (component-wise).
 """
 
 from __future__ import annotations
 
 import math
+import typing
 from dataclasses import dataclass
 
 import numba
@@ -31,7 +42,334 @@ FloatArray = NDArray[np.float64]
 
 
 # ---------------------------------------------------------------------------------------
-# compiled kernels
+# the parameter record
+# ---------------------------------------------------------------------------------------
+
+
+class LoadParams(typing.NamedTuple):
+    """Cable and medium parameters of the load model, all float64 (one numba type).
+
+    Built once from the Scenario by :func:`load_params`; pass it as an argument into
+    compiled kernels. Flags are 1.0 (true) or 0.0 (false).
+    """
+
+    mass_per_length: float  #: m, kg/m
+    area: float  #: A = π d²/4, m² (displaced area per length)
+    diameter: float  #: d, m
+    gravity: float  #: g, m/s²
+    water_density: float  #: ρ_w, kg/m³
+    air_density: float  #: ρ_a, kg/m³
+    drag_normal: float  #: C_n
+    drag_binormal: float  #: C_b
+    drag_tangential_length: float  #: C_t × reference length (πd or d), m
+    added_mass_coefficient: float  #: C_a
+    anisotropic: float  #: 1.0 when C_b != C_n or drag_law == "componentwise"
+    componentwise: float  #: 1.0 for drag_law == "componentwise"
+    current_x: float  #: full current velocity, m/s (global frame)
+    current_y: float
+    current_z: float
+    current_ramp_time: float  #: s; 0 = present from the start
+    axial_stiffness: float  #: EA, N
+    bending_stiffness: float  #: EI, N·m²
+    torsional_stiffness: float  #: GJ, N·m²
+
+
+def load_params(scenario_or_cable: typing.Any, environment: Environment | None = None) -> LoadParams:
+    """Build the load record from a Scenario, or from a cable and an environment.
+
+    Parameters
+    ----------
+    scenario_or_cable : Scenario or CableProperties
+        A Scenario (its ``cable`` and ``environment`` are used), or the cable itself.
+    environment : Environment, optional
+        Required when the first argument is a cable.
+
+    Returns
+    -------
+    LoadParams
+    """
+    if environment is None:
+        cable: CableProperties = scenario_or_cable.cable
+        environment = scenario_or_cable.environment
+    else:
+        cable = scenario_or_cable
+    componentwise = cable.drag_law == "componentwise"
+    anisotropic = cable.drag_binormal != cable.drag_normal or componentwise
+    u = np.asarray(environment.current.velocity, dtype=float).reshape(3)
+    return LoadParams(
+        mass_per_length=float(cable.mass_per_length),
+        area=float(cable.area),
+        diameter=float(cable.diameter),
+        gravity=float(environment.gravity),
+        water_density=float(environment.water_density),
+        air_density=float(environment.air_density),
+        drag_normal=float(cable.drag_normal),
+        drag_binormal=float(cable.drag_binormal),
+        drag_tangential_length=float(cable.drag_tangential * cable.tangential_drag_length),
+        added_mass_coefficient=float(cable.added_mass),
+        anisotropic=1.0 if anisotropic else 0.0,
+        componentwise=1.0 if componentwise else 0.0,
+        current_x=float(u[0]),
+        current_y=float(u[1]),
+        current_z=float(u[2]),
+        current_ramp_time=float(environment.current.ramp_time),
+        axial_stiffness=float(cable.EA),
+        bending_stiffness=float(cable.EI),
+        torsional_stiffness=float(cable.GJ),
+    )
+
+
+# ---------------------------------------------------------------------------------------
+# building blocks (scalar, compiled): each formula is written once, here
+# ---------------------------------------------------------------------------------------
+
+
+@numba.njit(cache=True)
+def medium_density(water_density: float, air_density: float, wet: float) -> float:
+    """ρ(F) = ρ_a + F (ρ_w − ρ_a), kg/m³, for a wet fraction F ∈ [0, 1]."""
+    return air_density + wet * (water_density - air_density)
+
+
+@numba.njit(cache=True)
+def net_weight_per_length(mass_per_length: float, area: float, gravity: float, density: float) -> float:
+    """Net weight W = (m − ρA) g in a medium of density ρ, N/m (positive sinks)."""
+    return (mass_per_length - density * area) * gravity
+
+
+@numba.njit(cache=True)
+def added_mass_per_length(added_mass_coefficient: float, area: float, density: float) -> float:
+    """Normal added mass C_a ρ A, kg/m."""
+    return added_mass_coefficient * density * area
+
+
+@numba.njit(cache=True)
+def drag_crossflow(
+    density: float,
+    diameter: float,
+    drag_normal: float,
+    drag_tangential_length: float,
+    tx: float,
+    ty: float,
+    tz: float,
+    vx: float,
+    vy: float,
+    vz: float,
+    stretch: float,
+) -> tuple[float, float, float]:
+    """Isotropic cross-flow Morison drag at one point, N/m (global frame).
+
+    f = ½ρ√(1+ε) [C_n d |V_rN| V_rN + C_t ℓ_t |V_rt| V_rt t]; (t) unit tangent, (v) the
+    relative velocity (fluid minus cable), m/s, ``stretch`` = √(1+ε).
+    """
+    vt = vx * tx + vy * ty + vz * tz
+    nx = vx - vt * tx
+    ny = vy - vt * ty
+    nz = vz - vt * tz
+    vn = math.sqrt(nx * nx + ny * ny + nz * nz)
+    half_rho = 0.5 * density * stretch
+    cn = half_rho * drag_normal * diameter * vn
+    ct = half_rho * drag_tangential_length * abs(vt)
+    return cn * nx + ct * vt * tx, cn * ny + ct * vt * ty, cn * nz + ct * vt * tz
+
+
+@numba.njit(cache=True)
+def drag_material(
+    density: float,
+    diameter: float,
+    drag_normal: float,
+    drag_binormal: float,
+    drag_tangential_length: float,
+    componentwise: bool,
+    tx: float,
+    ty: float,
+    tz: float,
+    nx: float,
+    ny: float,
+    nz: float,
+    bx: float,
+    by: float,
+    bz: float,
+    vx: float,
+    vy: float,
+    vz: float,
+    stretch: float,
+) -> tuple[float, float, float]:
+    """Material-frame Morison drag at one point (separate C_n, C_b; DA-6 options), N/m.
+
+    Cross-flow: f_n = ½ρ√(1+ε) C_n d |V_rN| V_rn, f_b likewise with C_b; component-wise uses
+    |V_rn| V_rn and |V_rb| V_rb. (t, n, b) is the material frame, (v) the relative velocity.
+    """
+    vt = vx * tx + vy * ty + vz * tz
+    vn = vx * nx + vy * ny + vz * nz
+    vb = vx * bx + vy * by + vz * bz
+    vN = math.sqrt(vn * vn + vb * vb)
+    half_rho = 0.5 * density * stretch
+    if componentwise:
+        fn = half_rho * drag_normal * diameter * abs(vn) * vn
+        fb = half_rho * drag_binormal * diameter * abs(vb) * vb
+    else:
+        fn = half_rho * drag_normal * diameter * vN * vn
+        fb = half_rho * drag_binormal * diameter * vN * vb
+    ft = half_rho * drag_tangential_length * abs(vt) * vt
+    return (
+        ft * tx + fn * nx + fb * bx,
+        ft * ty + fn * ny + fb * by,
+        ft * tz + fn * nz + fb * bz,
+    )
+
+
+# ---------------------------------------------------------------------------------------
+# the combined kernel
+# ---------------------------------------------------------------------------------------
+
+
+@numba.njit(cache=True)
+def current_at(p: LoadParams, t: float) -> tuple[float, float, float]:
+    """Current velocity at time t, m/s: linear ramp from 0 at t = 0 over ``current_ramp_time``."""
+    f = 1.0
+    if p.current_ramp_time > 0.0:
+        f = min(1.0, max(0.0, t / p.current_ramp_time))
+    return f * p.current_x, f * p.current_y, f * p.current_z
+
+
+@numba.njit(cache=True)
+def _drag_in(
+    p: LoadParams, density: float, tx: float, ty: float, tz: float, nx: float, ny: float, nz: float,
+    vx: float, vy: float, vz: float, stretch: float,
+) -> tuple[float, float, float]:
+    """D(ρ, V_r) with the record's drag law (isotropic or material frame, b = t × n)."""
+    if p.anisotropic != 0.0:
+        bx = ty * nz - tz * ny
+        by = tz * nx - tx * nz
+        bz = tx * ny - ty * nx
+        return drag_material(
+            density, p.diameter, p.drag_normal, p.drag_binormal, p.drag_tangential_length,
+            p.componentwise != 0.0, tx, ty, tz, nx, ny, nz, bx, by, bz, vx, vy, vz, stretch,
+        )
+    return drag_crossflow(density, p.diameter, p.drag_normal, p.drag_tangential_length, tx, ty, tz, vx, vy, vz, stretch)
+
+
+@numba.njit(cache=True)
+def point_drag(
+    p: LoadParams, ux: float, uy: float, uz: float, wet: float, tx: float, ty: float, tz: float,
+    vx: float, vy: float, vz: float, stretch: float, nx: float, ny: float, nz: float,
+) -> tuple[float, float, float]:
+    """Drag with partial submergence, F·D(ρ_w, U_c − V) + (1 − F)·D(ρ_a, −V), N/m.
+
+    Arguments as in :func:`point_load`; returns (fx, fy, fz).
+    """
+    wx, wy, wz = _drag_in(p, p.water_density, tx, ty, tz, nx, ny, nz, ux - vx, uy - vy, uz - vz, stretch)
+    ax, ay, az = _drag_in(p, p.air_density, tx, ty, tz, nx, ny, nz, -vx, -vy, -vz, stretch)
+    dry = 1.0 - wet
+    return wet * wx + dry * ax, wet * wy + dry * ay, wet * wz + dry * az
+
+
+@numba.njit(cache=True)
+def point_weight(p: LoadParams, wet: float) -> tuple[float, float]:
+    """(net weight W = (m − ρ(F)A) g in N/m, positive downward; added mass C_a ρ(F) A in kg/m)."""
+    rho = medium_density(p.water_density, p.air_density, wet)
+    return (
+        net_weight_per_length(p.mass_per_length, p.area, p.gravity, rho),
+        added_mass_per_length(p.added_mass_coefficient, p.area, rho),
+    )
+
+
+@numba.njit(cache=True)
+def point_load(
+    p: LoadParams, ux: float, uy: float, uz: float, wet: float, tx: float, ty: float, tz: float,
+    vx: float, vy: float, vz: float, stretch: float, nx: float, ny: float, nz: float,
+) -> tuple[float, float, float, float]:
+    """Distributed external load and normal added mass at one point.
+
+    Parameters
+    ----------
+    p : LoadParams
+    ux, uy, uz : float
+        Current velocity, m/s (``current_at(p, t)``).
+    wet : float
+        Wet fraction F ∈ [0, 1].
+    tx, ty, tz : float
+        Unit tangent.
+    vx, vy, vz : float
+        Material (cable) velocity, m/s.
+    stretch : float
+        √(1+ε) (1 for an inextensible evaluation).
+    nx, ny, nz : float
+        Material normal; used only when ``p.anisotropic`` (the binormal is t × n).
+
+    Returns
+    -------
+    fx, fy, fz : float
+        Force per unit unstretched length, N/m, global frame: net weight (m − ρ(F)A) g
+        downward plus F·D(ρ_w, U_c − V) + (1 − F)·D(ρ_a, −V).
+    added_mass : float
+        Normal added mass per unit length C_a ρ(F) A, kg/m.
+    """
+    w, ma = point_weight(p, wet)
+    fx, fy, fz = point_drag(p, ux, uy, uz, wet, tx, ty, tz, vx, vy, vz, stretch, nx, ny, nz)
+    return fx, fy, fz - w, ma
+
+
+@numba.njit(cache=True)
+def distributed_load(
+    p: LoadParams,
+    t: float,
+    wet: FloatArray,
+    tangent: FloatArray,
+    velocity: FloatArray,
+    stretch: FloatArray,
+    normal: FloatArray,
+    force_out: FloatArray,
+    added_mass_out: FloatArray,
+    include_drag: bool = True,
+) -> None:
+    """:func:`point_load` over n points or segments, written into the output arrays.
+
+    Parameters
+    ----------
+    p : LoadParams
+    t : float
+        Time, s (for the current ramp).
+    wet : ndarray, shape (n,)
+        Wet fractions.
+    tangent : ndarray, shape (n, 3)
+        Unit tangents.
+    velocity : ndarray, shape (n, 3)
+        Material velocities, m/s.
+    stretch : ndarray, shape (n,)
+        √(1+ε).
+    normal : ndarray, shape (n, 3) or (0, 3)
+        Material normals; may be empty when ``p.anisotropic == 0``.
+    force_out : ndarray, shape (n, 3)
+        Output: force per unit unstretched length, N/m.
+    added_mass_out : ndarray, shape (n,)
+        Output: normal added mass per unit length, kg/m.
+    include_drag : bool
+        False gives weight, buoyancy and added mass only (tangent, velocity unused).
+    """
+    ux, uy, uz = current_at(p, t)
+    has_normal = normal.shape[0] > 0
+    for i in range(wet.shape[0]):
+        w, ma = point_weight(p, wet[i])
+        fx = 0.0
+        fy = 0.0
+        fz = 0.0
+        if include_drag:
+            nx = normal[i, 0] if has_normal else 0.0
+            ny = normal[i, 1] if has_normal else 0.0
+            nz = normal[i, 2] if has_normal else 0.0
+            fx, fy, fz = point_drag(
+                p, ux, uy, uz, wet[i], tangent[i, 0], tangent[i, 1], tangent[i, 2],
+                velocity[i, 0], velocity[i, 1], velocity[i, 2], stretch[i], nx, ny, nz,
+            )
+        force_out[i, 0] = fx
+        force_out[i, 1] = fy
+        force_out[i, 2] = fz - w
+        added_mass_out[i] = ma
+
+
+# ---------------------------------------------------------------------------------------
+# wet fractions
 # ---------------------------------------------------------------------------------------
 
 
@@ -90,59 +428,35 @@ def point_wet_fraction(z: FloatArray, half_width: float) -> FloatArray:
     return out
 
 
+# ---------------------------------------------------------------------------------------
+# the former array kernels: thin wrappers over the building blocks (kept importable until
+# every caller uses point_load / distributed_load)
+# ---------------------------------------------------------------------------------------
+
+
 @numba.njit(cache=True)
 def net_weight_kernel(
-    mass_per_length: float,
-    area: float,
-    gravity: float,
-    water_density: float,
-    air_density: float,
-    wet_fraction: FloatArray,
+    mass_per_length: float, area: float, gravity: float, water_density: float, air_density: float, wet_fraction: FloatArray
 ) -> FloatArray:
-    """Net weight per unit length W = (m − ρA) g for each wet fraction, N/m (positive sinks).
-
-    Parameters
-    ----------
-    wet_fraction : ndarray, shape (n,)
-
-    Returns
-    -------
-    ndarray, shape (n,)
-    """
+    """Net weight (m − ρ(F)A) g for each wet fraction, N/m; shape (n,). Prefer :func:`point_weight`."""
     n = wet_fraction.shape[0]
     out = np.empty(n)
     for i in range(n):
-        rho = air_density + wet_fraction[i] * (water_density - air_density)
-        out[i] = (mass_per_length - rho * area) * gravity
+        rho = medium_density(water_density, air_density, wet_fraction[i])
+        out[i] = net_weight_per_length(mass_per_length, area, gravity, rho)
     return out
 
 
 @numba.njit(cache=True)
 def added_mass_kernel(
-    added_mass_coefficient: float,
-    area: float,
-    water_density: float,
-    air_density: float,
-    wet_fraction: FloatArray,
+    added_mass_coefficient: float, area: float, water_density: float, air_density: float, wet_fraction: FloatArray
 ) -> FloatArray:
-    """Normal added mass per unit length C_a ρ A for each wet fraction, kg/m.
-
-    Same rule as :meth:`CableLoads.added_mass` (ρ = ρ_a + F (ρ_w − ρ_a)), callable from
-    compiled code.
-
-    Parameters
-    ----------
-    wet_fraction : ndarray, shape (n,)
-
-    Returns
-    -------
-    ndarray, shape (n,)
-    """
+    """Normal added mass C_a ρ(F) A for each wet fraction, kg/m; shape (n,). Prefer :func:`point_weight`."""
     n = wet_fraction.shape[0]
     out = np.empty(n)
     for i in range(n):
-        rho = air_density + wet_fraction[i] * (water_density - air_density)
-        out[i] = added_mass_coefficient * rho * area
+        rho = medium_density(water_density, air_density, wet_fraction[i])
+        out[i] = added_mass_per_length(added_mass_coefficient, area, rho)
     return out
 
 
@@ -156,53 +470,19 @@ def drag_kernel(
     relative_velocity: FloatArray,
     stretch_factor: FloatArray,
 ) -> FloatArray:
-    """Morison drag per unit unstretched length, cross-flow form (DA-6), global frame.
+    """Isotropic cross-flow drag (:func:`drag_crossflow`) over n points, N/m; shape (n, 3).
 
-    f = ½ρ [C_n d |V_rN| V_rN + C_t ℓ_t |V_rt| V_rt t] · √(1+ε), where V_rN is the part of the
-    relative velocity normal to the tangent and ℓ_t = C_t-reference length (πd or d).
-
-    Parameters
-    ----------
-    density : ndarray, shape (n,)
-        Fluid density at each point, kg/m³.
-    diameter : float
-        d, m.
-    drag_normal : float
-        C_n.
-    drag_tangential_length : float
-        C_t multiplied by its reference length (C_t·πd or C_t·d), m.
-    tangent : ndarray, shape (n, 3)
-        Unit tangents.
-    relative_velocity : ndarray, shape (n, 3)
-        Fluid velocity minus cable velocity, m/s.
-    stretch_factor : ndarray, shape (n,)
-        √(1+ε) (ones for an inextensible evaluation).
-
-    Returns
-    -------
-    ndarray, shape (n, 3)
-        Drag force per unit unstretched length, N/m.
+    ``density`` (n,) kg/m³, ``tangent`` and ``relative_velocity`` (n, 3), ``stretch_factor``
+    (n,) = √(1+ε). Prefer :func:`point_load` / :func:`distributed_load`.
     """
     n = tangent.shape[0]
     out = np.empty((n, 3))
     for i in range(n):
-        tx = tangent[i, 0]
-        ty = tangent[i, 1]
-        tz = tangent[i, 2]
-        vx = relative_velocity[i, 0]
-        vy = relative_velocity[i, 1]
-        vz = relative_velocity[i, 2]
-        vt = vx * tx + vy * ty + vz * tz
-        nx = vx - vt * tx
-        ny = vy - vt * ty
-        nz = vz - vt * tz
-        vn = math.sqrt(nx * nx + ny * ny + nz * nz)
-        half_rho = 0.5 * density[i] * stretch_factor[i]
-        cn = half_rho * drag_normal * diameter * vn
-        ct = half_rho * drag_tangential_length * abs(vt)
-        out[i, 0] = cn * nx + ct * vt * tx
-        out[i, 1] = cn * ny + ct * vt * ty
-        out[i, 2] = cn * nz + ct * vt * tz
+        out[i, 0], out[i, 1], out[i, 2] = drag_crossflow(
+            density[i], diameter, drag_normal, drag_tangential_length,
+            tangent[i, 0], tangent[i, 1], tangent[i, 2],
+            relative_velocity[i, 0], relative_velocity[i, 1], relative_velocity[i, 2], stretch_factor[i],
+        )
     return out
 
 
@@ -220,49 +500,63 @@ def drag_kernel_material(
     stretch_factor: FloatArray,
     componentwise: bool,
 ) -> FloatArray:
-    """Morison drag with separate C_n and C_b in the material frame (DA-6 options).
+    """Material-frame drag (:func:`drag_material`) over n points, N/m; shape (n, 3).
 
-    Cross-flow: f_n = ½ρC_n d V_rN V_rn, f_b = ½ρC_b d V_rN V_rb; component-wise uses |V_rn| V_rn
-    and |V_rb| V_rb instead. Arrays as in :func:`drag_kernel`, plus ``normal`` and ``binormal``
-    (n, 3), the material-frame unit vectors.
-
-    Returns
-    -------
-    ndarray, shape (n, 3)
-        Drag per unit unstretched length, global frame, N/m.
+    Arrays as in :func:`drag_kernel`, plus ``normal`` and ``binormal`` (n, 3).
+    Prefer :func:`point_load` / :func:`distributed_load`.
     """
     n = tangent.shape[0]
     out = np.empty((n, 3))
     for i in range(n):
-        vt = 0.0
-        vn = 0.0
-        vb = 0.0
-        for k in range(3):
-            vt += relative_velocity[i, k] * tangent[i, k]
-            vn += relative_velocity[i, k] * normal[i, k]
-            vb += relative_velocity[i, k] * binormal[i, k]
-        vN = math.sqrt(vn * vn + vb * vb)
-        half_rho = 0.5 * density[i] * stretch_factor[i]
-        if componentwise:
-            fn = half_rho * drag_normal * diameter * abs(vn) * vn
-            fb = half_rho * drag_binormal * diameter * abs(vb) * vb
-        else:
-            fn = half_rho * drag_normal * diameter * vN * vn
-            fb = half_rho * drag_binormal * diameter * vN * vb
-        ft = half_rho * drag_tangential_length * abs(vt) * vt
-        for k in range(3):
-            out[i, k] = ft * tangent[i, k] + fn * normal[i, k] + fb * binormal[i, k]
+        out[i, 0], out[i, 1], out[i, 2] = drag_material(
+            density[i], diameter, drag_normal, drag_binormal, drag_tangential_length, componentwise,
+            tangent[i, 0], tangent[i, 1], tangent[i, 2], normal[i, 0], normal[i, 1], normal[i, 2],
+            binormal[i, 0], binormal[i, 1], binormal[i, 2],
+            relative_velocity[i, 0], relative_velocity[i, 1], relative_velocity[i, 2], stretch_factor[i],
+        )
     return out
 
 
+@numba.njit(cache=True)
+def _drag_batch(
+    p: LoadParams, t: float, wet: FloatArray, tangent: FloatArray, velocity: FloatArray, stretch: FloatArray,
+    normal: FloatArray, out: FloatArray,
+) -> None:
+    """:func:`point_drag` over n points into ``out`` (n, 3)."""
+    ux, uy, uz = current_at(p, t)
+    has_normal = normal.shape[0] > 0
+    for i in range(wet.shape[0]):
+        nx = normal[i, 0] if has_normal else 0.0
+        ny = normal[i, 1] if has_normal else 0.0
+        nz = normal[i, 2] if has_normal else 0.0
+        out[i, 0], out[i, 1], out[i, 2] = point_drag(
+            p, ux, uy, uz, wet[i], tangent[i, 0], tangent[i, 1], tangent[i, 2],
+            velocity[i, 0], velocity[i, 1], velocity[i, 2], stretch[i], nx, ny, nz,
+        )
+
+
 # ---------------------------------------------------------------------------------------
-# the bound interface every method uses
+# the Python convenience over the same kernels
 # ---------------------------------------------------------------------------------------
+
+
+def _vec(a: typing.Any, n: int | None = None) -> FloatArray:
+    out = np.ascontiguousarray(np.asarray(a, dtype=float).reshape(-1, 3))
+    if n is not None and out.shape[0] != n:
+        out = np.ascontiguousarray(np.broadcast_to(out, (n, 3)))
+    return out
+
+
+def _col(a: typing.Any, n: int) -> FloatArray:
+    return np.ascontiguousarray(np.broadcast_to(np.asarray(a, dtype=float).reshape(-1), (n,)))
 
 
 @dataclass(frozen=True)
 class CableLoads:
     """External loads of one cable in one environment, vectorised over points.
+
+    A Python convenience over :func:`distributed_load` and its building blocks (same
+    formulas, same :class:`LoadParams`).
 
     Parameters
     ----------
@@ -273,50 +567,52 @@ class CableLoads:
     cable: CableProperties
     environment: Environment
 
+    @property
+    def params(self) -> LoadParams:
+        """The load record of this cable and environment."""
+        return load_params(self.cable, self.environment)
+
     # -- media -----------------------------------------------------------------------
     def density(self, wet_fraction: FloatArray) -> FloatArray:
-        """Fluid density for wet fractions, kg/m³; shape (n,)."""
+        """Fluid density ρ(F) for wet fractions, kg/m³; shape (n,)."""
         return self.environment.density(wet_fraction)
 
-    # -- weight and buoyancy ---------------------------------------------------------
+    # -- weight, buoyancy, inertia -----------------------------------------------------
+    def _weight_and_added_mass(self, wet_fraction: FloatArray) -> tuple[FloatArray, FloatArray]:
+        wet = np.ascontiguousarray(np.asarray(wet_fraction, dtype=float).reshape(-1))
+        n = wet.shape[0]
+        force = np.empty((n, 3))
+        added = np.empty(n)
+        empty = np.zeros((0, 3))
+        distributed_load(self.params, 0.0, wet, empty, empty, np.ones(n), empty, force, added, False)
+        return force, added
+
     def net_weight(self, wet_fraction: FloatArray) -> FloatArray:
-        """Net weight W per unit length (positive downward), N/m.
-
-        Parameters
-        ----------
-        wet_fraction : ndarray, shape (n,)
-
-        Returns
-        -------
-        ndarray, shape (n,)
-        """
-        env = self.environment
-        return net_weight_kernel(
-            self.cable.mass_per_length,
-            self.cable.area,
-            env.gravity,
-            env.water_density,
-            env.air_density,
-            np.ascontiguousarray(wet_fraction, dtype=float),
-        )
+        """Net weight W per unit length (positive downward), N/m; shape (n,)."""
+        return -self._weight_and_added_mass(wet_fraction)[0][:, 2]
 
     def weight_force(self, wet_fraction: FloatArray) -> FloatArray:
         """Weight plus buoyancy per unit length as global vectors, N/m; shape (n, 3)."""
-        w = self.net_weight(wet_fraction)
-        out = np.zeros((w.shape[0], 3))
-        out[:, 2] = -w
-        return out
+        return self._weight_and_added_mass(wet_fraction)[0]
 
-    # -- inertia ---------------------------------------------------------------------
     def added_mass(self, wet_fraction: FloatArray) -> FloatArray:
-        """Normal added mass per unit length C_a ρ A, kg/m; shape (n,)."""
-        return self.cable.added_mass * self.cable.area * self.density(wet_fraction)
+        """Normal added mass per unit length C_a ρ(F) A, kg/m; shape (n,)."""
+        return self._weight_and_added_mass(wet_fraction)[1]
 
     def normal_inertia(self, wet_fraction: FloatArray) -> FloatArray:
-        """μ_n = m + C_a ρ A, kg/m; shape (n,)."""
+        """μ_n = m + C_a ρ(F) A, kg/m; shape (n,)."""
         return self.cable.mass_per_length + self.added_mass(wet_fraction)
 
     # -- drag ------------------------------------------------------------------------
+    def _frame(self, n: int, normal: FloatArray | None) -> FloatArray:
+        if self.params.anisotropic == 0.0:
+            return np.zeros((0, 3))
+        if normal is None:
+            raise ValueError(
+                "drag with drag_binormal != drag_normal or drag_law = 'componentwise' needs the material frame"
+            )
+        return _vec(normal, n)
+
     def drag_in(
         self,
         density: FloatArray,
@@ -326,7 +622,7 @@ class CableLoads:
         normal: FloatArray | None = None,
         binormal: FloatArray | None = None,
     ) -> FloatArray:
-        """Drag per unit unstretched length in a medium of given density, N/m.
+        """Drag D(ρ, V_r) per unit unstretched length in a medium of given density, N/m.
 
         Parameters
         ----------
@@ -337,40 +633,26 @@ class CableLoads:
         strain : ndarray, shape (n,), optional
             Axial strain ε; the drag scales with √(1+ε). Omitted: ε = 0.
         normal, binormal : ndarray, shape (n, 3), optional
-            Material frame; needed only when C_b ≠ C_n or the component-wise law is chosen.
+            Material frame; needed only when C_b ≠ C_n or the component-wise law is chosen
+            (the binormal defaults to t × n).
 
         Returns
         -------
         ndarray, shape (n, 3)
         """
-        c = self.cable
-        tangent = np.ascontiguousarray(tangent, dtype=float).reshape(-1, 3)
-        vr = np.ascontiguousarray(relative_velocity, dtype=float).reshape(-1, 3)
+        p = self.params
+        tangent = _vec(tangent)
         n = tangent.shape[0]
-        rho = np.ascontiguousarray(np.broadcast_to(np.asarray(density, dtype=float), (n,)))
-        stretch = (
-            np.ones(n) if strain is None else np.sqrt(1.0 + np.broadcast_to(np.asarray(strain, dtype=float), (n,)))
-        )
-        ct_len = c.drag_tangential * c.tangential_drag_length
-        anisotropic = c.drag_binormal != c.drag_normal or c.drag_law == "componentwise"
-        if not anisotropic:
-            return drag_kernel(rho, c.diameter, c.drag_normal, ct_len, tangent, vr, np.ascontiguousarray(stretch))
-        if normal is None or binormal is None:
-            raise ValueError(
-                "drag with drag_binormal != drag_normal or drag_law = 'componentwise' needs the material frame"
-            )
+        vr = _vec(relative_velocity, n)
+        rho = _col(density, n)
+        stretch = np.ones(n) if strain is None else np.sqrt(1.0 + _col(strain, n))
+        if p.anisotropic == 0.0:
+            return drag_kernel(rho, p.diameter, p.drag_normal, p.drag_tangential_length, tangent, vr, stretch)
+        nor = self._frame(n, normal)
+        bin_ = np.cross(tangent, nor) if binormal is None else _vec(binormal, n)
         return drag_kernel_material(
-            rho,
-            c.diameter,
-            c.drag_normal,
-            c.drag_binormal,
-            ct_len,
-            tangent,
-            np.ascontiguousarray(normal, dtype=float).reshape(-1, 3),
-            np.ascontiguousarray(binormal, dtype=float).reshape(-1, 3),
-            vr,
-            np.ascontiguousarray(stretch),
-            c.drag_law == "componentwise",
+            rho, p.diameter, p.drag_normal, p.drag_binormal, p.drag_tangential_length,
+            tangent, nor, np.ascontiguousarray(bin_), vr, stretch, p.componentwise != 0.0,
         )
 
     def drag(
@@ -383,9 +665,7 @@ class CableLoads:
         normal: FloatArray | None = None,
         binormal: FloatArray | None = None,
     ) -> FloatArray:
-        """Drag per unit unstretched length with partial submergence, N/m.
-
-        F·D(ρ_w, U_c(t) − V) + (1−F)·D(ρ_a, −V), see the module docstring.
+        """Drag per unit unstretched length with partial submergence (:func:`point_drag`), N/m.
 
         Parameters
         ----------
@@ -395,25 +675,24 @@ class CableLoads:
         tangent : ndarray, shape (n, 3)
         velocity : ndarray, shape (n, 3)
             Cable (material) velocity, m/s.
-        strain, normal, binormal : see :meth:`drag_in`.
+        strain : ndarray, shape (n,), optional
+            Axial strain ε (drag ∝ √(1+ε)).
+        normal : ndarray, shape (n, 3), optional
+            Material normal (needed for anisotropic drag).
+        binormal : ignored
+            Kept for compatibility: the binormal is t × n.
 
         Returns
         -------
         ndarray, shape (n, 3)
         """
-        env = self.environment
-        wet = np.asarray(wet_fraction, dtype=float).reshape(-1)
-        v = np.asarray(velocity, dtype=float).reshape(-1, 3)
+        v = _vec(velocity)
         n = v.shape[0]
-        wet = np.broadcast_to(wet, (n,))
-        out = np.zeros((n, 3))
-        if np.any(wet > 0.0):
-            uc = env.current.at(t)
-            dw = self.drag_in(np.full(n, env.water_density), tangent, uc[None, :] - v, strain, normal, binormal)
-            out += wet[:, None] * dw
-        if np.any(wet < 1.0) and env.air_density > 0.0:
-            da = self.drag_in(np.full(n, env.air_density), tangent, -v, strain, normal, binormal)
-            out += (1.0 - wet)[:, None] * da
+        tan = _vec(tangent, n)
+        wet = _col(wet_fraction, n)
+        stretch = np.ones(n) if strain is None else np.sqrt(1.0 + _col(strain, n))
+        out = np.empty((n, 3))
+        _drag_batch(self.params, float(t), wet, tan, v, stretch, self._frame(n, normal), out)
         return out
 
     def distributed_force(
@@ -424,14 +703,19 @@ class CableLoads:
         velocity: FloatArray,
         strain: FloatArray | None = None,
         normal: FloatArray | None = None,
-        binormal: FloatArray | None = None,
-    ) -> FloatArray:
-        """Weight, buoyancy and drag per unit unstretched length, N/m; shape (n, 3).
+    ) -> tuple[FloatArray, FloatArray]:
+        """Weight, buoyancy and drag (N/m, shape (n, 3)) and added mass (kg/m, shape (n,)).
 
-        Added mass is not a force here: it enters each method's inertia through
-        :meth:`added_mass` (normal components only).
+        :func:`distributed_load` for Python callers; arguments as in :meth:`drag`.
         """
-        return self.weight_force(wet_fraction) + self.drag(t, wet_fraction, tangent, velocity, strain, normal, binormal)
+        v = _vec(velocity)
+        n = v.shape[0]
+        wet = _col(wet_fraction, n)
+        stretch = np.ones(n) if strain is None else np.sqrt(1.0 + _col(strain, n))
+        force = np.empty((n, 3))
+        added = np.empty(n)
+        distributed_load(self.params, float(t), wet, _vec(tangent, n), v, stretch, self._frame(n, normal), force, added)
+        return force, added
 
 
 def wet_fraction_of_points(z: FloatArray, half_width: float = 0.0) -> FloatArray:
@@ -448,7 +732,7 @@ def wet_fraction_of_segments(z0: FloatArray, z1: FloatArray) -> FloatArray:
 
 
 # ---------------------------------------------------------------------------------------
-# rigid bodies (the ROV of the MuJoCo scene): a small, separate addition
+# rigid bodies (the ROV of the MuJoCo scene): same density rule
 # ---------------------------------------------------------------------------------------
 
 
@@ -462,8 +746,9 @@ def rigid_body_hydro(
 ) -> tuple[FloatArray, FloatArray]:
     """Buoyancy and quadratic drag of a rigid body (the ROV), per body axis.
 
-    Buoyancy F_B = ρ(F) g V (world +z), ρ(F) = ρ_a + F (ρ_w − ρ_a); drag f_i = −½ ρ(F) C_d A_i |u_i| u_i on each body
-    axis i, with u the body's velocity relative to the fluid (body frame).
+    Buoyancy F_B = ρ(F) g V (world +z), ρ(F) = ρ_a + F (ρ_w − ρ_a) (:func:`medium_density`);
+    drag f_i = −½ ρ(F) C_d A_i |u_i| u_i on each body axis i, with u the body's velocity
+    relative to the fluid (body frame).
 
     Parameters
     ----------
@@ -487,7 +772,7 @@ def rigid_body_hydro(
         N, body frame.
     """
     F = float(min(1.0, max(0.0, wet_fraction)))
-    rho = environment.air_density + F * (environment.water_density - environment.air_density)
+    rho = medium_density(environment.water_density, environment.air_density, F)
     buoy = np.array([0.0, 0.0, rho * environment.gravity * volume])
     u = np.asarray(relative_velocity_body, dtype=float)
     drag = -0.5 * rho * drag_coefficient * np.asarray(drag_area, dtype=float) * np.abs(u) * u
