@@ -15,6 +15,12 @@ numbers in ``models/rov.xml`` (documented assumptions there). Loads are applied 
 ``qfrc_applied`` in ``before_step`` (dm_control keeps the state current between steps), so no
 process-global callback is involved.
 
+Rendering back-end: this module sets no environment variable. dm_control picks its OpenGL
+back-end from ``MUJOCO_GL`` when it is first imported; on a machine without a display set
+``MUJOCO_GL=egl`` (or ``osmesa``) in the environment before importing this module, or
+dm_control falls back to GLFW with a warning (stepping works either way; only rendering
+needs the back-end).
+
 Example
 -------
 >>> env = make_env("comparisons/scenarios/paper_acceleration.toml")   # doctest: +SKIP
@@ -23,11 +29,8 @@ Example
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 from typing import Any
-
-os.environ.setdefault("MUJOCO_GL", "egl")  # headless by default (dm_control otherwise probes GLFW)
 
 import mujoco
 import numpy as np

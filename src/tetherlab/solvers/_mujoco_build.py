@@ -24,16 +24,15 @@ from __future__ import annotations
 import math
 import warnings
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
+from tetherlab.resources import model_path
+
 FloatArray = NDArray[np.float64]
 
-#: folder of the MJCF assets (ROV, winch, pool)
-MODELS_DIR = Path(__file__).resolve().parents[3] / "models"
 CABLE = "tether"
 #: EI and GJ given to MuJoCo for a flexible cable (EI = GJ = 0), N m² (bending length √(EI/T) of cm)
 FLEXIBLE_FLOOR = 0.05
@@ -218,9 +217,9 @@ def build_model(sp: SceneSpec, layout: RodLayout) -> tuple[mujoco.MjSpec, mujoco
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        pool = mujoco.MjSpec.from_file(str(MODELS_DIR / "pool.xml"))
+        pool = mujoco.MjSpec.from_file(str(model_path("pool.xml")))
         spec.attach(pool, prefix="pool_", frame=world.add_frame(pos=[0.0, 0.0, 0.0]))
-    winch_child = mujoco.MjSpec.from_file(str(MODELS_DIR / "winch.xml"))
+    winch_child = mujoco.MjSpec.from_file(str(model_path("winch.xml")))
     wframe = world.add_frame(pos=list(sp.winch))
     wframe.attach_body(winch_child.body("frame"), "winch_", "")
 
@@ -233,7 +232,7 @@ def build_model(sp: SceneSpec, layout: RodLayout) -> tuple[mujoco.MjSpec, mujoco
     tv = np.asarray(sp.lower_tangent, float) / np.linalg.norm(sp.lower_tangent)
 
     if layout.has_rov:
-        rov_child = mujoco.MjSpec.from_file(str(MODELS_DIR / "rov.xml"))
+        rov_child = mujoco.MjSpec.from_file(str(model_path("rov.xml")))
         # qpos0 orientation: the stub direction (tv in the body frame) along the qpos0 line
         rov_quat0 = _rotation_between(tv, u)
         rframe = world.add_frame(pos=list(line[0]), quat=list(rov_quat0))

@@ -64,8 +64,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-os.environ.setdefault("MUJOCO_GL", "egl")  # headless unless a backend is chosen; read when mujoco loads GL
-
 import mujoco
 import numpy as np
 from numpy.typing import NDArray
@@ -798,13 +796,6 @@ class TetherScene:
         L0 = self.model.flexedge_length0[self.eadr:self.eadr + self.ne]
         L[self.layout.variable_edge] += (float(self.opts["dt"]) + self._damping_shift) * self.payout_rate
         return float(np.max(np.abs(L / L0 - 1.0)))
-
-    def edge_strain(self) -> FloatArray:
-        """Numerical strain |e| / (l0 (1 + T/EA)) − 1 of every edge; shape (ne,)."""
-        X = self.vertex_positions()
-        le = np.linalg.norm(np.diff(X, axis=0), axis=1)
-        L0 = self.model.flexedge_length0[self.eadr:self.eadr + self.ne]
-        return le / L0 - 1.0
 
     def path_error(self) -> float:
         """Distance of the ROV attachment point from the prescribed position, m (0 without ROV)."""
