@@ -9,7 +9,15 @@ import numpy as np
 import pytest
 
 from tetherlab.frames import euler_angles, geometric_frame, material_frame, project_loads, tangent_from_angles
-from tetherlab.result import LOAD_FIELDS, Result, ResultRecorder, load_result, waterline_crossing
+from tetherlab.result import (
+    LOAD_FIELDS,
+    Result,
+    ResultFileError,
+    ResultRecorder,
+    RunStats,
+    load_result,
+    waterline_crossing,
+)
 
 
 def _make_result(nt: int = 4, ns: int = 5, not_modelled: list[str] | None = None) -> Result:
@@ -133,3 +141,122 @@ def test_projection_under_twist_exchanges_shears() -> None:
         assert loads["tension"] == pytest.approx(50.0)
         assert loads["shear_normal"] == pytest.approx(10.0 * np.cos(gamma))
         assert loads["shear_binormal"] == pytest.approx(-10.0 * np.sin(gamma))
+
+
+# ---------------------------------------------------------------------------------------
+# run statistics (SPEC §2) and unreadable files (#11)
+# ---------------------------------------------------------------------------------------
+
+
+def test_run_stats_round_trip(tmp_path) -> None:
+    st = RunStats(dt=2.5e-4, dt_rule="stability: 0.5·Δs/c", time_steps=400, nonlinear_iterations=0,
+                  function_evaluations=1600, nodes_inserted=3, setup_wall_time=0.25, warnings=["capped"])
+    assert RunStats.from_dict(st.to_dict()) == st
+    res = _make_result()
+    res.stats = st
+    back = load_result(res.save(tmp_path / "r.npz"))
+    assert back.stats == st
+    assert "stats" not in back.meta
+    # a Result without statistics reads back without them
+    assert load_result(_make_result().save(tmp_path / "n.npz")).stats is None
+    assert RunStats(dt=0.1, dt_rule="x").warnings == []
+
+
+@pytest.mark.parametrize(
+    "bad, match",
+    [
+        ({"dt_rule": "x"}, "lack"),
+        ({"dt": 0.1, "dt_rule": "x", "steps": 3}, "unknown"),
+        ({"dt": "fast", "dt_rule": "x"}, "dt"),
+        ({"dt": 0.1, "dt_rule": "x", "time_steps": 2.5}, "time_steps"),
+        ({"dt": 0.1, "dt_rule": "x", "warnings": "one"}, "warnings"),
+    ],
+)
+def test_run_stats_from_bad_dict(bad, match) -> None:
+    with pytest.raises(ValueError, match=match):
+        RunStats.from_dict(bad)
+
+
+def _saved(tmp_path) -> "os.PathLike[str]":
+    return _make_result().save(tmp_path / "good.npz")
+
+
+def _with_meta(tmp_path, meta_text: str):
+    good = _saved(tmp_path)
+    with np.load(good) as data:
+        arrays = {k: data[k] for k in data.files}
+    arrays["meta"] = np.array(meta_text)
+    path = tmp_path / "m.npz"
+    np.savez(path, **arrays)
+    return path
+
+
+def test_load_result_truncated(tmp_path) -> None:
+    good = _saved(tmp_path)
+    raw = good.read_bytes()
+    bad = tmp_path / "trunc.npz"
+    bad.write_bytes(raw[: len(raw) // 2])
+    with pytest.raises(ResultFileError, match=r"trunc\.npz: .*truncated"):
+        load_result(bad)
+
+
+def test_load_result_empty(tmp_path) -> None:
+    bad = tmp_path / "empty.npz"
+    bad.write_bytes(b"")
+    with pytest.raises(ResultFileError, match=r"empty\.npz: .*empty"):
+        load_result(bad)
+
+
+def test_load_result_text(tmp_path) -> None:
+    bad = tmp_path / "text.npz"
+    bad.write_text("time,tension\n0,1\n", encoding="utf-8")
+    with pytest.raises(ResultFileError, match=r"text\.npz: .*not an \.npz"):
+        load_result(bad)
+
+
+def test_load_result_corrupted_member(tmp_path) -> None:
+    good = _saved(tmp_path)
+    raw = bytearray(good.read_bytes())
+    # flip bytes inside the compressed data of the first member, keep the archive directory
+    for i in range(60, 200):
+        raw[i] ^= 0xFF
+    bad = tmp_path / "corrupt.npz"
+    bad.write_bytes(bytes(raw))
+    with pytest.raises(ResultFileError, match=r"corrupt\.npz: .*corrupted"):
+        load_result(bad)
+
+
+def test_load_result_missing_file_and_directory(tmp_path) -> None:
+    with pytest.raises(ResultFileError, match=r"nothere\.npz: .*cannot be read"):
+        load_result(tmp_path / "nothere.npz")
+    (tmp_path / "d.npz").mkdir()
+    with pytest.raises(ResultFileError, match="directory"):
+        load_result(tmp_path / "d.npz")
+
+
+@pytest.mark.parametrize(
+    "meta_text, match",
+    [
+        ("{bad json", "not valid JSON"),
+        ("[1, 2]", "JSON list"),
+        ('{"stats": {"dt": "x", "dt_rule": "r"}}', "meta stats"),
+    ],
+)
+def test_load_result_bad_meta(tmp_path, meta_text, match) -> None:
+    with pytest.raises(ResultFileError, match=match) as info:
+        load_result(_with_meta(tmp_path, meta_text))
+    assert "m.npz" in str(info.value)
+
+
+def test_load_result_meta_not_a_string(tmp_path) -> None:
+    good = _saved(tmp_path)
+    with np.load(good) as data:
+        arrays = {k: data[k] for k in data.files}
+    arrays["meta"] = np.arange(3)
+    np.savez(tmp_path / "m.npz", **arrays)
+    with pytest.raises(ResultFileError, match="JSON string"):
+        load_result(tmp_path / "m.npz")
+
+
+def test_result_file_error_is_a_value_error() -> None:
+    assert issubclass(ResultFileError, ValueError)

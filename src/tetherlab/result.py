@@ -9,7 +9,9 @@ model is NaN and listed in ``meta["not_modelled"]``; any other NaN is an error.
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass, field
+import zipfile
+import zlib
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
@@ -17,7 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from tetherlab.atomic import atomic_path, jsonable
-from tetherlab.frames import to_geometric_frame, unit
+from tetherlab.frames import unit
 
 FloatArray = NDArray[np.float64]
 
@@ -36,6 +38,99 @@ PROFILE_FIELDS: tuple[str, ...] = LOAD_FIELDS + ("twist",)
 SERIES_FIELDS: tuple[str, ...] = ("time", "length", "wet_length", "entry_angle")
 #: fields that may be NaN without being "not modelled" (no waterline crossing: entry_angle)
 _MAY_BE_NAN: tuple[str, ...] = ("entry_angle",)
+
+
+class ResultFileError(ValueError):
+    """A file that is not a readable tetherlab Result: names the file and what is wrong."""
+
+    def __init__(self, path: str | Path, problem: str) -> None:
+        self.path = str(path)
+        self.problem = problem
+        super().__init__(f"{self.path}: not a tetherlab Result: {problem}")
+
+
+@dataclass
+class RunStats:
+    """What a method did to produce a Result; each key means the same for every method.
+
+    Attributes
+    ----------
+    dt : float
+        Time step actually used, s (the smallest if it varied).
+    dt_rule : str
+        How it was chosen, e.g. ``"scenario [simulation] dt"``,
+        ``"stability: 0.5·Δs/c = 2.1e-5 s"``, ``"scenario dt, 4 substeps"``.
+    time_steps : int
+        Time steps taken (RK4 steps, BDF steps, mj_step calls).
+    nonlinear_iterations : int
+        Newton iterations in total (0 for explicit schemes).
+    function_evaluations : int
+        Right-hand-side or residual evaluations (RK4 stages, shots).
+    nodes_inserted, nodes_removed : int
+        Nodes added and removed by pay-out.
+    rebuilds : int
+        Model rebuilds (MuJoCo).
+    setup_wall_time : float
+        Wall time of the set-up (static state, model compilation, relaxation), s.
+    stepping_wall_time : float
+        Wall time of the time stepping, s.
+    warnings : list of str
+        E.g. ``"relaxation stopped at its cap"``.
+    """
+
+    dt: float
+    dt_rule: str
+    time_steps: int = 0
+    nonlinear_iterations: int = 0
+    function_evaluations: int = 0
+    nodes_inserted: int = 0
+    nodes_removed: int = 0
+    rebuilds: int = 0
+    setup_wall_time: float = 0.0
+    stepping_wall_time: float = 0.0
+    warnings: list[str] = field(default_factory=list)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready dict of every field."""
+        d = asdict(self)
+        d["warnings"] = [str(w) for w in self.warnings]
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> "RunStats":
+        """Inverse of :meth:`to_dict`.
+
+        Raises
+        ------
+        ValueError
+            On a missing required key (dt, dt_rule), an unknown key or a wrong type.
+        """
+        if not isinstance(d, dict):
+            raise ValueError(f"run statistics must be a JSON object, got {type(d).__name__}")
+        known = {f.name: f for f in fields(cls)}
+        unknown = sorted(set(d) - set(known))
+        if unknown:
+            raise ValueError(f"unknown run-statistics keys {unknown}")
+        missing = [k for k in ("dt", "dt_rule") if k not in d]
+        if missing:
+            raise ValueError(f"run statistics lack {missing}")
+        kw: dict[str, Any] = {}
+        for k, v in d.items():
+            if k == "warnings":
+                if not isinstance(v, list):
+                    raise ValueError(f"run statistics: warnings = {v!r}, expected a list of strings")
+                kw[k] = [str(w) for w in v]
+            elif k == "dt_rule":
+                kw[k] = str(v)
+            elif k in ("dt", "setup_wall_time", "stepping_wall_time"):
+                if isinstance(v, bool) or not isinstance(v, (int, float)):
+                    raise ValueError(f"run statistics: {k} = {v!r}, expected a number")
+                kw[k] = float(v)
+            else:
+                if isinstance(v, bool) or not isinstance(v, int):
+                    raise ValueError(f"run statistics: {k} = {v!r}, expected an integer")
+                kw[k] = int(v)
+        return cls(**kw)
 
 
 @dataclass
@@ -65,6 +160,9 @@ class Result:
     meta : dict
         JSON-serialisable: method, variant, scenario, scenario_file, settings, wall_time_s,
         not_modelled (list of field names), step_stats, and method-specific diagnostics.
+    stats : RunStats or None
+        What the method did (time step used, steps, iterations, wall times, warnings);
+        every method fills it in its ``solve``.
     """
 
     time: FloatArray
@@ -81,6 +179,7 @@ class Result:
     moment_binormal: FloatArray
     twist: FloatArray
     meta: dict[str, Any] = field(default_factory=dict)
+    stats: RunStats | None = None
 
     # -- checks ------------------------------------------------------------------------
     def __post_init__(self) -> None:
@@ -138,13 +237,6 @@ class Result:
         sb = np.nan_to_num(self.shear_binormal)
         return np.sqrt(self.tension**2 + sn**2 + sb**2)
 
-    def geometric_frame_loads(self) -> dict[str, FloatArray]:
-        """Shears and bending moments in the zero-twist frame (n0, b0); each (nt, ns)."""
-        g = np.nan_to_num(self.twist)
-        sn0, sb0 = to_geometric_frame(self.shear_normal, self.shear_binormal, g)
-        mn0, mb0 = to_geometric_frame(self.moment_normal, self.moment_binormal, g)
-        return {"shear_normal": sn0, "shear_binormal": sb0, "moment_normal": mn0, "moment_binormal": mb0}
-
     def at_arc_length(self, name: str, s: float, from_end: str = "lower") -> FloatArray:
         """Time series of a profile field at a fixed unstretched distance from one end.
 
@@ -179,7 +271,9 @@ class Result:
         out: dict[str, Any] = {name: getattr(self, name) for name in SERIES_FIELDS + PROFILE_FIELDS}
         out["sigma"] = self.sigma
         out["position"] = self.position
-        out["meta"] = np.array(json.dumps(jsonable(self.meta)))
+        meta = dict(self.meta)
+        meta["stats"] = self.stats.to_dict() if self.stats is not None else None
+        out["meta"] = np.array(json.dumps(jsonable(meta)))
         return out
 
     def save(self, path: str | Path) -> Path:
@@ -198,25 +292,59 @@ class Result:
         return path
 
 
+_ARRAY_KEYS: tuple[str, ...] = SERIES_FIELDS + PROFILE_FIELDS + ("sigma", "position")
+
+
 def load_result(path: str | Path) -> Result:
     """Read a Result written by :meth:`Result.save`.
 
     Raises
     ------
-    ValueError
-        If a field is missing or has the wrong shape (the message names the file and field).
+    ResultFileError
+        If the file is missing, empty, truncated, not an ``.npz``, corrupted, lacks a field,
+        has a field of the wrong shape or type, or holds bad meta JSON; the message names
+        the file and what is wrong.
     """
     path = Path(path)
-    with np.load(path, allow_pickle=False) as data:
-        missing = [k for k in SERIES_FIELDS + PROFILE_FIELDS + ("sigma", "position", "meta") if k not in data.files]
-        if missing:
-            raise ValueError(f"{path}: not a tetherlab Result (missing {missing})")
-        kwargs = {k: np.array(data[k]) for k in SERIES_FIELDS + PROFILE_FIELDS + ("sigma", "position")}
-        meta = json.loads(str(data["meta"]))
     try:
-        return Result(meta=meta, **kwargs)
+        size = path.stat().st_size
+    except OSError as exc:
+        raise ResultFileError(path, f"cannot be read ({exc.strerror or exc})") from None
+    if path.is_dir():
+        raise ResultFileError(path, "is a directory")
+    if size == 0:
+        raise ResultFileError(path, "the file is empty")
+    if not zipfile.is_zipfile(path):
+        raise ResultFileError(path, "not an .npz archive (truncated, or another kind of file)")
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            missing = [k for k in _ARRAY_KEYS + ("meta",) if k not in data.files]
+            if missing:
+                raise ResultFileError(path, f"missing fields {missing}")
+            kwargs = {k: np.array(data[k], dtype=float) for k in _ARRAY_KEYS}
+            meta_raw = data["meta"]
+            if meta_raw.dtype.kind != "U" or meta_raw.shape != ():
+                raise ResultFileError(path, f"meta is {meta_raw.dtype} of shape {meta_raw.shape}, expected a JSON string")
+            meta_text = str(meta_raw)
+    except ResultFileError:
+        raise
+    except (zipfile.BadZipFile, zlib.error, EOFError, OSError, ValueError, TypeError, KeyError) as exc:
+        raise ResultFileError(path, f"corrupted ({type(exc).__name__}: {exc})") from None
+    try:
+        meta = json.loads(meta_text)
+    except json.JSONDecodeError as exc:
+        raise ResultFileError(path, f"meta is not valid JSON ({exc})") from None
+    if not isinstance(meta, dict):
+        raise ResultFileError(path, f"meta is a JSON {type(meta).__name__}, expected an object")
+    stats_raw = meta.pop("stats", None)
+    try:
+        stats = RunStats.from_dict(stats_raw) if stats_raw is not None else None
     except ValueError as exc:
-        raise ValueError(f"{path}: {exc}") from None
+        raise ResultFileError(path, f"meta stats: {exc}") from None
+    try:
+        return Result(meta=meta, stats=stats, **kwargs)
+    except ValueError as exc:
+        raise ResultFileError(path, str(exc)) from None
 
 
 # ---------------------------------------------------------------------------------------
@@ -328,8 +456,15 @@ class ResultRecorder:
                 row[name] = np.full_like(q, np.nan)
         self.rows.append(row)
 
-    def build(self, meta: dict[str, Any]) -> Result:
-        """Assemble the Result; ``meta['not_modelled']`` lists the NaN fields."""
+    def build(self, meta: dict[str, Any], stats: RunStats | None = None) -> Result:
+        """Assemble the Result; ``meta['not_modelled']`` lists the NaN fields.
+
+        Parameters
+        ----------
+        meta : dict
+        stats : RunStats, optional
+            The run statistics (every method should give them).
+        """
         if not self.rows:
             raise ValueError("no output recorded")
         kw = {name: np.array([r[name] for r in self.rows]) for name in SERIES_FIELDS + PROFILE_FIELDS}
@@ -340,4 +475,4 @@ class ResultRecorder:
             if np.all(np.isnan(kw[name])):
                 nm.add(name)
         meta["not_modelled"] = sorted(nm)
-        return Result(sigma=self.sigma, meta=meta, **kw)
+        return Result(sigma=self.sigma, meta=meta, stats=stats, **kw)
