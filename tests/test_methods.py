@@ -1,23 +1,76 @@
-"""Every registered method imports and fills the solver contract (no method may vanish silently)."""
+"""The method contract: every registered method declares itself (SPEC §3, docs/methods.md),
+the one shared option validator, and what :func:`tetherlab.solvers.run` checks."""
 
 from __future__ import annotations
 
 import inspect
+import sys
+import types
+from pathlib import Path
 
+import numpy as np
 import pytest
 
-from tetherlab.solvers import METHODS, available_methods, load_method
+from tetherlab import solvers
+from tetherlab.result import PROFILE_FIELDS, Result, ResultRecorder, RunStats
+from tetherlab.scenario import Scenario, ScenarioError, load_scenario
+from tetherlab.solvers import (
+    METHODS,
+    MODELLABLE_FIELDS,
+    MethodSpec,
+    Option,
+    SolverError,
+    available_methods,
+    load_method,
+    method_spec,
+    validate_options,
+)
+
+SCENARIOS = Path(__file__).resolve().parents[1] / "comparisons" / "scenarios"
+
+
+def _declared() -> list[str]:
+    """Registered methods that define METHOD today (the others are still migrating)."""
+    return [n for n in METHODS if isinstance(getattr(load_method(n), "METHOD", None), MethodSpec)]
+
+
+# ---------------------------------------------------------------------------------------
+# every registered method
+# ---------------------------------------------------------------------------------------
 
 
 @pytest.mark.parametrize("name", sorted(METHODS))
-def test_method_imports_and_declares_the_contract(name: str) -> None:
+def test_method_imports_and_offers_solve(name: str) -> None:
     module = load_method(name)  # an ImportError fails here, it is not skipped
-    variants = getattr(module, "VARIANTS")
-    assert isinstance(variants, tuple) and variants and all(isinstance(v, str) for v in variants)
-    params = inspect.signature(module.solve).parameters
+    spec = getattr(module, "METHOD", None)
+    solve = spec.solve if isinstance(spec, MethodSpec) else module.solve
+    params = inspect.signature(solve).parameters
     assert list(params)[0] == "scenario"
     for kw in ("variant", "options", "progress"):
         assert params[kw].kind is inspect.Parameter.KEYWORD_ONLY, (name, kw)
+
+
+@pytest.mark.parametrize("name", sorted(METHODS))
+def test_declared_method_provides_the_contract(name: str) -> None:
+    if name not in _declared():
+        # still on the old contract (VARIANTS + solve); the lead makes METHOD mandatory at integration
+        variants = getattr(load_method(name), "VARIANTS")
+        assert isinstance(variants, tuple) and variants and all(isinstance(v, str) for v in variants)
+        return
+    spec = method_spec(name)
+    assert spec.name == name and spec.title
+    assert spec.tolerance > 0 and spec.tolerance_note
+    sc = load_scenario(SCENARIOS / "catenary_two_media.toml")
+    opts = validate_options(spec, None, "test")
+    for o in spec.options:
+        assert o.unit and o.meaning, (name, o.name)
+    for variant in spec.variants:
+        dt, rule = spec.time_step(sc, variant, opts)  # callable before solving
+        assert isinstance(dt, float) and dt > 0 and isinstance(rule, str) and rule
+        modelled = spec.models(sc, variant)
+        assert isinstance(modelled, frozenset) and modelled <= MODELLABLE_FIELDS and "tension" in modelled
+    params = inspect.signature(spec.solve).parameters
+    assert [p for p in ("variant", "options", "progress") if params[p].kind is inspect.Parameter.KEYWORD_ONLY]
 
 
 def test_available_methods_are_all_registered_methods() -> None:
@@ -29,14 +82,155 @@ def test_unknown_method_is_named() -> None:
         load_method("nope")
 
 
-def test_run_fills_steps_and_iterations() -> None:
-    from pathlib import Path
+# ---------------------------------------------------------------------------------------
+# the shared validator
+# ---------------------------------------------------------------------------------------
 
-    from tetherlab.scenario import load_scenario
-    from tetherlab.solvers import run
 
-    sc = load_scenario(Path(__file__).resolve().parents[1] / "comparisons" / "scenarios" / "catenary_two_media.toml")
-    res = run(sc, "boxfd", variant="published")
-    n_steps = round((sc.simulation.duration - sc.t_start) / sc.simulation.dt)
-    assert res.meta["steps"] == n_steps
-    assert res.meta["iterations"] >= n_steps  # at least one Newton iteration per step
+def _spec(**kw) -> MethodSpec:
+    base = dict(
+        name="fake",
+        title="a stand-in",
+        variants=("default", "other"),
+        options=(
+            Option("tol", float, 1e-8, "-", "Newton tolerance", low=1e-14, high=1e-2),
+            Option("max_newton", int, 20, "-", "Newton iterations per step", low=1, high=200),
+            Option("bending", bool, True, "-", "model bending"),
+            Option("scheme", str, "bdf2", "-", "time scheme", choices=("bdf1", "bdf2")),
+            Option("dt", float, None, "s", "time step (None: from the scenario)", low=1e-7),
+        ),
+        time_step=lambda sc, v, o: (float(o["dt"] or sc.simulation.dt), "scenario [simulation] dt"),
+        tolerance=1e-3,
+        tolerance_note="end tensions",
+        models=lambda sc, v: frozenset(PROFILE_FIELDS) - ({"twist"} if v == "other" else set()),
+        solve=lambda scenario, *, variant, options, progress: None,
+    )
+    base.update(kw)
+    return MethodSpec(**base)
+
+
+def test_validate_options_merges_defaults() -> None:
+    spec = _spec()
+    out = validate_options(spec, {"tol": 1e-6, "max_newton": 5}, "f.toml")
+    assert out == {"tol": 1e-6, "max_newton": 5, "bending": True, "scheme": "bdf2", "dt": None}
+    dt = validate_options(spec, {"dt": 1}, "f.toml")["dt"]  # an int given for a float option
+    assert dt == 1.0 and isinstance(dt, float)
+    assert validate_options(spec, None, "f.toml") == spec.defaults()
+
+
+@pytest.mark.parametrize(
+    "key, value, expected",
+    [
+        ("tl", 1e-6, "one of the options"),
+        ("tol", "small", "a number"),
+        ("tol", True, "a number"),
+        ("tol", float("nan"), "a number"),
+        ("tol", 1.0, r"in \[1e-14, 0.01\]"),
+        ("max_newton", -3, r"in \[1, 200\]"),
+        ("max_newton", 2.5, "an integer"),
+        ("bending", 1, "true or false"),
+        ("scheme", "rk4", r"one of \['bdf1', 'bdf2'\]"),
+        ("tol", None, "a number"),
+    ],
+)
+def test_validate_options_refuses(key, value, expected) -> None:
+    with pytest.raises(ScenarioError, match=expected) as info:
+        validate_options(_spec(), {key: value}, "f.toml")
+    err = info.value
+    assert err.source == "f.toml" and err.key == f"[methods.fake] {key}"
+
+
+def test_validate_options_refuses_a_non_table() -> None:
+    with pytest.raises(ScenarioError, match="a table of options"):
+        validate_options(_spec(), [1, 2], "--options")  # type: ignore[arg-type]
+
+
+def test_method_spec_checks_its_own_declaration() -> None:
+    with pytest.raises(ValueError, match="default"):
+        _spec(options=(Option("n", int, 0, "-", "count", low=1),))
+    with pytest.raises(ValueError, match="duplicate"):
+        _spec(options=(Option("n", int, 1, "-", "a"), Option("n", int, 1, "-", "b")))
+    with pytest.raises(ValueError, match="variants"):
+        _spec(variants=())
+    with pytest.raises(ValueError, match="tolerance"):
+        _spec(tolerance=0.0)
+
+
+# ---------------------------------------------------------------------------------------
+# run() through a registered stand-in method
+# ---------------------------------------------------------------------------------------
+
+
+def _result(sc: Scenario, stats: RunStats | None, twist: float = 0.0) -> Result:
+    rec = ResultRecorder(sc.sigma())
+    s = np.linspace(0.0, 10.0, 5)
+    pos = np.stack([np.zeros(5), s, s - 5.0], axis=1)
+    loads = {name: np.ones(5) for name in ("tension", "shear_normal", "shear_binormal", "moment_torsion",
+                                          "moment_normal", "moment_binormal")}
+    for t in (0.0, 1.0):
+        rec.record(t, 10.0, s, pos, loads, twist=np.full(5, twist))
+    res = rec.build({"method": "fake"}, stats)
+    return res
+
+
+@pytest.fixture
+def fake_method(monkeypatch):
+    calls: list[dict] = []
+    module = types.ModuleType("tetherlab_test_fake_method")
+
+    def solve(scenario, *, variant, options, progress):
+        calls.append({"variant": variant, "options": dict(options)})
+        stats = None if options["scheme"] == "bdf1" else RunStats(dt=0.01, dt_rule="own", time_steps=7, nonlinear_iterations=9)
+        twist = np.nan if variant == "other" else 0.0
+        return _result(scenario, stats, twist)
+
+    module.METHOD = _spec(solve=solve)
+    monkeypatch.setitem(sys.modules, module.__name__, module)
+    monkeypatch.setitem(solvers.METHODS, "fake", module.__name__)
+    return calls
+
+
+def test_run_validates_and_uses_the_declared_solve(fake_method) -> None:
+    sc = load_scenario(SCENARIOS / "catenary_two_media.toml")
+    res = solvers.run(sc, "fake", options={"tol": 1e-6})
+    assert fake_method[-1] == {"variant": "default", "options": {**_spec().defaults(), "tol": 1e-6}}
+    assert res.stats.time_steps == 7 and res.meta["steps"] == 7 and res.meta["iterations"] == 9
+    assert res.meta["settings"]["dt"] == 0.01  # the step used, not the scenario's
+    res = solvers.run(sc, "fake", variant="other")
+    assert "twist" in res.not_modelled
+    assert solvers.variants("fake") == ("default", "other")
+
+
+def test_run_refuses_before_solving(fake_method) -> None:
+    sc = load_scenario(SCENARIOS / "catenary_two_media.toml")
+    with pytest.raises(ScenarioError, match=r"\[methods.fake\] max_newton = -3"):
+        solvers.run(sc, "fake", options={"max_newton": -3})
+    with pytest.raises(ScenarioError, match="variant"):
+        solvers.run(sc, "fake", variant="nosuch")
+    bad = sc.override({"methods": {"fake": {"scheme": "rk4"}}})
+    with pytest.raises(ScenarioError, match=r"catenary_two_media.toml: \[methods.fake\] scheme"):
+        solvers.run(bad, "fake")
+    assert fake_method == []
+
+
+def test_run_requires_stats_from_a_declared_method(fake_method) -> None:
+    sc = load_scenario(SCENARIOS / "catenary_two_media.toml")
+    with pytest.raises(SolverError, match="no run statistics"):
+        solvers.run(sc, "fake", options={"scheme": "bdf1"})
+
+
+def test_run_refuses_values_in_a_field_declared_not_modelled(fake_method, monkeypatch) -> None:
+    sc = load_scenario(SCENARIOS / "catenary_two_media.toml")
+    spec = solvers.method_spec("fake")
+    module = sys.modules[solvers.METHODS["fake"]]
+    monkeypatch.setattr(module, "METHOD", _spec(solve=spec.solve, models=lambda s, v: frozenset({"tension"})))
+    with pytest.raises(SolverError, match="not modelled"):
+        solvers.run(sc, "fake")
+
+
+def test_method_spec_of_an_undeclared_module(monkeypatch) -> None:
+    module = types.ModuleType("tetherlab_test_old_method")
+    monkeypatch.setitem(sys.modules, module.__name__, module)
+    monkeypatch.setitem(solvers.METHODS, "old", module.__name__)
+    with pytest.raises(AttributeError, match="defines no METHOD"):
+        method_spec("old")

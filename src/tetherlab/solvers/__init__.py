@@ -1,18 +1,24 @@
 """The solver contract that all four methods fill, and the registry of methods.
 
-Each method is a module ``tetherlab.solvers.<name>`` exposing
+Each method is a module ``tetherlab.solvers.<name>`` that declares itself with a module-level
+``METHOD: MethodSpec`` (docs/methods.md lists exactly what a method must provide):
 
-* ``VARIANTS: tuple[str, ...]`` – the variants it offers (the first is the default), e.g.
-  ``("like-for-like", "published")`` for the baselines, ``("default",)`` otherwise;
-* ``solve(scenario, *, variant=None, options=None, progress=False) -> Result``.
+* its variants (the first is the default), its options schema (:class:`Option`: name, type,
+  unit, meaning, range or choices), checked by the one shared :func:`validate_options`;
+* how it chooses its time step (``time_step(scenario, variant, options) -> (dt, rule)``,
+  callable before solving);
+* its documented tolerance against a closed form, and what it models (the NaN policy);
+* ``solve(scenario, *, variant, options, progress) -> Result``, which receives validated
+  options and fills ``Result.stats`` (:class:`~tetherlab.result.RunStats`).
 
-``options`` are method-specific settings (merged over the scenario's ``[methods.<name>]``
-table); a method rejects unknown options with :class:`~tetherlab.scenario.ScenarioError`.
-Every Result's meta also carries ``steps`` (time steps taken) and ``iterations`` (nonlinear
-iterations in total, None for an explicit scheme), filled by :func:`run` from whatever the
-method records (:func:`solver_counts`). A method that fails raises :class:`SolverError` naming the step, the time and the reason; it
+A method that fails raises :class:`SolverError` naming the step, the time and the reason; it
 never returns a Result holding garbage. :func:`run` wraps every call with the common
-bookkeeping (wall time, the scenario's identity, the finiteness check).
+bookkeeping (validation, wall time, the scenario's identity, the finiteness check).
+
+Until every method module defines ``METHOD``, :func:`run` falls back to the old contract
+(``VARIANTS`` and ``solve``, options unchecked here) and fills the deprecated
+``meta["steps"]``/``meta["iterations"]`` from ``result.stats`` when present, else from
+:func:`solver_counts`.
 """
 
 from __future__ import annotations
@@ -20,14 +26,16 @@ from __future__ import annotations
 import importlib
 import math
 import time as _time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
 from types import ModuleType
 from typing import Any
 
 import numpy as np
 
-from tetherlab.result import Result
-from tetherlab.scenario import Scenario
+from tetherlab.result import PROFILE_FIELDS, Result
+from tetherlab.scenario import Scenario, ScenarioError
 
 #: method name -> module path
 METHODS: dict[str, str] = {
@@ -36,6 +44,191 @@ METHODS: dict[str, str] = {
     "boxfd": "tetherlab.solvers.boxfd",
     "mujoco": "tetherlab.solvers.mujoco_scene",
 }
+
+#: Result fields a method may leave unmodelled (NaN by design, listed in meta["not_modelled"])
+MODELLABLE_FIELDS: frozenset[str] = frozenset(PROFILE_FIELDS)
+
+_OPTION_TYPES: tuple[type, ...] = (float, int, bool, str)
+
+
+# ---------------------------------------------------------------------------------------
+# method declarations
+# ---------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Option:
+    """One method option: its schema for the shared validator and the docs.
+
+    Parameters
+    ----------
+    name : str
+        Key in ``[methods.<method>]`` or ``--options``.
+    type : type
+        ``float``, ``int``, ``bool`` or ``str``. A float option also accepts an int.
+    default : Any
+        Value when not given; ``None`` means "chosen by the method" (then ``None`` may be
+        given explicitly too).
+    unit : str
+        SI unit, ``"-"`` for dimensionless.
+    meaning : str
+        One line for the docs and error messages.
+    low, high : float, optional
+        Inclusive range for numbers.
+    choices : tuple, optional
+        Allowed values for str options.
+    """
+
+    name: str
+    type: type
+    default: Any
+    unit: str
+    meaning: str
+    low: float | None = None
+    high: float | None = None
+    choices: tuple | None = None
+
+    def expected(self) -> str:
+        """What a valid value looks like, for error messages."""
+        if self.choices is not None:
+            return f"one of {list(self.choices)} ({self.meaning})"
+        kind = {float: "a number", int: "an integer", bool: "true or false", str: "a string"}[self.type]
+        if self.low is not None and self.high is not None:
+            rng = f" in [{self.low:g}, {self.high:g}]"
+        elif self.low is not None:
+            rng = f" ≥ {self.low:g}"
+        elif self.high is not None:
+            rng = f" ≤ {self.high:g}"
+        else:
+            rng = ""
+        unit = f" {self.unit}" if self.unit and self.unit != "-" else ""
+        return f"{kind}{rng}{unit} ({self.meaning})"
+
+    def check(self, value: Any) -> str | None:
+        """None if ``value`` is valid, else what was expected."""
+        if value is None:
+            return None if self.default is None else self.expected()
+        if self.type is bool:
+            ok = isinstance(value, (bool, np.bool_))
+        elif self.type is int:
+            ok = isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
+        elif self.type is float:
+            ok = isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, (bool, np.bool_))
+            ok = ok and not math.isnan(float(value))
+        else:
+            ok = isinstance(value, str)
+        if not ok:
+            return self.expected()
+        if self.type in (int, float):
+            if (self.low is not None and value < self.low) or (self.high is not None and value > self.high):
+                return self.expected()
+        if self.choices is not None and value not in self.choices:
+            return self.expected()
+        return None
+
+
+@dataclass(frozen=True)
+class MethodSpec:
+    """What a method declares about itself (module-level ``METHOD``; docs/methods.md).
+
+    Parameters
+    ----------
+    name : str
+        The ``--method`` key, e.g. ``"shooting"``.
+    title : str
+        One line, e.g. ``"M1: the paper's method (BDF in time, shooting in s)"``.
+    variants : tuple of str
+        First is the default; ``("default",)`` if none.
+    options : tuple of Option
+    time_step : callable
+        ``(scenario, variant, validated options) -> (dt in s, rule text)``; callable before
+        solving.
+    tolerance : float
+        Documented relative tolerance against a closed form.
+    tolerance_note : str
+        On what, e.g. ``"end tensions, N = 20, static cases"``.
+    models : callable
+        ``(scenario, variant) -> frozenset`` of the Result fields (of
+        :data:`MODELLABLE_FIELDS`) the variant models; the others are NaN and listed in
+        ``meta["not_modelled"]``.
+    solve : callable
+        ``solve(scenario, *, variant, options, progress) -> Result`` with ``Result.stats`` filled.
+    """
+
+    name: str
+    title: str
+    variants: tuple[str, ...]
+    options: tuple[Option, ...]
+    time_step: Callable[[Scenario, str, dict[str, Any]], tuple[float, str]]
+    tolerance: float
+    tolerance_note: str
+    models: Callable[[Scenario, str], frozenset[str]]
+    solve: Callable[..., Result]
+
+    def __post_init__(self) -> None:
+        if not self.variants or not all(isinstance(v, str) and v for v in self.variants):
+            raise ValueError(f"method {self.name!r}: variants must be a non-empty tuple of names")
+        names = [o.name for o in self.options]
+        if len(set(names)) != len(names):
+            raise ValueError(f"method {self.name!r}: duplicate option names in {names}")
+        for o in self.options:
+            if o.type not in _OPTION_TYPES:
+                raise ValueError(f"method {self.name!r}: option {o.name!r} has type {o.type!r}, expected one of float, int, bool, str")
+            if o.check(o.default) is not None:
+                raise ValueError(f"method {self.name!r}: option {o.name!r} default {o.default!r} is not {o.expected()}")
+        if not (isinstance(self.tolerance, (int, float)) and self.tolerance > 0 and math.isfinite(self.tolerance)):
+            raise ValueError(f"method {self.name!r}: tolerance must be a positive number")
+
+    def option(self, name: str) -> Option:
+        """The option called ``name`` (KeyError if there is none)."""
+        for o in self.options:
+            if o.name == name:
+                return o
+        raise KeyError(f"method {self.name!r} has no option {name!r}")
+
+    def defaults(self) -> dict[str, Any]:
+        """Every option at its default."""
+        return {o.name: o.default for o in self.options}
+
+
+def validate_options(spec: MethodSpec, options: Mapping[str, Any] | None, source: str | Path | None) -> dict[str, Any]:
+    """Check method options against the method's schema; the one shared validator.
+
+    Parameters
+    ----------
+    spec : MethodSpec
+    options : mapping or None
+        The options given (``[methods.<name>]`` and/or ``--options``).
+    source : str or Path or None
+        Where they came from (the scenario file, ``"--options"`` …), for the message.
+
+    Returns
+    -------
+    dict
+        The defaults merged with ``options``.
+
+    Raises
+    ------
+    ScenarioError
+        ``ScenarioError(source, f"[methods.{name}] {key}", value, expected)`` for an unknown
+        key, a wrong type, a value out of range or not among the choices.
+    """
+    out = spec.defaults()
+    if options is None:
+        return out
+    if not isinstance(options, Mapping):
+        raise ScenarioError(source, f"[methods.{spec.name}]", options, "a table of options")
+    known = {o.name: o for o in spec.options}
+    for key, value in options.items():
+        opt = known.get(key)
+        if opt is None:
+            expected = f"one of the options {sorted(known)}" if known else "no options (this method has none)"
+            raise ScenarioError(source, f"[methods.{spec.name}] {key}", value, expected)
+        problem = opt.check(value)
+        if problem is not None:
+            raise ScenarioError(source, f"[methods.{spec.name}] {key}", value, problem)
+        out[key] = float(value) if opt.type is float and value is not None else value
+    return out
 
 
 class SolverError(RuntimeError):
@@ -91,6 +284,28 @@ def load_method(name: str) -> ModuleType:
     return importlib.import_module(METHODS[name])
 
 
+def method_spec(name: str) -> MethodSpec:
+    """The declaration ``METHOD`` of a registered method.
+
+    Raises
+    ------
+    KeyError
+        For an unknown method name.
+    AttributeError
+        If the method module does not (yet) define ``METHOD``.
+    """
+    module = load_method(name)
+    spec = getattr(module, "METHOD", None)
+    if not isinstance(spec, MethodSpec):
+        raise AttributeError(f"method module {module.__name__} defines no METHOD: MethodSpec (docs/methods.md)")
+    return spec
+
+
+def _spec_or_none(module: ModuleType) -> MethodSpec | None:
+    spec = getattr(module, "METHOD", None)
+    return spec if isinstance(spec, MethodSpec) else None
+
+
 def available_methods() -> list[str]:
     """Methods whose module imports in this installation, in registry order."""
     out = []
@@ -105,7 +320,45 @@ def available_methods() -> list[str]:
 
 def variants(name: str) -> tuple[str, ...]:
     """The variants a method offers (first = default)."""
-    return tuple(getattr(load_method(name), "VARIANTS", ("default",)))
+    module = load_method(name)
+    spec = _spec_or_none(module)
+    if spec is not None:
+        return spec.variants
+    return tuple(getattr(module, "VARIANTS", ("default",)))
+
+
+def resolve(
+    scenario: Scenario, method: str, variant: str | None = None, options: Mapping[str, Any] | None = None
+) -> tuple[MethodSpec, str, dict[str, Any]]:
+    """Check a method, its variant and its options before any solving.
+
+    Options are ``scenario.method_options(method)`` (checked against the scenario file)
+    merged with ``options`` (checked as ``--options``).
+
+    Returns
+    -------
+    spec, variant, options
+        The declaration, the variant (its default if None) and the validated options.
+
+    Raises
+    ------
+    KeyError
+        Unknown method.
+    AttributeError
+        The method defines no ``METHOD``.
+    ScenarioError
+        Unknown variant, or a bad option.
+    """
+    spec = method_spec(method)
+    if variant is None:
+        variant = spec.variants[0]
+    if variant not in spec.variants:
+        raise ScenarioError(scenario.source, f"{method} variant", variant, f"one of {list(spec.variants)}")
+    own = scenario.method_options(method)
+    validate_options(spec, own, scenario.source)
+    validate_options(spec, options, "--options")
+    merged = validate_options(spec, {**own, **dict(options or {})}, scenario.source)
+    return spec, variant, merged
 
 
 def run(
@@ -124,7 +377,7 @@ def run(
     method : str
         A key of :data:`METHODS`.
     variant : str, optional
-        One of the method's ``VARIANTS`` (default: its first).
+        One of the method's variants (default: its first).
     options : dict, optional
         Method options, merged over ``scenario.method_options(method)``.
     progress : bool
@@ -132,20 +385,41 @@ def run(
 
     Raises
     ------
+    ScenarioError
+        Unknown variant or bad option (before any solving).
     SolverError
-        If the method fails, or returns non-finite values in a modelled field.
+        If the method fails, returns no run statistics, or returns non-finite values in a
+        modelled field.
     """
     module = load_method(method)
-    known = tuple(getattr(module, "VARIANTS", ("default",)))
-    if variant is None:
-        variant = known[0]
-    if variant not in known:
-        raise KeyError(f"method {method!r} has no variant {variant!r}; it offers {list(known)}")
-    opts = scenario.method_options(method)
-    opts.update(options or {})
+    spec = _spec_or_none(module)
+    if spec is not None:
+        spec, variant, opts = resolve(scenario, method, variant, options)
+        solve = spec.solve
+    else:  # the old contract, until every method declares METHOD
+        known = tuple(getattr(module, "VARIANTS", ("default",)))
+        if variant is None:
+            variant = known[0]
+        if variant not in known:
+            raise KeyError(f"method {method!r} has no variant {variant!r}; it offers {list(known)}")
+        opts = scenario.method_options(method)
+        opts.update(options or {})
+        solve = module.solve
     start = _time.perf_counter()
-    result: Result = module.solve(scenario, variant=variant, options=opts, progress=progress)
+    result: Result = solve(scenario, variant=variant, options=opts, progress=progress)
     wall = _time.perf_counter() - start
+    _fill_meta(result, scenario, method, variant, opts, wall)
+    if spec is not None:
+        _check_declared(result, spec, scenario, variant)
+    try:
+        result.check_finite()
+    except ValueError as exc:
+        raise SolverError(method, f"returned non-finite values: {exc}") from None
+    return result
+
+
+def _fill_meta(result: Result, scenario: Scenario, method: str, variant: str, opts: dict[str, Any], wall: float) -> None:
+    """The common bookkeeping in ``result.meta``."""
     meta = result.meta
     meta.setdefault("method", method)
     meta["variant"] = variant if variant != "default" else None
@@ -153,21 +427,38 @@ def run(
     meta.setdefault("scenario_file", str(scenario.source) if scenario.source else None)
     meta.setdefault("options", opts)
     meta["wall_time_s"] = wall
+    stats = result.stats
     meta.setdefault(
         "settings",
         {
-            "dt": scenario.simulation.dt,
+            "dt": stats.dt if stats is not None else scenario.simulation.dt,
             "segments": scenario.simulation.segments,
             "duration": scenario.simulation.duration,
             "prerun": scenario.simulation.prerun,
         },
     )
-    meta["steps"], meta["iterations"] = solver_counts(meta)
-    try:
-        result.check_finite()
-    except ValueError as exc:
-        raise SolverError(method, f"returned non-finite values: {exc}") from None
-    return result
+    # deprecated: kept until compare and bench read result.stats
+    if stats is not None:
+        meta["steps"] = stats.time_steps
+        meta["iterations"] = stats.nonlinear_iterations
+    else:
+        meta["steps"], meta["iterations"] = solver_counts(meta)
+
+
+def _check_declared(result: Result, spec: MethodSpec, scenario: Scenario, variant: str) -> None:
+    """A declared method must give run statistics and respect its ``models`` declaration."""
+    if result.stats is None:
+        raise SolverError(spec.name, "returned no run statistics (Result.stats is None)")
+    modelled = frozenset(spec.models(scenario, variant))
+    unknown = modelled - MODELLABLE_FIELDS
+    if unknown:
+        raise SolverError(spec.name, f"declares unknown modelled fields {sorted(unknown)}")
+    nm = set(result.meta.get("not_modelled", []))
+    for name in sorted(MODELLABLE_FIELDS - modelled):
+        if not np.all(np.isnan(getattr(result, name))):
+            raise SolverError(spec.name, f"declares {name} not modelled for variant {variant!r} but returned values")
+        nm.add(name)
+    result.meta["not_modelled"] = sorted(nm)
 
 
 # ---------------------------------------------------------------------------------------
