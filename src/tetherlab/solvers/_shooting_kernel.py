@@ -16,7 +16,9 @@ Equations (physics.md §2.3–2.4 in global-vector form, Form B):
 where (c_v, c_a) are the BDF coefficients of the time step and h_v = w1 r^{i-1} + w2 r^{i-2},
 h_a = w1 V^{i-1} + w2 V^{i-2} the history parts, each stored level piecewise cubic in s (split
 at its waterline crossings, where the RK4 steps are split too). The load f (weight, buoyancy, drag)
-comes from the shared kernels of :mod:`tetherlab.loads`. The medium switches sharply at
+and the added mass come from :func:`tetherlab.loads.point_load`, with the cable and medium
+passed in as the :class:`~tetherlab.loads.LoadParams` record ``lp``; ``par`` holds only the
+numerical parameters of the step (the ``P_*`` slots). The medium switches sharply at
 z = 0: the RK4 step that crosses the surface is split at the crossing, located by a
 root-find on the step length.
 """
@@ -28,13 +30,14 @@ import math
 import numba
 import numpy as np
 
-from tetherlab.loads import drag_kernel, drag_kernel_material
+from tetherlab.loads import LoadParams, current_at, point_load
 
-# indices into the parameter vector ``par``
-P_EA, P_EI, P_GJ, P_M, P_MUN_W, P_MUN_A, P_W_W, P_W_A, P_RHO_W, P_RHO_A = range(10)
-P_D, P_CN, P_CB, P_CTL, P_UX, P_UY, P_UZ, P_CV, P_CA, P_DYN = range(10, 20)
-P_ANISO, P_COMPWISE, P_INERTIA, P_HW1, P_HW2 = range(20, 25)
-N_PAR = 25
+# indices into the numerical parameter vector ``par`` (cable and medium travel in LoadParams)
+#: P_CV, P_BDF_A: BDF coefficients c_v, c_a of V = c_v r + h_v and a = c_a V + h_a, 1/s
+#: P_DYN: 1 in a time step, 0 in the static solve; P_INERTIA: 0 drops μ a (quasi-steady)
+#: P_HW1, P_HW2: history weights w1, w2 of the two stored levels, 1/s; P_TIME: t, s (current)
+P_CV, P_BDF_A, P_DYN, P_INERTIA, P_HW1, P_HW2, P_TIME = range(7)
+N_PAR = 7
 #: layout of one history record's ``ext`` row: ℓ^j, r(ℓ^j) (3), r'(ℓ^j) (3), V(ℓ^j) (3), knot count
 N_EXT = 11
 
@@ -104,22 +107,20 @@ def _history(s: float, hk: np.ndarray, hc: np.ndarray, he: np.ndarray, par: np.n
 
 @numba.njit(cache=True)
 def _load_and_inertia(
-    s: float, r: np.ndarray, t: np.ndarray, eps: float, wet: int, par: np.ndarray, hk: np.ndarray,
-    hc: np.ndarray, he: np.ndarray, dvec: np.ndarray, work: np.ndarray, out: np.ndarray,
+    s: float, r: np.ndarray, t: np.ndarray, eps: float, wet: int, lp: LoadParams, par: np.ndarray,
+    hk: np.ndarray, hc: np.ndarray, he: np.ndarray, dvec: np.ndarray, work: np.ndarray, out: np.ndarray,
 ) -> None:
-    """out = μ a − f (3 values): inertia minus weight, buoyancy and drag at one point."""
-    W = par[P_W_W] if wet == 1 else par[P_W_A]
-    fx = 0.0
-    fy = 0.0
-    fz = -W
-    ax = 0.0
-    ay = 0.0
-    az = 0.0
+    """out = μ a − f (3 values): inertia minus the external load at one point.
+
+    f and the normal added mass come from :func:`tetherlab.loads.point_load` with the wet
+    fraction 1.0 (water, ``wet`` = 1) or 0.0 (air): M1 switches the medium sharply at z = 0.
+    μ a = m (a·t) t + (m + C_a ρ A)(a − (a·t) t) with V = c_v r + h_v, a = c_a V + h_a.
+    """
     if par[P_DYN] > 0.0:
         hist = work[0:6]
         _history(s, hk, hc, he, par, work, hist)
         cv = par[P_CV]
-        ca = par[P_CA]
+        ca = par[P_BDF_A]
         vx = cv * r[0] + hist[0]
         vy = cv * r[1] + hist[1]
         vz = cv * r[2] + hist[2]
@@ -130,49 +131,16 @@ def _load_and_inertia(
         vx = 0.0
         vy = 0.0
         vz = 0.0
-    # relative velocity: current in water, still air
-    if wet == 1:
-        rx = par[P_UX] - vx
-        ry = par[P_UY] - vy
-        rz = par[P_UZ] - vz
-        rho = par[P_RHO_W]
-    else:
-        rx = -vx
-        ry = -vy
-        rz = -vz
-        rho = par[P_RHO_A]
-    if rho > 0.0 and (rx != 0.0 or ry != 0.0 or rz != 0.0):
-        dens = np.empty(1)
-        dens[0] = rho
-        tt = np.empty((1, 3))
-        vr = np.empty((1, 3))
-        st = np.empty(1)
-        st[0] = math.sqrt(1.0 + eps)
-        for k in range(3):
-            tt[0, k] = t[k]
-        vr[0, 0] = rx
-        vr[0, 1] = ry
-        vr[0, 2] = rz
-        if par[P_ANISO] > 0.0:
-            nn = np.empty((1, 3))
-            bb = np.empty((1, 3))
-            nn[0, 0] = dvec[0]
-            nn[0, 1] = dvec[1]
-            nn[0, 2] = dvec[2]
-            bb[0, 0] = t[1] * dvec[2] - t[2] * dvec[1]
-            bb[0, 1] = t[2] * dvec[0] - t[0] * dvec[2]
-            bb[0, 2] = t[0] * dvec[1] - t[1] * dvec[0]
-            fd = drag_kernel_material(dens, par[P_D], par[P_CN], par[P_CB], par[P_CTL], tt, nn, bb, vr, st,
-                                      par[P_COMPWISE] > 0.0)
-        else:
-            fd = drag_kernel(dens, par[P_D], par[P_CN], par[P_CTL], tt, vr, st)
-        fx += fd[0, 0]
-        fy += fd[0, 1]
-        fz += fd[0, 2]
-    mu_n = par[P_MUN_W] if wet == 1 else par[P_MUN_A]
+        ax = 0.0
+        ay = 0.0
+        az = 0.0
+    ux, uy, uz = current_at(lp, par[P_TIME])
+    fx, fy, fz, added = point_load(lp, ux, uy, uz, 1.0 if wet == 1 else 0.0, t[0], t[1], t[2], vx, vy, vz,
+                                   math.sqrt(1.0 + eps), dvec[0], dvec[1], dvec[2])
     if par[P_INERTIA] > 0.0 and par[P_DYN] > 0.0:
         at = ax * t[0] + ay * t[1] + az * t[2]
-        mt = par[P_M]
+        mt = lp.mass_per_length
+        mu_n = mt + added
         out[0] = mt * at * t[0] + mu_n * (ax - at * t[0]) - fx
         out[1] = mt * at * t[1] + mu_n * (ay - at * t[1]) - fy
         out[2] = mt * at * t[2] + mu_n * (az - at * t[2]) - fz
@@ -183,8 +151,8 @@ def _load_and_inertia(
 
 
 @numba.njit(cache=True)
-def rhs(s: float, y: np.ndarray, wet: int, flex: int, par: np.ndarray, hk: np.ndarray, hc: np.ndarray,
-        he: np.ndarray, work: np.ndarray, dy: np.ndarray) -> None:
+def rhs(s: float, y: np.ndarray, wet: int, flex: int, lp: LoadParams, par: np.ndarray, hk: np.ndarray,
+        hc: np.ndarray, he: np.ndarray, work: np.ndarray, dy: np.ndarray) -> None:
     """dy/ds of the rod (15) or flexible (6) state at s in medium ``wet`` (1 water, 0 air)."""
     tmp = work[6:9]
     if flex == 1:
@@ -194,11 +162,11 @@ def rhs(s: float, y: np.ndarray, wet: int, flex: int, par: np.ndarray, hk: np.nd
         t[0] = Fx / T
         t[1] = Fy / T
         t[2] = Fz / T
-        eps = T / par[P_EA]
+        eps = T / lp.axial_stiffness
         dy[0] = (1.0 + eps) * t[0]
         dy[1] = (1.0 + eps) * t[1]
         dy[2] = (1.0 + eps) * t[2]
-        _load_and_inertia(s, y[0:3], t, eps, wet, par, hk, hc, he, t, work, tmp)
+        _load_and_inertia(s, y[0:3], t, eps, wet, lp, par, hk, hc, he, t, work, tmp)
         dy[3] = tmp[0]
         dy[4] = tmp[1]
         dy[5] = tmp[2]
@@ -206,9 +174,9 @@ def rhs(s: float, y: np.ndarray, wet: int, flex: int, par: np.ndarray, hk: np.nd
     tx, ty, tz = y[3], y[4], y[5]
     Fx, Fy, Fz = y[6], y[7], y[8]
     Mx, My, Mz = y[9], y[10], y[11]
-    eps = (Fx * tx + Fy * ty + Fz * tz) / par[P_EA]
-    EI = par[P_EI]
-    GJ = par[P_GJ]
+    eps = (Fx * tx + Fy * ty + Fz * tz) / lp.axial_stiffness
+    EI = lp.bending_stiffness
+    GJ = lp.torsional_stiffness
     mt = Mx * tx + My * ty + Mz * tz
     # bending curvature vector κ = M⊥/EI (the tangential part does not turn t)
     kx = (Mx - mt * tx) / EI
@@ -220,7 +188,7 @@ def rhs(s: float, y: np.ndarray, wet: int, flex: int, par: np.ndarray, hk: np.nd
     dy[3] = ky * tz - kz * ty
     dy[4] = kz * tx - kx * tz
     dy[5] = kx * ty - ky * tx
-    _load_and_inertia(s, y[0:3], y[3:6], eps, wet, par, hk, hc, he, y[12:15], work, tmp)
+    _load_and_inertia(s, y[0:3], y[3:6], eps, wet, lp, par, hk, hc, he, y[12:15], work, tmp)
     dy[6] = tmp[0]
     dy[7] = tmp[1]
     dy[8] = tmp[2]
@@ -238,8 +206,9 @@ def rhs(s: float, y: np.ndarray, wet: int, flex: int, par: np.ndarray, hk: np.nd
 
 
 @numba.njit(cache=True)
-def rk4_step(s: float, y: np.ndarray, hs: float, wet: int, flex: int, par: np.ndarray, hk: np.ndarray,
-             hc: np.ndarray, he: np.ndarray, work: np.ndarray, k: np.ndarray, out: np.ndarray) -> None:
+def rk4_step(s: float, y: np.ndarray, hs: float, wet: int, flex: int, lp: LoadParams, par: np.ndarray,
+             hk: np.ndarray, hc: np.ndarray, he: np.ndarray, work: np.ndarray, k: np.ndarray,
+             out: np.ndarray) -> None:
     """One classical RK4 step of length hs from (s, y) into ``out``; k is (5, ny) scratch."""
     ny = y.shape[0]
     k1 = k[0]
@@ -247,30 +216,142 @@ def rk4_step(s: float, y: np.ndarray, hs: float, wet: int, flex: int, par: np.nd
     k3 = k[2]
     k4 = k[3]
     yt = k[4]
-    rhs(s, y, wet, flex, par, hk, hc, he, work, k1)
+    rhs(s, y, wet, flex, lp, par, hk, hc, he, work, k1)
     for j in range(ny):
         yt[j] = y[j] + 0.5 * hs * k1[j]
-    rhs(s + 0.5 * hs, yt, wet, flex, par, hk, hc, he, work, k2)
+    rhs(s + 0.5 * hs, yt, wet, flex, lp, par, hk, hc, he, work, k2)
     for j in range(ny):
         yt[j] = y[j] + 0.5 * hs * k2[j]
-    rhs(s + 0.5 * hs, yt, wet, flex, par, hk, hc, he, work, k3)
+    rhs(s + 0.5 * hs, yt, wet, flex, lp, par, hk, hc, he, work, k3)
     for j in range(ny):
         yt[j] = y[j] + hs * k3[j]
-    rhs(s + hs, yt, wet, flex, par, hk, hc, he, work, k4)
+    rhs(s + hs, yt, wet, flex, lp, par, hk, hc, he, work, k4)
     for j in range(ny):
         out[j] = y[j] + hs / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
 
 
 @numba.njit(cache=True)
-def integrate(y0: np.ndarray, i0: int, i1: int, h: float, flex: int, par: np.ndarray, hk: np.ndarray,
-              hc: np.ndarray, he: np.ndarray, brk: np.ndarray, rec: np.ndarray, record: int,
+def free_tip_tangent(s: float, y: np.ndarray, lp: LoadParams, par: np.ndarray, hk: np.ndarray, hc: np.ndarray,
+                     he: np.ndarray, work: np.ndarray) -> bool:
+    """Flexible limit at a free end (F = 0): set F to a vanishing force along the tip tangent.
+
+    With F(0) = 0 the tangent t = F/|F| is undefined at the tip itself; the series
+    F(s) = s g(t₀) + O(s²), g = μ a − f, fixes it by t₀ = g(t₀)/|g(t₀)| (the tension grows
+    along the tangent). Solved by fixed-point iteration from t₀ = e_z; y[3:6] is set to
+    1e-30 t₀ N, so that the right-hand side reads t₀ and the solution is unchanged.
+
+    Returns
+    -------
+    bool
+        False when the iteration did not converge (y is then NaN-filled).
+    """
+    wet = 1 if y[2] < 0.0 else 0
+    t = np.zeros(3)
+    t[2] = 1.0
+    g = np.empty(3)
+    for _it in range(200):
+        _load_and_inertia(s, y[0:3], t, 0.0, wet, lp, par, hk, hc, he, t, work, g)
+        n = math.sqrt(g[0] * g[0] + g[1] * g[1] + g[2] * g[2])
+        if not n > 0.0:
+            break
+        d = 0.0
+        for j in range(3):
+            d = max(d, abs(g[j] / n - t[j]))
+            t[j] = g[j] / n
+        if d < 1e-15:
+            for j in range(3):
+                y[3 + j] = 1e-30 * t[j]
+            return True
+    y[:] = np.nan
+    return False
+
+
+@numba.njit(cache=True)
+def _start_medium(s: float, y: np.ndarray, flex: int, lp: LoadParams, par: np.ndarray, hk: np.ndarray,
+                  hc: np.ndarray, he: np.ndarray, work: np.ndarray, scratch: np.ndarray) -> int:
+    """Medium at the start of an integration (1 water, 0 air); on z = 0 the side the cable heads to."""
+    z = y[2]
+    if z < 0.0:
+        return 1
+    if z > 0.0:
+        return 0
+    rhs(s, y, 1, flex, lp, par, hk, hc, he, work, scratch)
+    return 1 if scratch[2] < 0.0 else 0
+
+
+@numba.njit(cache=True)
+def _surface_step(s: float, y: np.ndarray, rem: float, h: float, wet: int, flex: int, lp: LoadParams,
+                  par: np.ndarray, hk: np.ndarray, hc: np.ndarray, he: np.ndarray, work: np.ndarray,
+                  k: np.ndarray, zn: float, ytry: np.ndarray) -> float:
+    """Length x ∈ (0, rem) of the RK4 step from (s, y) that ends on z = 0; ytry holds its end state.
+
+    Illinois regula falsi on z(x), started from z(0) = y[2] and z(rem) = zn (opposite signs).
+    """
+    a = 0.0
+    fa = y[2]
+    b = rem
+    fb = zn
+    side = 0
+    x = rem
+    for _it in range(60):
+        if fb == fa:
+            break
+        x = b - fb * (b - a) / (fb - fa)
+        rk4_step(s, y, x, wet, flex, lp, par, hk, hc, he, work, k, ytry)
+        fx = ytry[2]
+        if abs(fx) < 1e-14 or abs(b - a) < 1e-15 * h:
+            break
+        if (fx > 0.0) == (fb > 0.0):
+            b = x
+            fb = fx
+            if side == -1:
+                fa *= 0.5
+            side = -1
+        else:
+            a = x
+            fa = fx
+            if side == 1:
+                fb *= 0.5
+            side = 1
+    rk4_step(s, y, x, wet, flex, lp, par, hk, hc, he, work, k, ytry)
+    ytry[2] = 0.0
+    return x
+
+
+@numba.njit(cache=True)
+def _record_crossing(sc: float, y: np.ndarray, flex: int, record: int, cross: np.ndarray, xrec: np.ndarray) -> None:
+    """Count a waterline crossing at s = sc with state y (and store it when ``record`` is 1)."""
+    ny = y.shape[0]
+    nc = int(cross[0])
+    if record == 1 and nc < xrec.shape[0]:
+        xrec[nc, 0] = sc
+        for j in range(ny):
+            xrec[nc, 1 + j] = y[j]
+    if cross[0] == 0.0:
+        cross[1] = sc
+        if flex == 1:
+            T = math.sqrt(y[3] ** 2 + y[4] ** 2 + y[5] ** 2)
+            cross[2] = y[5] / T
+        else:
+            cross[2] = y[5]
+    cross[0] += 1.0
+
+
+@numba.njit(cache=True)
+def integrate(y0: np.ndarray, i0: int, i1: int, h: float, flex: int, lp: LoadParams, par: np.ndarray,
+              hk: np.ndarray, hc: np.ndarray, he: np.ndarray, brk: np.ndarray, rec: np.ndarray, record: int,
               cross: np.ndarray, xrec: np.ndarray) -> np.ndarray:
     """Integrate from grid node i0 to node i1 (s = i h) with the sharp waterline switch.
 
     Parameters
     ----------
     y0 : ndarray, shape (ny,)
-        State at s = i0 h.
+        State at s = i0 h. In the flexible limit, F = 0 marks a free end
+        (:func:`free_tip_tangent`).
+    lp : LoadParams
+        Cable and medium (:mod:`tetherlab.loads`).
+    par : ndarray, shape (N_PAR,)
+        Numerical parameters (BDF coefficients, time; the ``P_*`` slots).
     rec : ndarray, shape (n_nodes, ny)
         Filled at the nodes i0..i1 when ``record`` is 1.
     hk, hc, he : ndarray, shapes (2, nmax), (2, nmax, 4, 6), (2, N_EXT)
@@ -298,14 +379,10 @@ def integrate(y0: np.ndarray, i0: int, i1: int, h: float, flex: int, par: np.nda
     cross[1] = np.nan
     cross[2] = np.nan
     cross[3] = 0.0
-    z = y[2]
-    if z < 0.0:
-        wet = 1
-    elif z > 0.0:
-        wet = 0
-    else:
-        rhs(i0 * h, y, 1, flex, par, hk, hc, he, work, ynew)
-        wet = 1 if ynew[2] < 0.0 else 0
+    if flex == 1 and y[3] == 0.0 and y[4] == 0.0 and y[5] == 0.0:
+        if not free_tip_tangent(i0 * h, y, lp, par, hk, hc, he, work):
+            return y
+    wet = _start_medium(i0 * h, y, flex, lp, par, hk, hc, he, work, ynew)
     if record == 1:
         for j in range(ny):
             rec[i0, j] = y[j]
@@ -321,53 +398,13 @@ def integrate(y0: np.ndarray, i0: int, i1: int, h: float, flex: int, par: np.nda
                     target = bk
             rem = target - s
             for _guard in range(8):
-                rk4_step(s, y, rem, wet, flex, par, hk, hc, he, work, k, ynew)
+                rk4_step(s, y, rem, wet, flex, lp, par, hk, hc, he, work, k, ynew)
                 zn = ynew[2]
                 crossed = (wet == 1 and zn > 0.0) or (wet == 0 and zn < 0.0)
                 if not crossed:
                     break
-                # locate the crossing: z(step of length x) = 0, x in (0, rem); Illinois regula falsi
-                a = 0.0
-                fa = y[2]
-                b = rem
-                fb = zn
-                side = 0
-                x = rem
-                for _it in range(60):
-                    if fb == fa:
-                        break
-                    x = b - fb * (b - a) / (fb - fa)
-                    rk4_step(s, y, x, wet, flex, par, hk, hc, he, work, k, ytry)
-                    fx = ytry[2]
-                    if abs(fx) < 1e-14 or abs(b - a) < 1e-15 * h:
-                        break
-                    if (fx > 0.0) == (fb > 0.0):
-                        b = x
-                        fb = fx
-                        if side == -1:
-                            fa *= 0.5
-                        side = -1
-                    else:
-                        a = x
-                        fa = fx
-                        if side == 1:
-                            fb *= 0.5
-                        side = 1
-                rk4_step(s, y, x, wet, flex, par, hk, hc, he, work, k, ytry)
-                ytry[2] = 0.0
-                nc = int(cross[0])
-                if record == 1 and nc < xrec.shape[0]:
-                    xrec[nc, 0] = s + x
-                    for j in range(ny):
-                        xrec[nc, 1 + j] = ytry[j]
-                if cross[0] == 0.0:
-                    cross[1] = s + x
-                    if flex == 1:
-                        T = math.sqrt(ytry[3] ** 2 + ytry[4] ** 2 + ytry[5] ** 2)
-                        cross[2] = ytry[5] / T
-                    else:
-                        cross[2] = ytry[5]
-                cross[0] += 1.0
+                x = _surface_step(s, y, rem, h, wet, flex, lp, par, hk, hc, he, work, k, zn, ytry)
+                _record_crossing(s + x, ytry, flex, record, cross, xrec)
                 for j in range(ny):
                     y[j] = ytry[j]
                 s += x

@@ -1,0 +1,242 @@
+"""Single and multiple shooting of M1 at one time node: damped Newton, FD Jacobian, predictor."""
+
+from __future__ import annotations
+
+import logging
+import math
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from tetherlab.frames import unit
+from tetherlab.solvers import _shooting_kernel as K
+from tetherlab.solvers._shooting_node import NodeProblem, NodeSolution, _NewtonFailure, _twist_of
+
+FloatArray = NDArray[np.float64]
+log = logging.getLogger(__name__)
+
+
+class _Shooter:
+    """Single or multiple shooting with damped Newton and a (reusable) FD Jacobian."""
+
+    def __init__(self, opts: dict[str, Any]) -> None:
+        self.opts = opts
+        self.J: FloatArray | None = None
+        self.J_key: tuple[Any, ...] | None = None
+        self.cross = np.zeros(4)
+        self.xrec = np.zeros((8, 16))
+
+    def _integrate(self, pb: NodeProblem, y0: FloatArray, i0: int, i1: int, rec: FloatArray | None = None) -> FloatArray:
+        record = 1 if rec is not None else 0
+        buf = rec if rec is not None else np.empty((1, pb.ny))
+        hk, hc, he = pb.hist
+        return K.integrate(y0, i0, i1, pb.h, 1 if pb.flexible else 0, pb.lp, pb.par, hk, hc, he, pb.breaks, buf, record,
+                           self.cross, self.xrec)
+
+    def solve(self, pb: NodeProblem, x0: FloatArray, segments: int) -> tuple[FloatArray, int, int, float]:
+        """Newton on the unknowns x (p, then the interior states for segments > 1).
+
+        Returns
+        -------
+        x, iterations, jacobian evaluations, final residual (max |R|/tol)
+        """
+        N = pb.n_steps
+        Kseg = max(1, min(segments, N // 4))
+        nodes = np.round(np.linspace(0, N, Kseg + 1)).astype(int)
+        npar = pb.n_unknowns
+        ny = pb.ny
+        sc = pb.state_scale()
+        xs = np.concatenate([pb.p_scale()] + [sc] * (Kseg - 1))
+        n_end = npar
+
+        def starts(x: FloatArray) -> list[FloatArray]:
+            return [pb.lower_state(x[:npar])] + [x[npar + ny * j: npar + ny * (j + 1)] for j in range(Kseg - 1)]
+
+        def seg_res(j: int, yend: FloatArray, x: FloatArray) -> FloatArray:
+            if j < Kseg - 1:
+                nxt = x[npar + ny * j: npar + ny * (j + 1)]
+                return (yend - nxt) / sc / pb.tol_continuity
+            return pb.end_residual(yend)
+
+        def residual(x: FloatArray) -> tuple[FloatArray, list[FloatArray]]:
+            st = starts(x)
+            ends = []
+            out = []
+            for j in range(Kseg):
+                ye = self._integrate(pb, st[j], nodes[j], nodes[j + 1])
+                if not np.all(np.isfinite(ye)):
+                    raise FloatingPointError("non-finite state in the s-integration")
+                ends.append(ye)
+                out.append(seg_res(j, ye, x))
+            return np.concatenate(out), ends
+
+        def row_block(j: int) -> slice:
+            return slice(ny * j, ny * (j + 1)) if j < Kseg - 1 else slice(ny * (Kseg - 1), ny * (Kseg - 1) + n_end)
+
+        def jacobian(x: FloatArray, r: FloatArray, ends: list[FloatArray]) -> FloatArray:
+            n = x.size
+            J = np.zeros((r.size, n))
+            fd = self.opts["fd_step"]
+            for k in range(n):
+                hk = fd * max(abs(x[k]), xs[k])
+                xp = x.copy()
+                xp[k] += hk
+                j = 0 if k < npar else 1 + (k - npar) // ny
+                s0 = pb.lower_state(xp[:npar]) if j == 0 else xp[npar + ny * (j - 1): npar + ny * j]
+                ye = self._integrate(pb, s0, nodes[j], nodes[j + 1])
+                rb = row_block(j)
+                J[rb, k] = (seg_res(j, ye, xp) - r[rb]) / hk
+                if j >= 1:  # the continuity residual of the previous segment
+                    rp = row_block(j - 1)
+                    J[rp, k] = (seg_res(j - 1, ends[j - 1], xp) - r[rp]) / hk
+            return J
+
+        x = np.asarray(x0, dtype=float).copy()
+        try:
+            r, ends = residual(x)
+        except FloatingPointError as exc:
+            raise _NewtonFailure(f"predictor: {exc}", math.inf) from None
+        norm = float(np.max(np.abs(r)))
+        key = (Kseg, x.size, pb.flexible, pb.lower)
+        J = self.J if (self.opts["reuse_jacobian"] and self.J_key == key) else None
+        fresh = False
+        n_jac = 0
+        max_step = xs * np.where(np.arange(x.size) < npar, 0.5, 0.5)
+        if not pb.flexible and pb.lower in ("pinned", "free"):
+            ang = [4, 5] if pb.lower == "pinned" else [3, 4]
+            max_step[ang] = 0.3
+        it = 0
+        while norm > 1.0:
+            if it >= self.opts["max_newton"]:
+                raise _NewtonFailure(f"no convergence in {it} Newton iterations", norm)
+            if J is None:
+                J = jacobian(x, r, ends)
+                n_jac += 1
+                fresh = True
+            it += 1
+            try:
+                with np.errstate(all="ignore"):
+                    step = np.linalg.solve(J, -r)
+                if not np.all(np.isfinite(step)):
+                    raise np.linalg.LinAlgError
+            except np.linalg.LinAlgError:
+                raise _NewtonFailure("singular shooting Jacobian", norm) from None
+            ratio = float(np.max(np.abs(step) / max_step))
+            if ratio > 1.0:
+                step = step / ratio
+            lam = 1.0
+            accepted = False
+            while lam > 1e-3:
+                try:
+                    r_new, ends_new = residual(x + lam * step)
+                    n_new = float(np.max(np.abs(r_new)))
+                except FloatingPointError:
+                    n_new = math.inf
+                if np.isfinite(n_new) and (n_new < (0.5 if not fresh else 1.0 - 1e-4 * lam) * norm or n_new <= 1.0):
+                    accepted = True
+                    break
+                if not fresh:
+                    break
+                lam *= 0.5
+            if not accepted:
+                if not fresh:
+                    J = None  # stale Jacobian: recompute here and retry
+                    continue
+                raise _NewtonFailure(f"line search failed at Newton iteration {it}", norm)
+            dx = lam * step
+            if self.opts["reuse_jacobian"]:
+                # Broyden's rank-one update keeps the reused Jacobian close to the current one
+                J = J + np.outer((r_new - r) - J @ dx, dx) / float(dx @ dx)
+            x = x + dx
+            r, ends, norm = r_new, ends_new, n_new
+            fresh = False
+        self.J, self.J_key = J, key
+        return x, it, n_jac, norm
+
+    def finish(self, pb: NodeProblem, x: FloatArray, segments: int) -> NodeSolution:
+        """Integrate the converged unknowns once more, recording every node."""
+        N = pb.n_steps
+        Kseg = max(1, min(segments, N // 4))
+        nodes = np.round(np.linspace(0, N, Kseg + 1)).astype(int)
+        npar, ny = pb.n_unknowns, pb.ny
+        rec = np.empty((N + 1, ny))
+        first_cross = math.nan
+        tz = math.nan
+        crossings: list[FloatArray] = []
+        for j in range(Kseg):
+            y0 = pb.lower_state(x[:npar]) if j == 0 else x[npar + ny * (j - 1): npar + ny * j]
+            self._integrate(pb, y0, nodes[j], nodes[j + 1], rec)
+            nc = min(int(self.cross[0]), self.xrec.shape[0])
+            crossings += [self.xrec[c, : 1 + ny].copy() for c in range(nc)]
+            if self.cross[0] > 0 and not np.isfinite(first_cross):
+                first_cross, tz = float(self.cross[1]), float(self.cross[2])
+        if pb.lower == "free" and not pb.flexible:
+            # M_t ≡ 0: the material frame is fixed up to a rigid turn; choose γ(ℓ) = 0
+            t = unit(rec[:, 3:6])
+            d = rec[:, 12:15]
+            g_top = float(_twist_of(t[-1:], d[-1:])[0])
+            c, sn = math.cos(-g_top), math.sin(-g_top)
+            rec[:, 12:15] = c * d + sn * np.cross(t, d)
+            for xc in crossings:
+                tc, dc = unit(xc[4:7]), xc[13:16].copy()
+                xc[13:16] = c * dc + sn * np.cross(tc, dc)
+        s = np.linspace(0.0, pb.length, N + 1)
+        if np.isfinite(first_cross):
+            wet, entry = first_cross, math.asin(max(-1.0, min(1.0, tz)))
+        else:
+            wet, entry = (pb.length if rec[0, 2] < 0 else 0.0), math.nan
+        return NodeSolution(s=s, y=rec, p=x[:npar].copy(), wet_length=wet, entry_angle=entry, iterations=0,
+                            jacobians=0, residual=0.0, segments=Kseg, flexible=pb.flexible,
+                            crossings=np.array(sorted(crossings, key=lambda r: r[0])).reshape(-1, 1 + ny))
+
+
+def _solve_with_fallback(shooter: _Shooter, pb: NodeProblem, sols: list[NodeSolution], segments: int, kl: float,
+                         opts: dict[str, Any]) -> NodeSolution:
+    """Solve one step; in ``auto`` mode a failure is retried with more segments (twice at most)."""
+    tries = [segments]
+    if opts["shooting"] == "auto" and not opts["ms_segments"]:
+        k = max(2, math.ceil(kl / opts["segment_kappa"])) if segments == 1 else segments
+        tries += [2 * k if segments > 1 else k, 4 * k if segments > 1 else 2 * k]
+    its = 0
+    njs = 0
+    F_prev = float(np.max(np.linalg.norm(sols[-1].force, axis=1)))
+    for n, seg in enumerate(tries):
+        try:
+            x, it, nj, res = shooter.solve(pb, _predict(pb, sols, seg), seg)
+            its, njs = its + it, njs + nj
+            sol = shooter.finish(pb, x, seg)
+            # a converged root far from the previous state is another branch, not this one
+            F_new = float(np.max(np.linalg.norm(sol.force, axis=1)))
+            if not np.all(np.isfinite(sol.y)) or F_new > 10.0 * F_prev + 10.0 * pb.force_scale:
+                raise _NewtonFailure(f"implausible jump of the largest internal force ({F_prev:.4g} → {F_new:.4g} N)", res)
+            sol.iterations, sol.jacobians, sol.residual = its, njs, res
+            return sol
+        except _NewtonFailure as exc:
+            shooter.J = None
+            if n == len(tries) - 1:
+                raise
+            log.info("%s with %d segment(s); retrying with %d", exc.reason, seg, tries[n + 1])
+    raise AssertionError("unreachable")
+
+
+def _predict(pb: NodeProblem, sols: list[NodeSolution], segments: int) -> FloatArray:
+    """Linear predictor 2x^{i-1} − x^{i-2} for p and the interior states (node-index aligned)."""
+    N = pb.n_steps
+    Kseg = max(1, min(segments, N // 4))
+    nodes = np.round(np.linspace(0, N, Kseg + 1)).astype(int)
+    last = sols[-1]
+    prev = sols[-2] if len(sols) >= 2 else None
+
+    def ext(a: FloatArray, b: FloatArray | None) -> FloatArray:
+        return a if b is None else 2.0 * a - b
+
+    def at(sol: NodeSolution, s: float) -> FloatArray:
+        return np.array([np.interp(s, sol.s, sol.y[:, c]) for c in range(sol.y.shape[1])])
+
+    p = ext(pb.p_of_state(last.y[0]), pb.p_of_state(prev.y[0]) if prev is not None else None)
+    parts = [p]
+    for j in range(1, Kseg):
+        s = nodes[j] * pb.h
+        parts.append(ext(at(last, s), at(prev, s) if prev is not None else None))
+    return np.concatenate(parts)
