@@ -137,14 +137,14 @@ def build_parser() -> argparse.ArgumentParser:
 
     v = sub.add_parser("view", help="open MuJoCo's interactive viewer on the scenario's scene")
     v.add_argument("scenario")
-    v.set_defaults(func=lambda a: _delegate("tetherlab.solvers.mujoco_scene", "view_cli", a))
+    v.set_defaults(func=lambda a: _delegate("tetherlab.presentation", "view_cli", a))
 
     rd = sub.add_parser("render", help="render the MuJoCo scene off-screen (MUJOCO_GL=egl)")
     rd.add_argument("scenario")
     rd.add_argument("--out", required=True, help="logs/NAME.mp4 or a folder for a PNG sequence")
     rd.add_argument("--duration", type=float, default=None)
     rd.add_argument("--fps", type=float, default=10.0)
-    rd.set_defaults(func=lambda a: _delegate("tetherlab.solvers.mujoco_scene", "render_cli", a))
+    rd.set_defaults(func=lambda a: _delegate("tetherlab.presentation", "render_cli", a))
     return p
 
 

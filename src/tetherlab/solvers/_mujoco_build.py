@@ -29,6 +29,7 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
+from tetherlab.loads import LoadParams
 from tetherlab.resources import model_path
 
 FloatArray = NDArray[np.float64]
@@ -162,25 +163,32 @@ def _rotation_between(a: FloatArray, b: FloatArray) -> FloatArray:
 
 @dataclass
 class SceneSpec:
-    """Numbers the builder needs (taken from the scenario by the caller)."""
+    """Numbers the builder needs (taken from the scenario by the caller).
+
+    Cable and medium come from the scenario's one load record ``loads``
+    (:class:`tetherlab.loads.LoadParams`): mass per length, diameter, EI, GJ and gravity
+    (MuJoCo's gravity acts on the ROV body; the vertex bodies are gravity-compensated and
+    get their net weight from :mod:`tetherlab.loads`).
+    """
 
     winch: FloatArray                 # (3,) fairlead position, m
     upper_tangent: FloatArray         # (3,) static tangent at s = ℓ
     lower_tangent: FloatArray         # (3,) static tangent at s = 0
-    radius: float                     # render/section radius, m
-    EI: float                         # N m²
-    GJ: float                         # N m²
-    mass_per_length: float            # kg/m
-    water_depth: float                # m
-    dt: float                         # s
+    loads: LoadParams                 # the scenario's cable and medium record
+    water_depth: float                # m (pool floor)
+    dt: float                         # s, the MuJoCo time step actually used
     edge_solref: float                # s (time constant of the edge equality)
-    edge_dampratio: float             # damping ratio of the edge equality (see DEFAULT_OPTIONS)
+    edge_dampratio: float             # damping ratio of the edge equality (see the options)
     weld_solref: float                # s (time constant of the ROV–target weld)
     rod_damping: float                # Rayleigh damping of the rod elasticity
     vertex_damping: float             # N s/m on every vertex (applied in the load callback)
     extent: FloatArray = field(default_factory=lambda: np.array([40.0, 40.0]))  # pool half sizes, m
     with_target: bool = True          # weld the ROV to a mocap target (prescribed motion)
-    gravity: float = 9.81             # m/s², the scenario's (MuJoCo's gravity acts on the ROV body)
+
+    @property
+    def radius(self) -> float:
+        """Render/section radius d/2, m."""
+        return 0.5 * self.loads.diameter
 
 
 def _section_moduli(EI: float, GJ: float, radius: float) -> tuple[float, float]:
@@ -208,7 +216,7 @@ def build_model(sp: SceneSpec, layout: RodLayout) -> tuple[mujoco.MjSpec, mujoco
     opt.timestep = sp.dt
     opt.integrator = mujoco.mjtIntegrator.mjINT_DISCRETE
     opt.solver = mujoco.mjtSolver.mjSOL_NEWTON
-    opt.gravity = [0.0, 0.0, -sp.gravity]
+    opt.gravity = [0.0, 0.0, -sp.loads.gravity]
     opt.density = 0.0
     opt.viscosity = 0.0
     spec.visual.global_.offwidth = 1280
@@ -243,7 +251,7 @@ def build_model(sp: SceneSpec, layout: RodLayout) -> tuple[mujoco.MjSpec, mujoco
             tgt.add_site(name="rov_target_site", size=[0.02, 0.02, 0.02], rgba=[0, 1, 0, 0.5])
 
     # free vertices
-    mass = layout.vertex_mass(sp.mass_per_length)
+    mass = layout.vertex_mass(sp.loads.mass_per_length)
     for i in layout.free_vertices():
         b = world.add_body(name=vb[i], pos=list(line[i]), mass=float(mass[i]), inertia=[1e-6] * 3,
                            explicitinertial=True, gravcomp=1.0)
@@ -251,7 +259,7 @@ def build_model(sp: SceneSpec, layout: RodLayout) -> tuple[mujoco.MjSpec, mujoco
             b.add_joint(name=f"{vb[i]}_{'xyz'[k]}", type=mujoco.mjtJoint.mjJNT_SLIDE, axis=list(ax))
     # twist bodies (order matters: _twist_0, _twist_1, …, _twist)
     for e in layout.twist_edges():
-        me = sp.mass_per_length * layout.rest[e]
+        me = sp.loads.mass_per_length * layout.rest[e]
         jr = 0.5 * me * sp.radius**2
         name = layout.twist_name(int(e))
         tb = world.add_body(name=name, pos=list(0.5 * (line[e] + line[e + 1])), mass=1e-9,
@@ -264,7 +272,7 @@ def build_model(sp: SceneSpec, layout: RodLayout) -> tuple[mujoco.MjSpec, mujoco
         vert[1] = layout.rest[0] * tv       # in the ROV body frame: along the static lower tangent
     if layout.winch_clamped:
         vert[-2] = -layout.rest[-1] * u     # in the (world-aligned) winch frame
-    young, shear = _section_moduli(sp.EI, sp.GJ, sp.radius)
+    young, shear = _section_moduli(sp.loads.bending_stiffness, sp.loads.torsional_stiffness, sp.radius)
     elem = np.column_stack([np.arange(N - 1), np.arange(1, N)]).reshape(-1)
     spec.add_flex(name=CABLE, dim=1, radius=sp.radius, vertbody=vb, vert=list(vert.reshape(-1)),
                   elem=[int(x) for x in elem], young=young, shear=shear, damping=sp.rod_damping,

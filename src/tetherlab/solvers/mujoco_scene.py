@@ -57,11 +57,9 @@ from __future__ import annotations
 import contextlib
 import logging
 import math
-import os
 import time as _time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import mujoco
@@ -69,7 +67,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from tetherlab.frames import project_loads, unit
-from tetherlab.loads import point_wet_fraction, segment_wet_fraction
+from tetherlab.loads import LoadParams, load_params
 from tetherlab.result import Result, ResultRecorder
 from tetherlab.scenario import Scenario, ScenarioError
 from tetherlab.solvers import SolverError
@@ -79,6 +77,7 @@ from tetherlab.solvers._mujoco_build import (
     build_model,
     initial_layout,
 )
+from tetherlab.solvers._mujoco_loads import rod_vertex_loads, vertex_added_mass
 from tetherlab.statics import StaticState, static_state
 
 FloatArray = NDArray[np.float64]
@@ -245,8 +244,11 @@ class TetherScene:
             opts[k] = v
         self.opts = opts
         self.sc = scenario
-        self.cable = scenario.cable
-        self.loads = scenario.loads
+        #: the scenario's cable and medium record (the only source of cable numbers here)
+        self.params: LoadParams = load_params(scenario)
+        if self.params.anisotropic:
+            raise SolverError(METHOD, "drag_binormal != drag_normal or drag_law = 'componentwise' needs the material "
+                                      "frame, which M4 does not track; use shooting or boxfd for anisotropic drag")
         self.env = scenario.environment
         self.static = static if static is not None else static_state(scenario)
         seg = int(opts["vertices"]) - 1 if opts["vertices"] else scenario.simulation.segments
@@ -271,12 +273,8 @@ class TetherScene:
             winch=np.asarray(scenario.winch.position, float),
             upper_tangent=self.static.upper_tangent,
             lower_tangent=self.static.lower_tangent,
-            radius=0.5 * self.cable.diameter,
-            EI=self.cable.EI,
-            GJ=self.cable.GJ,
-            mass_per_length=self.cable.mass_per_length,
+            loads=self.params,
             water_depth=self.env.water_depth,
-            gravity=self.env.gravity,
             dt=float(opts["dt"]),
             edge_solref=float(opts["edge_solref"]),
             edge_dampratio=float(opts["edge_dampratio"]),
@@ -458,30 +456,6 @@ class TetherScene:
         return V
 
     # -- loads (the passive callback) --------------------------------------------------
-    def edge_forces(self, t: float, X: FloatArray, V: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """External load of every edge (weight, buoyancy, drag) and its vertex lumping.
-
-        Returns
-        -------
-        edge_force : ndarray, shape (ne, 3)
-            N, per edge (load per unstretched length × unstretched length).
-        vertex_force : ndarray, shape (N, 3)
-            N, half of each adjacent edge.
-        """
-        e = X[1:] - X[:-1]
-        le = np.linalg.norm(e, axis=1)
-        tang = e / le[:, None]
-        rest = self.layout.rest
-        strain = le / rest - 1.0
-        wet = segment_wet_fraction(np.ascontiguousarray(X[:-1, 2]), np.ascontiguousarray(X[1:, 2]))
-        vmid = 0.5 * (V[1:] + V[:-1])
-        f = self.loads.weight_force(wet) + self.loads.drag(t, wet, tang, vmid, np.maximum(strain, -0.5))
-        Fe = f * rest[:, None]
-        Fv = np.zeros((X.shape[0], 3))
-        Fv[:-1] += 0.5 * Fe
-        Fv[1:] += 0.5 * Fe
-        return Fe, Fv
-
     def add_loads(self, m: mujoco.MjModel, d: mujoco.MjData, out: NDArray[np.float64]) -> None:
         """Add the shared external loads (and the optional ROV wrench) to a generalised-force array.
 
@@ -493,14 +467,13 @@ class TetherScene:
         t0 = _time.perf_counter()
         X = self.vertex_positions()
         V = self.vertex_velocities()
-        _, Fv = self.edge_forces(self.time, X, V)
         c = self.spec_numbers.vertex_damping
         if self.settling:
             # settling towards the shared static state only: the hanging cable's slow swing is
             # nearly undamped in still fluid, and a residual swing at t = 0 shows in every output
-            c += float(self.opts["settle_damping"]) * self.cable.mass_per_length * float(np.mean(self.layout.rest))
-        if c > 0.0:
-            Fv -= c * V
+            c += float(self.opts["settle_damping"]) * self.params.mass_per_length * float(np.mean(self.layout.rest))
+        Fv = np.empty_like(X)
+        rod_vertex_loads(self.params, self.time, X, V, self.layout.rest, c, Fv)  # one compiled call
         out[self.free_dof] += Fv[self.free]
         if self.rov_vertices.size:
             zero = np.zeros(3)
@@ -526,12 +499,11 @@ class TetherScene:
         share = np.zeros(self.layout.n_vertices)
         share[:-1] += 0.5 * rest
         share[1:] += 0.5 * rest
-        mass = self.cable.mass_per_length * share
+        mass = self.params.mass_per_length * share
         self._added = np.zeros(share.size)
         if self.opts["added_mass"]:
             z = np.ascontiguousarray(self.vertex_positions()[:, 2]) if d.xpos.any() else np.zeros(share.size)
-            wet = point_wet_fraction(z, 0.5 * self.cable.diameter)
-            self._added = self.loads.added_mass(wet) * share
+            self._added = vertex_added_mass(self.params, z, 0.5 * self.params.diameter, share)
         m.body_mass[self.free_body] = (mass + self._added)[self.free]
 
     def physical_mass(self) -> float:
@@ -557,7 +529,7 @@ class TetherScene:
                 self._T_filtered = self._initial_filtered_tension()
             a = min(1.0, float(self.opts["dt"]) / float(self.opts["elastic_tau"]))
             self._T_filtered += a * (np.clip(self.tension_edges, 0.0, None) - self._T_filtered)
-            L0 = rest * (1.0 + np.maximum(self._T_filtered, 0.0) / self.cable.EA)
+            L0 = rest * (1.0 + np.maximum(self._T_filtered, 0.0) / self.params.axial_stiffness)
         else:
             L0 = rest
         ev = self.layout.variable_edge
@@ -576,7 +548,7 @@ class TetherScene:
             m.flex_bending[1 + 10 * r + 8] = self.GJ_model / lsum
         k = np.nonzero(self.tw_edges == ev)[0]
         if k.size:
-            jr = 0.5 * self.cable.mass_per_length * rest[ev] * (0.5 * self.cable.diameter) ** 2
+            jr = 0.5 * self.params.mass_per_length * rest[ev] * (0.5 * self.params.diameter) ** 2
             m.body_inertia[self.tw_body[k[0]]] = jr
 
     def set_length(self, ell: float) -> None:
@@ -596,7 +568,7 @@ class TetherScene:
             # hundreds of newtons)
             grow = 1.0
             if self.opts["axial_elasticity"] and self._T_filtered is not None:
-                grow += max(float(self._T_filtered[ev]), 0.0) / self.cable.EA
+                grow += max(float(self._T_filtered[ev]), 0.0) / self.params.axial_stiffness
             Xn = c.X[ev] + l * grow * unit(c.X[ev + 1] - c.X[ev])
             # the new vertex is a material point at distance l from vertex ev on the growing edge:
             # it turns with the edge but does not share its growth (a linearly interpolated
@@ -776,8 +748,8 @@ class TetherScene:
         """Internal loads at the edge midpoints (call :meth:`forward` first); see :func:`rod_internal_loads`."""
         X = self.vertex_positions()
         out = rod_internal_loads(X, self.layout.rest, self.tension_edges, self.torsion_angles(),
-                                 self.EI_model if self.cable.EI > 0 else 0.0,
-                                 self.GJ_model if self.cable.GJ > 0 else 0.0,
+                                 self.EI_model if self.params.bending_stiffness > 0 else 0.0,
+                                 self.GJ_model if self.params.torsional_stiffness > 0 else 0.0,
                                  clamped=(self.layout.has_rov and self.layout.rov_clamped, self.layout.winch_clamped))
         out["position"] = X
         out["s_vertex"] = self._vertex_s()
@@ -933,166 +905,3 @@ def solve(scenario: Scenario, *, variant: str | None = None, options: dict[str, 
         "wall_time_total_s": _time.perf_counter() - wall0,
     }
     return rec.build(meta)
-
-
-# ---------------------------------------------------------------------------------------
-# viewer and off-screen rendering (CLI hooks called by tetherlab.cli)
-# ---------------------------------------------------------------------------------------
-
-
-def _overview_camera(scene: TetherScene) -> mujoco.MjvCamera:
-    """A free camera looking at the middle of the cable from the side."""
-    cam = mujoco.MjvCamera()
-    X = scene.vertex_positions()
-    lo, hi = X.min(axis=0), X.max(axis=0)
-    cam.lookat[:] = 0.5 * (lo + hi)
-    cam.distance = float(1.6 * max(np.linalg.norm(hi - lo), 3.0))
-    cam.azimuth = 0.0
-    cam.elevation = -15.0
-    return cam
-
-
-def render_frames(scenario: Scenario, duration: float | None = None, fps: float = 10.0, *, width: int = 640,
-                  height: int = 480, options: dict[str, Any] | None = None) -> Iterator[NDArray[np.uint8]]:
-    """Simulate the scene and yield RGB frames (height, width, 3) off-screen.
-
-    Parameters
-    ----------
-    scenario : Scenario
-    duration : float, optional
-        Simulated seconds from t_start (default: the scenario's duration).
-    fps : float
-        Frames per simulated second.
-    """
-    os.environ.setdefault("MUJOCO_GL", "egl")
-    scene = TetherScene(scenario, options)
-    dt = float(scene.opts["dt"])
-    total = scenario.simulation.duration - scenario.t_start if duration is None else float(duration)
-    n_steps = round(total / dt)
-    every = max(1, round(1.0 / (fps * dt)))
-    renderer = mujoco.Renderer(scene.model, height, width)
-    try:
-        with passive_callback(scene.callback):
-            scene.forward()
-            cam = _overview_camera(scene)
-            renderer.update_scene(scene.data, cam)
-            yield renderer.render().copy()
-            for k in range(1, n_steps + 1):
-                scene.step(scenario.t_start + k * dt)
-                if k % every == 0:
-                    if renderer.model is not scene.model:  # rebuilt during pay-out
-                        renderer.close()
-                        renderer = mujoco.Renderer(scene.model, height, width)
-                    renderer.update_scene(scene.data, cam)
-                    yield renderer.render().copy()
-    finally:
-        renderer.close()
-
-
-def _write_png(path: Path, frame: NDArray[np.uint8]) -> None:
-    """Write one RGB frame as PNG atomically (matplotlib's writer)."""
-    import matplotlib.image as mpimg
-
-    tmp = path.with_name(path.name + ".tmp.png")
-    mpimg.imsave(tmp, frame)
-    os.replace(tmp, path)
-
-
-def render_to(scenario: Scenario, out: str | Path, duration: float | None = None, fps: float = 10.0) -> Path:
-    """Render to an .mp4 (if imageio with ffmpeg is available) or a PNG sequence folder, atomically.
-
-    Returns
-    -------
-    Path
-        The file or folder written. A requested ``.mp4`` without an encoder becomes the folder
-        ``<stem>_frames/``.
-    """
-    out = Path(out)
-    frames = render_frames(scenario, duration, fps)
-    if out.suffix.lower() == ".mp4":
-        try:
-            import imageio.v2 as imageio  # type: ignore[import-not-found]
-
-            out.parent.mkdir(parents=True, exist_ok=True)
-            tmp = out.with_name(out.stem + ".tmp.mp4")
-            with imageio.get_writer(tmp, fps=fps) as w:
-                for f in frames:
-                    w.append_data(f)
-            os.replace(tmp, out)
-            return out
-        except Exception as exc:  # noqa: BLE001 - no imageio / no ffmpeg: fall back to PNGs
-            log.warning("no mp4 encoder (%s); writing a PNG sequence instead", exc)
-            out = out.with_name(out.stem + "_frames")
-            frames = render_frames(scenario, duration, fps)
-    import shutil
-    import tempfile
-
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmpdir = Path(tempfile.mkdtemp(prefix=out.name + ".", dir=out.parent))
-    try:
-        for i, f in enumerate(frames):
-            _write_png(tmpdir / f"frame_{i:05d}.png", f)
-        if out.exists():
-            shutil.rmtree(out)
-        os.replace(tmpdir, out)
-    except BaseException:
-        shutil.rmtree(tmpdir, ignore_errors=True)
-        raise
-    return out
-
-
-def render_cli(args: Any) -> int:
-    """``tetherlab render SCENARIO --out P [--duration S] [--fps F]``."""
-    import sys
-
-    from tetherlab.scenario import load_scenario
-
-    sc = load_scenario(args.scenario)
-    try:
-        path = render_to(sc, args.out, getattr(args, "duration", None), float(getattr(args, "fps", 10.0) or 10.0))
-    except Exception as exc:  # noqa: BLE001 - any back-end failure becomes a clear message  # rendering back-end missing: a clear message, no traceback
-        sys.stderr.write(f"error: off-screen rendering failed ({type(exc).__name__}: {exc}); "
-                         "MUJOCO_GL=egl needs libEGL (Mesa)\n")
-        return 1
-    sys.stdout.write(f"wrote {path}\n")
-    return 0
-
-
-def view_cli(args: Any) -> int:
-    """``tetherlab view SCENARIO``: MuJoCo's passive viewer, or a clear message without a display."""
-    import sys
-
-    from tetherlab.scenario import load_scenario
-
-    if not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY") and sys.platform.startswith("linux"):
-        sys.stderr.write("error: no display (DISPLAY is not set); use `tetherlab render SCENARIO --out logs/NAME.mp4`\n")
-        return 1
-    try:
-        import mujoco.viewer
-    except Exception as exc:  # noqa: BLE001 - any back-end failure becomes a clear message
-        sys.stderr.write(f"error: mujoco.viewer is not available ({exc})\n")
-        return 1
-    sc = load_scenario(args.scenario)
-    scene = TetherScene(sc)
-    dt = float(scene.opts["dt"])
-    try:
-        with passive_callback(scene.callback):
-            viewer = mujoco.viewer.launch_passive(scene.model, scene.data)
-            k = 0
-            t_end = sc.simulation.duration
-            while viewer.is_running():
-                start = _time.perf_counter()
-                if sc.t_start + (k + 1) * dt <= t_end:
-                    k += 1
-                    model_before = scene.model
-                    scene.step(sc.t_start + k * dt)
-                    if scene.model is not model_before:  # rebuilt: reopen on the new model
-                        viewer.close()
-                        viewer = mujoco.viewer.launch_passive(scene.model, scene.data)
-                viewer.sync()
-                _time.sleep(max(0.0, dt - (_time.perf_counter() - start)))
-            viewer.close()
-    except Exception as exc:  # noqa: BLE001 - any back-end failure becomes a clear message
-        sys.stderr.write(f"error: the viewer failed ({type(exc).__name__}: {exc})\n")
-        return 1
-    return 0
