@@ -73,7 +73,7 @@ def test_catenary_closed_form(load_named, name):
 
 def test_catenary_through_solve(load_named):
     """The same check through the public solve(): the Result's end tensions after a short run."""
-    sc = load_named("catenary_two_media").override({"simulation": {"duration": 0.5, "output_interval": 0.25}})
+    sc = load_named("catenary_two_media").override({"simulation": {"duration": 0.4, "output_interval": 0.2}})
     ref = R.reference_for(sc)
     res = run(sc, "lumped", variant="published", options={"segments": 40})
     lo, up = res.end_values("tension")

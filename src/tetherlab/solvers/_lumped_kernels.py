@@ -7,9 +7,12 @@ State layout (capacity ``cap`` nodes, ``n`` in use):
 * ``seg_len`` : (cap − 1,) unstretched segment lengths, m; the top one (index n−2) follows
   ℓ(t) − (sum of the others) at every stage.
 
-Float parameters ``par`` and integer flags ``ipar`` are packed arrays (indices below) so
-that one compiled signature serves every scenario. External loads come from the shared
-kernels of :mod:`tetherlab.loads`; no load formula is written here.
+The cable and the media arrive as the shared record :class:`tetherlab.loads.LoadParams`
+(``lp``, passed into every kernel); the method's own numerical parameters ``par`` (the axial
+stiffness actually used, which ``EA_numerical`` may soften, the damping coefficient and the
+segment lengths) and integer flags ``ipar`` are packed arrays (indices below), so that one
+compiled signature serves every scenario. Weight, buoyancy, drag and added mass come from
+:func:`tetherlab.loads.point_load`; no load formula is written here.
 """
 
 from __future__ import annotations
@@ -20,41 +23,25 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
-from tetherlab.loads import (
-    added_mass_kernel,
-    drag_kernel,
-    net_weight_kernel,
-    segment_wet_fraction,
-)
+from tetherlab.loads import LoadParams, point_load, segment_wet_fraction
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
-# indices of par
-P_EA = 0  # axial stiffness used, N
+# indices of par (the method's numerical parameters; the cable's are in LoadParams)
+P_EA = 0  # axial stiffness used (the cable's EA or EA_numerical), N
 P_DAMP = 1  # ζ √(EA m): B_A = P_DAMP · l_k, N·s/m
-P_EI = 2  # bending stiffness, N·m² (0: no bending)
-P_M = 3  # mass per length, kg/m
-P_AREA = 4
-P_G = 5
-P_RHO_W = 6
-P_RHO_A = 7
-P_D = 8
-P_CN = 9
-P_CT_LEN = 10  # C_t × reference length, m
-P_CA = 11
-P_L0 = 12  # nominal segment length, m
-P_LBAR_CLAMP = 13  # l̄ of a clamped lower end's virtual joint (l0/2), m
-N_PAR = 14
+P_L0 = 2  # nominal segment length, m
+P_LBAR_CLAMP = 3  # l̄ of a clamped lower end's virtual joint (l0/2), m
+N_PAR = 4
 
 # indices of ipar
 I_NO_COMPRESSION = 0
-I_BENDING = 1
+I_BENDING = 1  # bending on (the stiffness is LoadParams.bending_stiffness)
 I_CLAMP_TOP = 2
 I_CLAMP_BOTTOM = 3
 I_FREE_BOTTOM = 4
-I_DRAG = 5
-N_IPAR = 6
+N_IPAR = 5
 
 # status codes of integrate()
 OK = 0
@@ -82,6 +69,7 @@ def nodal_forces(
     seg_len: FloatArray,
     top_rate: float,
     uc: FloatArray,
+    lp: LoadParams,
     par: FloatArray,
     ipar: IntArray,
     t_top: FloatArray,
@@ -103,12 +91,14 @@ def nodal_forces(
         the term −λ l̇ / l²).
     uc : ndarray, shape (3,)
         Current velocity, m/s.
+    lp : LoadParams
+        Cable and media (:func:`tetherlab.loads.load_params`); EI is its bending stiffness.
     par, ipar : ndarray
-        Packed parameters (module constants P_*, I_*).
+        The method's numerical parameters and flags (module constants P_*, I_*).
     t_top, t_bot : ndarray, shape (3,)
         Clamp tangents (pointing from the lower end to the winch) of clamped ends.
     work : tuple
-        From :func:`make_work`: the outputs below, then scratch arrays.
+        From :func:`make_work`: the preallocated outputs below.
     force : ndarray, shape (cap, 3)
         Output: total force on each node (internal + bending + weight + drag), N.
     mass_axial, mass_added : ndarray, shape (cap,)
@@ -122,15 +112,7 @@ def nodal_forces(
     seg_tension : ndarray, shape (cap − 1,)
         Output: segment tensions T_k, N.
     """
-    force, mass_axial, mass_added, node_tangent, seg_dir, seg_stretch, seg_tension = work[:7]
-    lam_tot = work[7][:n]
-    wet_node = work[8][:n]
-    strain_node = work[9][:n]
-    stretch = work[10][:n]
-    rho_w = work[11][:n]
-    rho_a = work[12][:n]
-    vrw = work[13][:n]
-    vra = work[14][:n]
+    force, mass_axial, mass_added, node_tangent, seg_dir, seg_stretch, seg_tension = work
     ns = n - 1
     EA = par[P_EA]
     damp = par[P_DAMP]
@@ -158,9 +140,10 @@ def nodal_forces(
             tens = 0.0
         seg_tension[k] = tens + damp * lk * deps
 
-    # partial submergence (shared kernel) and nodal lengths
+    # partial submergence of the segments (shared kernel)
     wet = segment_wet_fraction(r[0:ns, 2], r[1:n, 2])
     for i in range(n):
+        # nodal length Λ_i (half of each adjacent segment), its wet share and mean strain
         lt = 0.0
         lw = 0.0
         es = 0.0
@@ -175,9 +158,7 @@ def nodal_forces(
             lw += 0.5 * wet[i] * seg_len[i]
             es += seg_stretch[i] / seg_len[i] - 1.0
             cnt += 1.0
-        lam_tot[i] = lt
-        wet_node[i] = lw / lt
-        strain_node[i] = max(es / cnt, -0.99)
+        strain = max(es / cnt, -0.99)
         # nodal tangent
         if i == 0:
             for c in range(3):
@@ -193,34 +174,17 @@ def nodal_forces(
             node_tangent[i, 0] = ax / an
             node_tangent[i, 1] = ay / an
             node_tangent[i, 2] = az / an
-
-    # weight and buoyancy, added mass (shared kernels, per unit length × nodal length)
-    w = net_weight_kernel(par[P_M], par[P_AREA], par[P_G], par[P_RHO_W], par[P_RHO_A], wet_node)
-    ma = added_mass_kernel(par[P_CA], par[P_AREA], par[P_RHO_W], par[P_RHO_A], wet_node)
-    for i in range(n):
-        mass_axial[i] = par[P_M] * lam_tot[i]
-        mass_added[i] = ma[i] * lam_tot[i]
-        force[i, 0] = 0.0
-        force[i, 1] = 0.0
-        force[i, 2] = -w[i] * lam_tot[i]
-
-    # drag (shared kernel): wet share in water relative to the current, dry share in still air
-    if ipar[I_DRAG] != 0:
-        tang = node_tangent[0:n]
-        for i in range(n):
-            rho_w[i] = par[P_RHO_W]
-            rho_a[i] = par[P_RHO_A]
-            stretch[i] = math.sqrt(1.0 + strain_node[i])
-            for c in range(3):
-                vrw[i, c] = uc[c] - v[i, c]
-                vra[i, c] = -v[i, c]
-        dw = drag_kernel(rho_w, par[P_D], par[P_CN], par[P_CT_LEN], tang, vrw, stretch)
-        da = drag_kernel(rho_a, par[P_D], par[P_CN], par[P_CT_LEN], tang, vra, stretch)
-        for i in range(n):
-            lw = wet_node[i] * lam_tot[i]
-            la = lam_tot[i] - lw
-            for c in range(3):
-                force[i, c] += lw * dw[i, c] + la * da[i, c]
+        # weight, buoyancy, drag (wet share in water relative to the current, dry share in
+        # still air) and added mass per unit length: the shared kernel, times Λ_i
+        fx, fy, fz, ma = point_load(
+            lp, uc[0], uc[1], uc[2], lw / lt, node_tangent[i, 0], node_tangent[i, 1], node_tangent[i, 2],
+            v[i, 0], v[i, 1], v[i, 2], math.sqrt(1.0 + strain), 0.0, 0.0, 0.0,
+        )
+        mass_axial[i] = lp.mass_per_length * lt
+        mass_added[i] = ma * lt
+        force[i, 0] = fx * lt
+        force[i, 1] = fy * lt
+        force[i, 2] = fz * lt
 
     # axial forces
     for k in range(ns):
@@ -231,7 +195,7 @@ def nodal_forces(
 
     # bending: forces = −∇ Σ EI/l̄ (1 − q_{i−1}·q_i), with virtual segments at clamped ends
     if ipar[I_BENDING] != 0:
-        EI = par[P_EI]
+        EI = lp.bending_stiffness
         for i in range(1, ns):
             kb = EI / joint_length(seg_len, i, ns, par[P_L0])
             _joint(force, seg_dir, seg_stretch, i, kb)
@@ -291,6 +255,7 @@ def accelerations(
     seg_len: FloatArray,
     top_rate: float,
     uc: FloatArray,
+    lp: LoadParams,
     par: FloatArray,
     ipar: IntArray,
     t_top: FloatArray,
@@ -303,7 +268,7 @@ def accelerations(
     The nodal mass matrix m Λ I + a (I − q̂q̂ᵀ) is inverted in closed form:
     M⁻¹ f = (f·q̂) q̂ / (mΛ) + (f − (f·q̂) q̂) / (mΛ + a).
     """
-    nodal_forces(r, v, n, seg_len, top_rate, uc, par, ipar, t_top, t_bot, work)
+    nodal_forces(r, v, n, seg_len, top_rate, uc, lp, par, ipar, t_top, t_bot, work)
     force, mass_axial, mass_added, node_tangent = work[0], work[1], work[2], work[3]
     first = 0 if ipar[I_FREE_BOTTOM] != 0 else 1
     for c in range(3):
@@ -324,7 +289,7 @@ def accelerations(
 
 @numba.njit(cache=True, error_model="numpy")
 def make_work(cap: int) -> tuple:
-    """Work arrays of :func:`nodal_forces` for ``cap`` nodes: seven outputs, then scratch."""
+    """The seven output arrays of :func:`nodal_forces` for ``cap`` nodes (preallocated once)."""
     return (
         np.zeros((cap, 3)),
         np.zeros(cap),
@@ -333,14 +298,6 @@ def make_work(cap: int) -> tuple:
         np.zeros((cap - 1, 3)),
         np.ones(cap - 1),
         np.zeros(cap - 1),
-        np.zeros(cap),
-        np.zeros(cap),
-        np.zeros(cap),
-        np.zeros(cap),
-        np.zeros(cap),
-        np.zeros(cap),
-        np.zeros((cap, 3)),
-        np.zeros((cap, 3)),
     )
 
 
@@ -354,6 +311,7 @@ def _consistent_insertion(
     a_old: FloatArray,
     rate: float,
     uc: FloatArray,
+    lp: LoadParams,
     par: FloatArray,
     ipar: IntArray,
     t_top: FloatArray,
@@ -389,7 +347,7 @@ def _consistent_insertion(
     J = np.empty((mr, m))
     res = np.empty(mr)
     for it in range(4):
-        accelerations(r, v, n, seg_len, rate, uc, par, ipar, t_top, t_bot, acc, work)
+        accelerations(r, v, n, seg_len, rate, uc, lp, par, ipar, t_top, t_bot, acc, work)
         for j in range(k0, n - 1):
             for c in range(3):
                 res[3 * (j - k0) + c] = acc[j, c] - target[3 * (j - k0) + c]
@@ -398,12 +356,12 @@ def _consistent_insertion(
             cc = col % 3
             x0 = r[jn, cc]
             r[jn, cc] = x0 + h
-            accelerations(r, v, n, seg_len, rate, uc, par, ipar, t_top, t_bot, acc, work)
+            accelerations(r, v, n, seg_len, rate, uc, lp, par, ipar, t_top, t_bot, acc, work)
             for j in range(k0, n - 1):
                 for c in range(3):
                     J[3 * (j - k0) + c, col] = acc[j, c]
             r[jn, cc] = x0 - h
-            accelerations(r, v, n, seg_len, rate, uc, par, ipar, t_top, t_bot, acc, work)
+            accelerations(r, v, n, seg_len, rate, uc, lp, par, ipar, t_top, t_bot, acc, work)
             for j in range(k0, n - 1):
                 for c in range(3):
                     J[3 * (j - k0) + c, col] = (J[3 * (j - k0) + c, col] - acc[j, c]) / (2.0 * h)
@@ -433,6 +391,7 @@ def integrate(
     tab_len: FloatArray,
     tab_rate: FloatArray,
     tab_uc: FloatArray,
+    lp: LoadParams,
     par: FloatArray,
     ipar: IntArray,
     t_top: FloatArray,
@@ -459,7 +418,7 @@ def integrate(
         ℓ and dℓ/dt at the stage times.
     tab_uc : ndarray, shape (2 nsteps + 1, 3)
         Current velocity at the stage times.
-    par, ipar, t_top, t_bot : see :func:`nodal_forces`.
+    lp, par, ipar, t_top, t_bot : see :func:`nodal_forces`.
     variable_length : bool
         Apply the top-segment rule (insert at l_top ≥ 1.5 l0, merge at l_top < 0.5 l0).
     kinetic_damping : bool
@@ -505,7 +464,7 @@ def integrate(
             for c in range(3):
                 r[0, c] = tab_rb[j0, c]
                 v[0, c] = tab_vb[j0, c]
-        accelerations(r, v, n, seg_len, tab_rate[j0], tab_uc[j0], par, ipar, t_top, t_bot, k1v, work)
+        accelerations(r, v, n, seg_len, tab_rate[j0], tab_uc[j0], lp, par, ipar, t_top, t_bot, k1v, work)
         for i in range(n):
             for c in range(3):
                 k1r[i, c] = v[i, c]
@@ -517,7 +476,7 @@ def integrate(
             for c in range(3):
                 r1[0, c] = tab_rb[j0 + 1, c]
                 v1[0, c] = tab_vb[j0 + 1, c]
-        accelerations(r1, v1, n, seg_len, tab_rate[j0 + 1], tab_uc[j0 + 1], par, ipar, t_top, t_bot, k2v, work)
+        accelerations(r1, v1, n, seg_len, tab_rate[j0 + 1], tab_uc[j0 + 1], lp, par, ipar, t_top, t_bot, k2v, work)
         for i in range(n):
             for c in range(3):
                 k2r[i, c] = v1[i, c]
@@ -528,7 +487,7 @@ def integrate(
             for c in range(3):
                 r1[0, c] = tab_rb[j0 + 1, c]
                 v1[0, c] = tab_vb[j0 + 1, c]
-        accelerations(r1, v1, n, seg_len, tab_rate[j0 + 1], tab_uc[j0 + 1], par, ipar, t_top, t_bot, k3v, work)
+        accelerations(r1, v1, n, seg_len, tab_rate[j0 + 1], tab_uc[j0 + 1], lp, par, ipar, t_top, t_bot, k3v, work)
         for i in range(n):
             for c in range(3):
                 k3r[i, c] = v1[i, c]
@@ -540,7 +499,7 @@ def integrate(
             for c in range(3):
                 r1[0, c] = tab_rb[j0 + 2, c]
                 v1[0, c] = tab_vb[j0 + 2, c]
-        accelerations(r1, v1, n, seg_len, tab_rate[j0 + 2], tab_uc[j0 + 2], par, ipar, t_top, t_bot, k4v, work)
+        accelerations(r1, v1, n, seg_len, tab_rate[j0 + 2], tab_uc[j0 + 2], lp, par, ipar, t_top, t_bot, k4v, work)
         h6 = dt / 6.0
         for i in range(n):
             for c in range(3):
@@ -586,7 +545,7 @@ def integrate(
                 if n + 1 > cap:
                     return n, CAPACITY, step
                 if smooth_insertion:
-                    accelerations(r, v, n, seg_len, tab_rate[j0 + 2], tab_uc[j0 + 2], par, ipar, t_top, t_bot, a_old, work)
+                    accelerations(r, v, n, seg_len, tab_rate[j0 + 2], tab_uc[j0 + 2], lp, par, ipar, t_top, t_bot, a_old, work)
                 # new node at unstretched distance l0 above node n−2, on the chord; its velocity
                 # interpolates between node n−2 and the material leaving the winch, −(dℓ/dt) q_top
                 # (the winch node itself is a fixed point, not a material point)
@@ -612,7 +571,7 @@ def integrate(
                 counters[0] += 1
                 if smooth_insertion:
                     _consistent_insertion(r, v, n, seg_len, f, a_old, tab_rate[j0 + 2], tab_uc[j0 + 2],
-                                          par, ipar, t_top, t_bot, work)
+                                          lp, par, ipar, t_top, t_bot, work)
             elif top < 0.5 * l0:
                 if n <= 3:
                     return n, TOO_SHORT, step

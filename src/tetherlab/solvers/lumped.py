@@ -64,6 +64,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from tetherlab.frames import project_loads
+from tetherlab.loads import LoadParams, load_params
 from tetherlab.result import Result, ResultRecorder
 from tetherlab.scenario import Scenario, ScenarioError
 from tetherlab.solvers import SolverError
@@ -282,20 +283,12 @@ class LumpedModel:
         self.scenario = scenario
         self.settings = settings
         c = scenario.cable
-        env = scenario.environment
+        #: cable and media, the shared load record (loads.point_load reads it in the kernels)
+        self.lp: LoadParams = load_params(scenario)
+        #: the method's numerical parameters: the EA actually used, damping, segment lengths
         self.par = np.zeros(K.N_PAR)
         self.par[K.P_EA] = settings.EA
         self.par[K.P_DAMP] = settings.damping_ratio * math.sqrt(settings.EA * c.mass_per_length)
-        self.par[K.P_EI] = settings.EI
-        self.par[K.P_M] = c.mass_per_length
-        self.par[K.P_AREA] = c.area
-        self.par[K.P_G] = env.gravity
-        self.par[K.P_RHO_W] = env.water_density
-        self.par[K.P_RHO_A] = env.air_density
-        self.par[K.P_D] = c.diameter
-        self.par[K.P_CN] = c.drag_normal
-        self.par[K.P_CT_LEN] = c.drag_tangential * c.tangential_drag_length
-        self.par[K.P_CA] = c.added_mass
         self.par[K.P_L0] = settings.l0
         self.par[K.P_LBAR_CLAMP] = 0.5 * settings.l0
         self.ipar = np.zeros(K.N_IPAR, dtype=np.int64)
@@ -306,7 +299,6 @@ class LumpedModel:
             settings.bending and not scenario.lower_end_free and scenario.lower_end.bending == "clamped"
         )
         self.ipar[K.I_FREE_BOTTOM] = int(scenario.lower_end_free)
-        self.ipar[K.I_DRAG] = int(c.drag_normal > 0.0 or c.drag_tangential > 0.0)
         if c.drag_binormal != c.drag_normal or c.drag_law != "crossflow":
             raise ScenarioError(
                 scenario.source, "[cable] drag_binormal / drag_law", (c.drag_binormal, c.drag_law),
@@ -388,7 +380,7 @@ class LumpedModel:
         rb, vb, ell, rate, uc = (boundary or self.boundary)(ts)
         n, status, bad = K.integrate(
             self.r, self.v, self.seg_len, self.n, nsteps, dt, rb, vb, ell, rate, uc,
-            self.par, self.ipar, self.t_top, self.t_bot, self.variable_length, kinetic_damping, self.counters,
+            self.lp, self.par, self.ipar, self.t_top, self.t_bot, self.variable_length, kinetic_damping, self.counters,
         )
         if status != K.OK:
             step = self.steps + bad + 1
@@ -451,7 +443,7 @@ class LumpedModel:
 
     def _static_force(self, uc: FloatArray) -> FloatArray:
         w = self._work
-        K.nodal_forces(self.r, self.v, self.n, self.seg_len, 0.0, uc, self.par, self.ipar, self.t_top, self.t_bot, w)
+        K.nodal_forces(self.r, self.v, self.n, self.seg_len, 0.0, uc, self.lp, self.par, self.ipar, self.t_top, self.t_bot, w)
         return w[0][self._free_slice()].ravel().copy()
 
     def _newton(self, uc: FloatArray, max_iter: int = 60) -> tuple[bool, int]:
@@ -460,7 +452,7 @@ class LumpedModel:
         keep = int(self.ipar[K.I_NO_COMPRESSION])
         self.ipar[K.I_NO_COMPRESSION] = 0
         self.v[: self.n] = 0.0
-        scale = np.repeat(np.maximum(self.evaluate(uc)["mass_axial"][fs] * max(self.par[K.P_G], 1e-3), 1e-12), 3)
+        scale = np.repeat(np.maximum(self.evaluate(uc)["mass_axial"][fs] * max(self.lp.gravity, 1e-3), 1e-12), 3)
         h = 1e-6 * self.settings.l0
         try:
             for it in range(max_iter + 1):
@@ -538,7 +530,7 @@ class LumpedModel:
         """
         w = self._work
         K.nodal_forces(self.r, self.v, self.n, self.seg_len, top_rate, np.asarray(uc, dtype=float),
-                       self.par, self.ipar, self.t_top, self.t_bot, w)
+                       self.lp, self.par, self.ipar, self.t_top, self.t_bot, w)
         n = self.n
         return {
             "force": w[0][:n].copy(),
@@ -555,7 +547,7 @@ class LumpedModel:
         ev = self.evaluate(uc)
         first = 0 if self.ipar[K.I_FREE_BOTTOM] else 1
         f = np.linalg.norm(ev["force"][first : self.n - 1], axis=1)
-        g = max(self.par[K.P_G], 1e-3)
+        g = max(self.lp.gravity, 1e-3)
         scale = np.maximum(ev["mass_axial"][first : self.n - 1] * g, 1e-12)
         if not np.all(np.isfinite(f)):
             return math.inf
@@ -604,18 +596,19 @@ class LumpedModel:
 
     def _nodal_weight(self) -> FloatArray:
         """Vertical weight+buoyancy force on each node, N (negative sinks); shape (n,)."""
-        saved = (self.v[: self.n].copy(), self.par[K.P_EA], self.par[K.P_DAMP], int(self.ipar[K.I_BENDING]), int(self.ipar[K.I_DRAG]))
+        saved = (self.v[: self.n].copy(), self.par[K.P_EA], self.par[K.P_DAMP], int(self.ipar[K.I_BENDING]))
         try:
+            # at rest in still water the drag vanishes; without EA, damping and bending only
+            # weight and buoyancy are left
             self.v[: self.n] = 0.0
             self.par[K.P_EA] = 0.0
             self.par[K.P_DAMP] = 0.0
             self.ipar[K.I_BENDING] = 0
-            self.ipar[K.I_DRAG] = 0
             fz = self.evaluate(np.zeros(3))["force"][:, 2]
         finally:
             self.v[: self.n] = saved[0]
             self.par[K.P_EA], self.par[K.P_DAMP] = saved[1], saved[2]
-            self.ipar[K.I_BENDING], self.ipar[K.I_DRAG] = saved[3], saved[4]
+            self.ipar[K.I_BENDING] = saved[3]
         return fz
 
     # -- output ------------------------------------------------------------------------
