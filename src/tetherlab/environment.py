@@ -85,19 +85,3 @@ class Environment:
         """
         f = np.asarray(wet_fraction, dtype=float)
         return self.air_density + f * (self.water_density - self.air_density)
-
-    def flow_velocity(self, t: float, wet_fraction: float | FloatArray) -> FloatArray:
-        """Velocity of the surrounding fluid, m/s: the current weighted by the wet fraction.
-
-        Parameters
-        ----------
-        t : float
-            Time, s.
-        wet_fraction : float or ndarray, shape (n,)
-
-        Returns
-        -------
-        ndarray, shape (n, 3) (or (3,) for a scalar wet fraction)
-        """
-        f = np.asarray(wet_fraction, dtype=float)
-        return np.multiply.outer(f, self.current.at(t))

@@ -243,19 +243,3 @@ class Motion:
         up to O(dt²))."""
         t = np.asarray(t, dtype=float)
         return (self.length(t + dt) - self.length(t - dt)) / (2.0 * dt)
-
-    def straight_chord_lengths(self, t: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """Paper's straight-chord geometry: (ℓ1_g in water, ℓ2_g in air, α_g entry angle rad).
-
-        Valid for a winch above and a vehicle below the surface; shapes like t.
-        """
-        r = np.atleast_2d(self.vehicle_position(t))
-        w = np.asarray(self.winch_position)
-        h0 = -r[:, 2]
-        h1 = w[2]
-        horiz = np.linalg.norm((w - r)[:, :2], axis=1)
-        alpha = np.arctan2(h0 + h1, horiz)
-        l1 = h0 / np.sin(alpha)
-        l2 = h1 / np.sin(alpha)
-        shape = np.shape(t)
-        return l1.reshape(shape), l2.reshape(shape), alpha.reshape(shape)

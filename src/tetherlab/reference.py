@@ -47,9 +47,8 @@ TANK_OBSERVATION_POINTS: tuple[float, ...] = (0.30, 0.85, 1.40, 1.95)
 PAPER_TANK_ERRORS: tuple[float, ...] = (0.20, 0.10, 0.035, 0.015)
 #: Paper tank test: the reported tension range, N.
 PAPER_TANK_TENSION_RANGE_N: tuple[float, float] = (0.0, 15.0)
-#: Tank test (§7.2 C, DA-12): current speed, m/s, ramp time, s, and the averaging window, s.
-TANK_CURRENT_SPEED = 0.35
-TANK_RAMP_TIME = 10.0
+#: Tank test (§7.2 C, DA-12): the averaging window, s (the current and its ramp are in the
+#: tank scenarios, not here).
 TANK_AVERAGE_WINDOW = 10.0
 
 #: The documented initial state of the paper cases (§7.1, DA-9; [checked] in physics.md, not

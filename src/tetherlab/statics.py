@@ -5,7 +5,10 @@ rest) is solved in global vectors with the arc length s measured from the lower 
 
     r' = (1+ε) t,   F' = −f(r, t),   M' = −(1+ε) t × F,   t' = (M/EI) × t,   ε = F·t/EA,
 
-with f the shared distributed load (:mod:`tetherlab.loads`). In the flexible limit
+with f the shared distributed load (:func:`tetherlab.loads.point_load` and
+:func:`~tetherlab.loads.distributed_load` with the scenario's
+:class:`~tetherlab.loads.LoadParams`; zero twist, so the material normal is the geometric
+one). In the flexible limit
 (EI = 0) the state is (r, F) with t = F/|F|. The medium switches exactly at z = 0 through
 an integration event (sharp switch, as in the shooting method).
 
@@ -13,8 +16,10 @@ Both ends are pinned in the static problem: a clamped end is clamped at the stat
 (physics.md §2.5 note 2), so the initial state of every method is the pinned–pinned
 equilibrium. A free lower end (tank test) hangs straight down in still water.
 
-Solved by shooting from the lower end (damped Newton, forward-difference Jacobian), or by
-multiple shooting when the bending boundary layer makes single shooting ill-conditioned.
+The flexible equilibrium is solved by single shooting from the lower end (damped Newton,
+forward-difference Jacobian). With bending stiffness it is the start of a collocation solve
+(``scipy.integrate.solve_bvp``, a wet and a dry sub-domain joined at the waterline), with EI
+raised by continuation from a value where the flexible shape is a good guess.
 """
 
 from __future__ import annotations
@@ -32,6 +37,7 @@ from scipy.integrate import solve_ivp
 from scipy.optimize import brentq
 
 from tetherlab.frames import geometric_frame, project_loads, unit
+from tetherlab.loads import current_at, distributed_load, load_params, point_load, point_weight
 from tetherlab.scenario import Scenario
 
 FloatArray = NDArray[np.float64]
@@ -61,7 +67,7 @@ class StaticState:
     length : float
         ℓ at ``t_start``, m.
     info : dict
-        Solver statistics: method (single/multiple shooting, analytic), iterations, residual.
+        Solver statistics: method (single shooting, collocation, analytic), iterations, residual.
     """
 
     s: FloatArray
@@ -214,20 +220,41 @@ def integrate_across_waterline(
 class _StaticProblem:
     def __init__(self, scenario: Scenario) -> None:
         self.sc = scenario
-        self.loads = scenario.loads
+        self.params = load_params(scenario)
         self.EA = scenario.cable.EA
         self.EI = scenario.cable.EI
         self.t0 = scenario.t_start
-        self.uc = scenario.environment.current.at(self.t0)
-        self.has_current = bool(np.any(self.uc != 0.0))
-        self.zero = np.zeros((1, 3))
+        self.uc = current_at(self.params, self.t0)
+        self.has_current = any(u != 0.0 for u in self.uc)
+        self.anisotropic = self.params.anisotropic != 0.0
 
     def load(self, t: FloatArray, wet: float, eps: float) -> FloatArray:
-        w = np.array([wet])
-        f = self.loads.weight_force(w)[0]
-        if self.has_current and wet > 0.0:
-            f = f + self.loads.drag(self.t0, w, t[None, :], self.zero, np.array([eps]))[0]
-        return f
+        """Distributed load on the cable at rest, N/m; shape (3,) (:func:`point_load`)."""
+        nx = ny = nz = 0.0
+        if self.anisotropic:
+            nx, ny, nz = geometric_frame(t[None, :])[0][0]
+        ux, uy, uz = self.uc
+        fx, fy, fz, _ = point_load(
+            self.params, ux, uy, uz, wet, t[0], t[1], t[2], 0.0, 0.0, 0.0, math.sqrt(1.0 + eps), nx, ny, nz
+        )
+        return np.array([fx, fy, fz])
+
+    def net_weight(self, wet: float) -> float:
+        """Net weight (m − ρ(F)A) g, N/m (:func:`point_weight`)."""
+        return point_weight(self.params, wet)[0]
+
+    def load_batch(self, t: FloatArray, wet: float, eps: FloatArray) -> FloatArray:
+        """Distributed load at m points of one medium, N/m; shape (m, 3) (:func:`distributed_load`)."""
+        m = t.shape[0]
+        tc = np.ascontiguousarray(t)
+        normal = np.ascontiguousarray(geometric_frame(tc)[0]) if self.anisotropic else np.zeros((0, 3))
+        force = np.empty((m, 3))
+        added = np.empty(m)
+        distributed_load(
+            self.params, self.t0, np.full(m, wet), tc, np.zeros((m, 3)), np.sqrt(1.0 + eps), normal, force, added,
+            self.has_current and wet > 0.0,
+        )
+        return force
 
     def rhs_flexible(self, s: float, y: FloatArray, wet: float) -> FloatArray:
         F = y[3:6]
@@ -428,21 +455,9 @@ def _solve(scenario: Scenario, n_samples: int) -> StaticState:
         info["method"] = "single shooting (flexible)"
         return _state(s_all, y[:, 0:3], tangent, y[:, 3:6], np.zeros_like(tangent), crossings, ell, info)
 
-    # bending: unknowns F(0) and the tangent angles at s = 0
-    EI = scenario.cable.EI
-
-    def y0_of(p: FloatArray) -> FloatArray:
-        th, ph = p[3], p[4]
-        t0 = np.array([-math.cos(ph) * math.sin(th), math.cos(ph) * math.cos(th), math.sin(ph)])
-        return np.concatenate([rv, t0, p[0:3], np.zeros(3)])
-
-    def end_residual(yend: FloatArray) -> FloatArray:
-        n0, b0 = geometric_frame(yend[3:6])
-        M = yend[9:12]
-        return np.concatenate([yend[0:3] - rw, [float(M @ n0) * ell / EI, float(M @ b0) * ell / EI]])
-
+    # bending: collocation started from the flexible shape
     T_est = float(np.linalg.norm(F0))
-    info["kappa_l"] = math.sqrt(max(T_est, 1e-9) / EI) * ell
+    info["kappa_l"] = math.sqrt(max(T_est, 1e-9) / scenario.cable.EI) * ell
     y0 = np.concatenate([rv, F0])
     _, crossings, pieces = integrate_across_waterline(pb.rhs_flexible, y0, (0.0, ell), dense=True)
     s_f, y_f = _sample(pieces, n_samples, ell, 6)
@@ -457,11 +472,7 @@ def _rhs_bending_vec(pb: "_StaticProblem", y: FloatArray, wet: float) -> FloatAr
     F = y[6:9].T
     M = y[9:12].T
     eps = np.sum(F * t, axis=1) / pb.EA
-    m = t.shape[0]
-    wetv = np.full(m, wet)
-    f = pb.loads.weight_force(wetv)
-    if pb.has_current and wet > 0.0:
-        f = f + pb.loads.drag(pb.t0, wetv, t, np.zeros((m, 3)), eps)
+    f = pb.load_batch(t, wet, eps)
     dy = np.empty_like(y)
     dy[0:3] = ((1.0 + eps)[:, None] * t).T
     dy[3:6] = np.cross(M / pb.EI, t).T
@@ -595,56 +606,6 @@ def _collocation(
     }
 
 
-def _multiple_shooting(
-    pb: _StaticProblem,
-    y0_of: Callable[[FloatArray], FloatArray],
-    p0: FloatArray,
-    scale: FloatArray,
-    end_residual: Callable[[FloatArray], FloatArray],
-    ell: float,
-    kappa_l: float,
-    n_samples: int,
-    name: str,
-) -> tuple[FloatArray, FloatArray, list[float], dict[str, Any]]:
-    """Multiple shooting with K segments of length ≲ 8/κ; unknowns p0 and interior states."""
-    K = max(2, int(math.ceil(kappa_l / 8.0)))
-    nodes = np.linspace(0.0, ell, K + 1)
-    # initial guess of interior states from a single (possibly inaccurate) sweep of the flexible-like guess
-    guess = []
-    y = y0_of(p0)
-    for j in range(K - 1):
-        try:
-            y, _, _ = integrate_across_waterline(pb.rhs_bending, y, (nodes[j], nodes[j + 1]))
-        except FloatingPointError:
-            pass
-        guess.append(y.copy())
-    x0 = np.concatenate([p0] + guess)
-    xscale = np.concatenate([scale] + [np.concatenate([np.full(3, ell), np.ones(3), np.full(3, scale[0]), np.full(3, scale[0])])] * (K - 1))
-
-    def residual(x: FloatArray) -> FloatArray:
-        starts = [y0_of(x[:5])] + [x[5 + 12 * j: 17 + 12 * j] for j in range(K - 1)]
-        out = []
-        for j in range(K):
-            yend, _, _ = integrate_across_waterline(pb.rhs_bending, starts[j], (nodes[j], nodes[j + 1]))
-            if j < K - 1:
-                d = yend - starts[j + 1]
-                out.append(np.concatenate([d[0:3] / ell, d[3:6], d[6:9] / scale[0], d[9:12] / (scale[0] * ell)]))
-            else:
-                out.append(end_residual(yend))
-        return np.concatenate(out)
-
-    x, it, res = _newton(residual, x0, tol=1e-10, max_iter=80, scale=xscale, what=f"{name}: statics (multiple shooting, K={K})")
-    starts = [y0_of(x[:5])] + [x[5 + 12 * j: 17 + 12 * j] for j in range(K - 1)]
-    pieces_all: list[Any] = []
-    crossings_all: list[float] = []
-    for j in range(K):
-        _, cr, pieces = integrate_across_waterline(pb.rhs_bending, starts[j], (nodes[j], nodes[j + 1]), dense=True)
-        pieces_all += pieces
-        crossings_all += cr
-    s_all, y = _sample(pieces_all, n_samples, ell, 12)
-    return s_all, y, crossings_all, {"method": f"multiple shooting (K={K})", "iterations": it, "residual": res}
-
-
 def _free_hanging(scenario: Scenario, pb: _StaticProblem, ell: float, rw: FloatArray, n: int) -> StaticState:
     if pb.has_current:
         raise StaticsError(
@@ -656,22 +617,17 @@ def _free_hanging(scenario: Scenario, pb: _StaticProblem, ell: float, rw: FloatA
     # hanging straight down: z(s) = z_top − (ℓ − s)(stretch neglected in the position, < 1e-6 here)
     pos = np.tile(rw, (n, 1))
     pos[:, 2] = z_top - (ell - s)
-    wet = (pos[:, 2] < 0.0).astype(float)
-    # tension of the part below s: ∫0^s W ds'
-    W = pb.loads.net_weight(wet)
-    Wmid = 0.5 * (W[1:] + W[:-1])
-    T = np.concatenate([[0.0], np.cumsum(Wmid * np.diff(s))])
-    # exact integral across the waterline
+    # tension of the part below s: T(s) = ∫0^s W ds', exact across the waterline
     crossings: list[float] = []
     if pos[0, 2] < 0.0 < z_top:
         sP = ell - z_top
         crossings.append(sP)
-        Ww, Wa = pb.loads.net_weight(np.array([1.0, 0.0]))
+        Ww, Wa = pb.net_weight(1.0), pb.net_weight(0.0)
         T = np.where(s <= sP, Ww * s, Ww * sP + Wa * (s - sP))
     elif pos[0, 2] >= 0.0:
-        T = pb.loads.net_weight(np.array([0.0]))[0] * s
+        T = pb.net_weight(0.0) * s
     else:
-        T = pb.loads.net_weight(np.array([1.0]))[0] * s
+        T = pb.net_weight(1.0) * s
     tangent = np.tile([0.0, 0.0, 1.0], (n, 1))
     force = T[:, None] * tangent
     info = {"method": "analytic (free hanging, still water)", "iterations": 0, "residual": 0.0}
