@@ -21,7 +21,7 @@ from numpy.typing import NDArray
 from scipy.integrate import solve_bvp
 from scipy.optimize import brentq, root
 
-from tetherlab.loads import drag_kernel
+from tetherlab.loads import LoadParams, distributed_load
 
 if TYPE_CHECKING:  # pragma: no cover
     from tetherlab.scenario import Scenario
@@ -567,7 +567,7 @@ def steady_cable_bvp(
     """Steady flexible cable in a uniform current with weight, by ``solve_bvp`` (§6.5 "with weight").
 
     r' = (1 + ε) F/|F|, F' = −(w + f_drag(t, U)), r(0) = r_a, r(L0) = r_b, with the cross-flow drag
-    of :func:`tetherlab.loads.drag_kernel` (the shared load formula).
+    of :func:`tetherlab.loads.distributed_load` (the shared load formula) on a cable at rest.
 
     Parameters
     ----------
@@ -599,22 +599,24 @@ def steady_cable_bvp(
         guess = _two_point_guess(r_a, r_b, length, U, density, diameter, drag_normal, w)
     r0, F0 = guess(s)
     y0 = np.vstack([r0.T, F0.T])
-    dens = np.full(s.size, density)
+    # drag only (no mass, no displaced area): the weight is the given vector w
+    p = LoadParams(0.0, 0.0, float(diameter), 0.0, float(density), 0.0, float(drag_normal), float(drag_normal),
+                   float(drag_tangential_length), 0.0, 0.0, 0.0, float(U[0]), float(U[1]), float(U[2]), 0.0,
+                   float(EA), 0.0, 0.0)
 
     def fun(ss: FloatArray, y: FloatArray) -> FloatArray:
         F = y[3:6].T
         T = np.linalg.norm(F, axis=1)
         t = F / T[:, None]
         m = t.shape[0]
-        vr = np.ascontiguousarray(np.broadcast_to(U, (m, 3)))
-        dk = drag_kernel(np.full(m, density), diameter, drag_normal, drag_tangential_length,
-                         np.ascontiguousarray(t), vr, np.sqrt(1.0 + T * inv_ea))
+        dk = np.empty((m, 3))
+        distributed_load(p, 0.0, np.ones(m), np.ascontiguousarray(t), np.zeros((m, 3)), np.sqrt(1.0 + T * inv_ea),
+                         np.zeros((0, 3)), dk, np.empty(m))
         return np.vstack([((1.0 + T * inv_ea)[:, None] * t).T, -(w[None, :] + dk).T])
 
     def bc(ya: FloatArray, yb: FloatArray) -> FloatArray:
         return np.concatenate([ya[0:3] - r_a, yb[0:3] - r_b])
 
-    del dens
     sol = solve_bvp(fun, bc, s, y0, tol=tol, max_nodes=200000)
     if sol.status != 0:
         raise RuntimeError(f"steady cable BVP did not converge: {sol.message}")
