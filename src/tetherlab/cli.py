@@ -2,6 +2,21 @@
 
 Every command is a thin wrapper over library functions that tests and ``comparisons/``
 scripts call directly.
+
+Exit status (the same for every command):
+
+====  =================================================================================
+0     done
+1     the command ran but produced nothing useful (e.g. every method of a compare failed)
+2     bad input: scenario file, command-line option, output path; one line on stderr,
+      naming the file or option, the key, the value and what was expected
+3     a method failed (:class:`~tetherlab.solvers.SolverError`: step, time, reason)
+130   interrupted by SIGINT (Ctrl-C); 143 by SIGTERM. Nothing half-written is left behind.
+====  =================================================================================
+
+The entry point, not the library, decides the process environment: :func:`main` sets
+``MUJOCO_GL=egl`` when there is no display (and the variable is unset), before any MuJoCo
+import; no library module sets an environment variable.
 """
 
 from __future__ import annotations
@@ -10,15 +25,187 @@ import argparse
 import json
 import logging
 import math
+import os
+import signal
 import sys
+import tempfile
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, NoReturn, Sequence
 
 import numpy as np
 
 from tetherlab.scenario import ScenarioError, load_scenario
 
 log = logging.getLogger("tetherlab")
+
+EXIT_OK, EXIT_INPUT, EXIT_SOLVER = 0, 2, 3
+#: where command-line errors say they come from
+CLI_SOURCE = "command line"
+
+
+class Interrupted(KeyboardInterrupt):
+    """SIGINT or SIGTERM received by the ``tetherlab`` process (a KeyboardInterrupt, so code
+    that cleans up on Ctrl-C cleans up on SIGTERM too).
+
+    Parameters
+    ----------
+    signum : int
+        The signal number (``signal.SIGINT`` or ``signal.SIGTERM``).
+    """
+
+    def __init__(self, signum: int) -> None:
+        self.signum = int(signum)
+        super().__init__(signal.Signals(self.signum).name)
+
+
+class _Progress:
+    """What the running command is doing and what it has finished (for the interrupt line)."""
+
+    def __init__(self) -> None:
+        self.stage = "starting"
+        self.done: list[str] = []
+
+    def summary(self) -> str:
+        finished = f"finished: {', '.join(self.done)}" if self.done else "nothing was written"
+        return f"while {self.stage}; {finished}"
+
+
+_progress = _Progress()
+
+
+# ---------------------------------------------------------------------------------------
+# input checks (all before any solving)
+# ---------------------------------------------------------------------------------------
+
+
+def resolve_scenario(arg: str) -> Path:
+    """The scenario file named on the command line: a path, or the name of a shipped scenario.
+
+    Parameters
+    ----------
+    arg : str
+        ``path/to/case.toml``, or ``paper_acceleration`` (see ``tetherlab.resources``).
+
+    Returns
+    -------
+    Path
+        The path as given when it exists (or looks like a path), else the shipped file.
+    """
+    path = Path(arg)
+    if path.exists() or "/" in arg or os.sep in arg or arg.endswith(".toml"):
+        return path
+    from tetherlab.resources import scenario_path
+
+    try:
+        return scenario_path(arg)
+    except FileNotFoundError:
+        return path  # load_scenario says "an existing TOML file"
+
+
+def check_output_path(value: str | Path, option: str, suffix: str | None = None) -> Path:
+    """Check that a file can be written at ``value``, without writing anything.
+
+    Parameters
+    ----------
+    value : str or Path
+        The output file.
+    option : str
+        The option it came from (``--out``, ``--rrd``), for the message.
+    suffix : str, optional
+        Suffix the writer adds when missing (``.npz`` for a Result).
+
+    Returns
+    -------
+    Path
+        The path that will be written.
+
+    Raises
+    ------
+    ScenarioError
+        For an existing directory, a folder that cannot be created (a file in the way) or a
+        folder that is not writable.
+    """
+    path = Path(value)
+    if path.is_dir() or str(value).endswith(("/", os.sep)):
+        raise ScenarioError(CLI_SOURCE, option, str(value), "a file path; this names a directory")
+    if suffix and path.suffix != suffix:
+        path = path.with_suffix(suffix)
+    if path.is_dir():
+        raise ScenarioError(CLI_SOURCE, option, str(value), f"a file path; {path} is an existing directory")
+    folder = path.parent
+    while not folder.exists():
+        folder = folder.parent
+    if not folder.is_dir():
+        raise ScenarioError(CLI_SOURCE, option, str(value), f"a path whose folders can be created; {folder} is a file")
+    try:  # the only sure test of writability (root ignores mode bits; read-only mounts)
+        fd, probe = tempfile.mkstemp(prefix=".tetherlab-probe-", dir=folder)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        raise ScenarioError(CLI_SOURCE, option, str(value), f"a path in a writable folder; {folder}: {exc.strerror or exc}") from None
+    return path
+
+
+def parse_options(text: str | None) -> dict[str, Any]:
+    """``--options`` JSON: an object of method options (empty when not given).
+
+    Raises
+    ------
+    ScenarioError
+        For invalid JSON or JSON that is not an object.
+    """
+    if not text:
+        return {}
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise ScenarioError(CLI_SOURCE, "--options", text, f"a JSON object, e.g. '{{\"dt\": 0.01}}' ({exc.msg} at character {exc.pos})") from None
+    if not isinstance(value, dict):
+        raise ScenarioError(CLI_SOURCE, "--options", text, "a JSON object {\"option\": value, ...}")
+    return value
+
+
+def check_method(scenario: Any, method: str, variant: str | None, cli_options: dict[str, Any]) -> str:
+    """Check ``--method``, ``--variant`` and every option (scenario table and ``--options``).
+
+    Options go through the method's declaration (``METHOD`` with
+    :func:`tetherlab.solvers.validate_options`) when it has one; a method not yet declared
+    checks its own options when it runs.
+
+    Returns
+    -------
+    str
+        The variant to run (the method's default when ``variant`` is None).
+
+    Raises
+    ------
+    ScenarioError
+        Unknown method or variant, or a bad option (naming ``[methods.<name>] key``).
+    """
+    from tetherlab import solvers
+
+    if method not in solvers.METHODS:
+        raise ScenarioError(CLI_SOURCE, "--method", method, f"one of {sorted(solvers.METHODS)}")
+    try:
+        module = solvers.load_method(method)
+    except ImportError as exc:
+        raise ScenarioError(CLI_SOURCE, "--method", method, f"a method available in this installation ({exc})") from None
+    spec_type = getattr(solvers, "MethodSpec", None)
+    spec = getattr(module, "METHOD", None)
+    spec = spec if spec_type is not None and isinstance(spec, spec_type) else None
+    known = tuple(spec.variants) if spec is not None else tuple(getattr(module, "VARIANTS", ("default",)))
+    chosen = known[0] if variant is None else variant
+    if chosen not in known:
+        raise ScenarioError(CLI_SOURCE, "--variant", variant, f"a variant of {method}: one of {list(known)}")
+    if spec is not None:
+        solvers.validate_options(spec, scenario.method_options(method), scenario.source)
+        solvers.validate_options(spec, cli_options, "--options")
+    return chosen
+
+
+# ---------------------------------------------------------------------------------------
+# commands
+# ---------------------------------------------------------------------------------------
 
 
 def _summary(result: Any) -> str:
@@ -39,37 +226,51 @@ def _summary(result: Any) -> str:
     return "\n".join(lines)
 
 
-def cmd_run(args: argparse.Namespace) -> int:
-    from tetherlab.solvers import SolverError, run
+def _default_out(scenario_name: str, method: str, variant: str) -> Path:
+    """``./logs/<scenario>/<method>[_<variant>].npz`` (the variant unless it is ``default``)."""
+    label = method if variant == "default" else f"{method}_{variant}"
+    return Path("logs") / scenario_name / f"{label}.npz"
 
-    scenario = load_scenario(args.scenario)
-    options = json.loads(args.options) if args.options else None
-    try:
-        result = run(scenario, args.method, variant=args.variant, options=options, progress=not args.quiet)
-    except SolverError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 3
-    out = Path(args.out) if args.out else Path("logs") / scenario.name / f"{result.method.replace('[', '_').replace(']', '')}.npz"
+
+def cmd_run(args: argparse.Namespace) -> int:
+    """``tetherlab run``: check everything, solve one method, write its Result (and extras)."""
+    from tetherlab import solvers
+
+    _progress.stage = "reading the scenario"
+    scenario = load_scenario(resolve_scenario(args.scenario))
+    options = parse_options(args.options)
+    variant = check_method(scenario, args.method, args.variant, options)
+    out = check_output_path(args.out or _default_out(scenario.name, args.method, variant), "--out", ".npz")
+    rrd = check_output_path(args.rrd, "--rrd") if args.rrd else None
+    _progress.stage = f"solving {args.method} on {scenario.name}"
+    result = solvers.run(scenario, args.method, variant=variant, options=options or None, progress=not args.quiet)
+    _progress.stage = f"writing the Result to {out}"
     path = result.save(out)
+    _progress.done.append(f"Result {path}")
     print(_summary(result))
     print(f"result written to {path}")
-    if args.rrd:
+    if rrd is not None:
         from tetherlab.rerun_log import write_recording
 
-        rrd = write_recording([result], scenario, args.rrd)
-        print(f"rerun recording written to {rrd}")
+        _progress.stage = f"writing the recording {rrd}"
+        written = write_recording([result], scenario, rrd)
+        _progress.done.append(f"recording {written}")
+        print(f"rerun recording written to {written}")
     if args.figures:
         from tetherlab.figures import paper_figures
 
+        _progress.stage = "writing the figures"
         for fig in paper_figures(result, path.parent):
+            _progress.done.append(f"figure {fig}")
             print(f"figure written to {fig}")
-    return 0
+    return EXIT_OK
 
 
 def cmd_info(args: argparse.Namespace) -> int:
+    """``tetherlab info``: derived cable properties and the initial static state."""
     from tetherlab.statics import static_state
 
-    scenario = load_scenario(args.scenario)
+    scenario = load_scenario(resolve_scenario(args.scenario))
     env = scenario.environment
     print(f"scenario {scenario.name} ({scenario.source})")
     if scenario.description:
@@ -77,6 +278,7 @@ def cmd_info(args: argparse.Namespace) -> int:
     print("derived cable properties:")
     for k, v in scenario.cable.derived(env.water_density, env.air_density, env.gravity).items():
         print(f"  {k:<34}{v:>14.6g}")
+    _progress.stage = "solving the static state"
     st = static_state(scenario)
     L = st.loads()
     print(f"initial static state at t = {scenario.t_start + 0.0:g} s ({st.info.get('method')}):")
@@ -87,42 +289,54 @@ def cmd_info(args: argparse.Namespace) -> int:
     print(f"  {'elevation (deg)':<26}{phi[0]:>14.4f}{phi[1]:>14.4f}")
     ea = f"{math.degrees(st.entry_angle):.4f} deg" if np.isfinite(st.entry_angle) else "none (no waterline crossing)"
     print(f"  wet length {st.wet_length:.4f} m, dry length {st.length - st.wet_length:.4f} m, entry angle {ea}")
-    return 0
+    return EXIT_OK
 
 
 def _delegate(module: str, func: str, args: argparse.Namespace) -> int:
     import importlib
 
+    if getattr(args, "scenario", None) is not None:
+        args.scenario = str(resolve_scenario(args.scenario))
     mod = importlib.import_module(module)
+    _progress.stage = f"running {args.command}"
     return int(getattr(mod, func)(args))
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line errors (no usage block) and exit status 2."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(EXIT_INPUT, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="tetherlab", description="ROV tether testbed: four methods side by side")
+    """The ``tetherlab`` argument parser (sub-commands run, info, compare, bench, view, render)."""
+    p = _Parser(prog="tetherlab", description="ROV tether testbed: four methods side by side")
     p.add_argument("-v", "--verbose", action="store_true", help="log at INFO level")
-    sub = p.add_subparsers(dest="command", required=True)
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    scen_help = "scenario TOML file, or the name of a shipped scenario (e.g. paper_acceleration)"
 
     r = sub.add_parser("run", help="run one method on a scenario and write its Result")
-    r.add_argument("scenario", help="scenario TOML file")
+    r.add_argument("scenario", help=scen_help)
     r.add_argument("--method", default="shooting", help="shooting | lumped | boxfd | mujoco")
     r.add_argument("--variant", default=None, help="method variant (e.g. published | like-for-like)")
     r.add_argument("--options", default=None, help="method options as JSON, e.g. '{\"EA_numerical\": 1e7}'")
-    r.add_argument("--out", default=None, help="Result path (.npz); default logs/<scenario>/<method>.npz")
+    r.add_argument("--out", default=None, help="Result path (.npz); default ./logs/<scenario>/<method>.npz")
     r.add_argument("--rrd", default=None, help="also write a rerun recording to this path")
     r.add_argument("--figures", action="store_true", help="also write the paper-style figures beside the Result")
     r.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     r.set_defaults(func=cmd_run)
 
     i = sub.add_parser("info", help="derived cable properties and the initial static state")
-    i.add_argument("scenario")
+    i.add_argument("scenario", help=scen_help)
     i.set_defaults(func=cmd_info)
 
     c = sub.add_parser("compare", help="run several methods on one scenario side by side")
-    c.add_argument("scenario")
+    c.add_argument("scenario", help=scen_help)
     c.add_argument("--methods", default=None, help="comma-separated methods (default: all available)")
     c.add_argument("--variants", default=None, help="comma-separated variants for the baselines (default: all)")
     c.add_argument("--reference", default=None, help="reference name (default: the scenario's closed form or converged M1)")
-    c.add_argument("--out", default=None, help="output folder (default logs/<scenario>/)")
+    c.add_argument("--out", default=None, help="output folder (default ./logs/<scenario>/)")
     c.add_argument("--serial", action="store_true", help="run the methods in this process, one after another")
     c.add_argument("-q", "--quiet", action="store_true")
     c.set_defaults(func=lambda a: _delegate("tetherlab.compare", "compare_cli", a))
@@ -136,11 +350,11 @@ def build_parser() -> argparse.ArgumentParser:
     b.set_defaults(func=lambda a: _delegate("tetherlab.bench", "bench_cli", a))
 
     v = sub.add_parser("view", help="open MuJoCo's interactive viewer on the scenario's scene")
-    v.add_argument("scenario")
+    v.add_argument("scenario", help=scen_help)
     v.set_defaults(func=lambda a: _delegate("tetherlab.presentation", "view_cli", a))
 
     rd = sub.add_parser("render", help="render the MuJoCo scene off-screen (MUJOCO_GL=egl)")
-    rd.add_argument("scenario")
+    rd.add_argument("scenario", help=scen_help)
     rd.add_argument("--out", required=True, help="logs/NAME.mp4 or a folder for a PNG sequence")
     rd.add_argument("--duration", type=float, default=None)
     rd.add_argument("--fps", type=float, default=10.0)
@@ -148,15 +362,77 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+# ---------------------------------------------------------------------------------------
+# the entry point
+# ---------------------------------------------------------------------------------------
+
+
+def _headless_default() -> None:
+    """``MUJOCO_GL=egl`` when unset and there is no display (Linux): off-screen rendering."""
+    no_display = not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY")
+    if "MUJOCO_GL" not in os.environ and no_display and sys.platform.startswith("linux"):
+        os.environ["MUJOCO_GL"] = "egl"
+
+
+def _install_signal_handlers() -> dict[int, Any]:
+    """SIGINT and SIGTERM raise :class:`Interrupted` once (the cleanup then runs undisturbed).
+
+    Returns the previous handlers (empty outside the main thread, where none can be set).
+    """
+    main_pid = os.getpid()
+    fired: list[int] = []
+
+    def handler(signum: int, frame: Any) -> None:
+        if os.getpid() != main_pid:  # a forked child keeps the usual behaviour
+            signal.signal(signum, signal.SIG_DFL)
+            os.kill(os.getpid(), signum)
+            return
+        if fired:
+            return  # already stopping: let the cleanup finish
+        fired.append(signum)
+        raise Interrupted(signum)
+
+    previous: dict[int, Any] = {}
+    try:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            previous[sig] = signal.signal(sig, handler)
+    except ValueError:  # not the main thread
+        pass
+    return previous
+
+
+def _error(message: str) -> None:
+    """One line on stderr (newlines inside a message are folded)."""
+    print("tetherlab: error: " + " ".join(str(message).split()), file=sys.stderr)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    """Run the ``tetherlab`` command line; returns the exit status (see the module docstring)."""
+    from tetherlab.solvers import SolverError
+
+    _headless_default()
+    args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    _progress.__init__()
+    previous = _install_signal_handlers()
     try:
         return int(args.func(args))
     except ScenarioError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+        _error(str(exc))
+        return EXIT_INPUT
+    except SolverError as exc:
+        _error(str(exc))
+        return EXIT_SOLVER
+    except OSError as exc:
+        _error(f"{exc.filename + ': ' if getattr(exc, 'filename', None) else ''}{exc.strerror or exc}")
+        return EXIT_INPUT
+    except KeyboardInterrupt as exc:
+        signum = exc.signum if isinstance(exc, Interrupted) else int(signal.SIGINT)
+        print(f"tetherlab: interrupted by {signal.Signals(signum).name} {_progress.summary()}", file=sys.stderr)
+        return 128 + signum
+    finally:
+        for sig, old in previous.items():
+            signal.signal(sig, old)
 
 
 if __name__ == "__main__":

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import copy
 import math
+import re
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -181,8 +182,19 @@ def _read_with_base(path: Path, chain: tuple[Path, ...]) -> dict[str, Any]:
     if not path.is_file():
         raise ScenarioError(chain[-1] if chain else path, "base" if chain else "file", str(path), "an existing TOML file")
     try:
-        with open(path, "rb") as fh:
-            data = tomllib.load(fh)
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise ScenarioError(path, "file", str(path), f"a readable file ({exc.strerror or exc})") from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(
+            path, "file", f"byte {exc.start} = {raw[exc.start:exc.start + 1]!r}", "a UTF-8 text file (TOML)"
+        ) from None
+    if "\x00" in text:
+        raise ScenarioError(path, "file", f"NUL character at byte {raw.index(0)}", "a text file (TOML), not binary data")
+    try:
+        data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(path, "file", str(path), f"valid TOML ({exc})") from None
     base = data.pop("base", None)
@@ -224,6 +236,42 @@ _ENV_KEYS = {"water_depth", "water_density", "air_density", "gravity", "current"
 _WINCH_KEYS = {"position", "payout", "bending", "torsion"}
 _LOWER_KEYS = {"kind", "position", "motion", "roll_rate", "roll_max", "roll_start", "bending"}
 _SIM_KEYS = {"duration", "dt", "segments", "output_interval", "output_points", "prerun"}
+
+
+#: a scenario name is used as a folder and file name under logs/: one path component
+_SAFE_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,99}")
+_SAFE_NAME_TEXT = (
+    "a safe file name: 1 to 100 letters, digits, '.', '_' or '-', starting with a letter or digit "
+    "(no '/', no '..')"
+)
+
+
+def safe_name(text: str) -> str:
+    """A file-name-safe version of ``text`` (the default scenario name from a file's stem).
+
+    Characters outside ``[A-Za-z0-9._-]`` become ``_``; a leading ``.``, ``_`` or ``-`` is
+    dropped; the result is at most 100 characters and never empty.
+    """
+    cleaned = re.sub(r"[^A-Za-z0-9._-]", "_", text).lstrip("._-")[:100]
+    return cleaned if cleaned and _SAFE_NAME.fullmatch(cleaned) else "scenario"
+
+
+def _check_methods(source: Path | None, methods: Any) -> dict[str, dict[str, Any]]:
+    """``[methods.<name>]`` tables: one table of options per registered method.
+
+    The options inside a table are checked by the method's own declaration
+    (:func:`tetherlab.solvers.validate_options`) when it runs; here only the table names.
+    """
+    from tetherlab.solvers import METHODS  # late: tetherlab.solvers imports this module
+
+    if not isinstance(methods, dict):
+        raise ScenarioError(source, "methods", methods, f"tables [methods.<name>] of method options, <name> one of {sorted(METHODS)}")
+    for key, table in methods.items():
+        if key not in METHODS:
+            raise ScenarioError(source, f"[methods.{key}]", table, f"a table for a known method: one of {sorted(METHODS)}")
+        if not isinstance(table, dict):
+            raise ScenarioError(source, f"[methods.{key}]", table, "a table of method options")
+    return {k: dict(v) for k, v in methods.items()}
 
 
 class _Reader:
@@ -336,9 +384,12 @@ def _build(data: dict[str, Any], source: Path | None) -> Scenario:
     for section in ("cable", "environment", "winch", "lower_end", "simulation"):
         if section not in data:
             raise ScenarioError(source, f"[{section}]", "<missing>", f"a [{section}] table")
-    name = data.get("name", source.stem if source is not None else "scenario")
-    if not isinstance(name, str) or not name:
-        raise top.err("name", name, "a non-empty string")
+    if "name" in data:
+        name = data["name"]
+        if not isinstance(name, str) or not _SAFE_NAME.fullmatch(name) or name in (".", ".."):
+            raise top.err("name", name, _SAFE_NAME_TEXT)
+    else:
+        name = safe_name(source.stem) if source is not None else "scenario"
     description = data.get("description", "")
     if not isinstance(description, str):
         raise top.err("description", description, "a string")
@@ -411,9 +462,7 @@ def _build(data: dict[str, Any], source: Path | None) -> Scenario:
     if kind == "vehicle":
         _check_reach(source, motion, sim, floor)
 
-    methods = data.get("methods", {})
-    if not isinstance(methods, dict) or any(not isinstance(v, dict) for v in methods.values()):
-        raise top.err("methods", methods, "tables [methods.<name>] of method options")
+    methods = _check_methods(source, data.get("methods", {}))
 
     return Scenario(
         name=name,
@@ -425,7 +474,7 @@ def _build(data: dict[str, Any], source: Path | None) -> Scenario:
         lower_end=lower,
         simulation=sim,
         motion=motion,
-        methods={k: dict(v) for k, v in methods.items()},
+        methods=methods,
         raw=data,
     )
 
@@ -487,14 +536,28 @@ def _build_simulation(r: _Reader) -> SimulationSettings:
     interval = r.number("output_interval", dt if not r.has("output_interval") else None, positive=True, unit="s")
     if interval < dt * (1 - 1e-9):
         raise r.err("output_interval", interval, f"an interval no shorter than dt ({dt} s)")
+    # one rule for every method: outputs fall on the time grid t_start + k·dt
+    if not _whole_multiple(interval, dt):
+        raise r.err("output_interval", interval, f"a whole multiple of dt = {dt} s (outputs fall on the time steps)")
+    if duration > 0 and interval > duration * (1 + 1e-9):
+        raise r.err("output_interval", interval, f"an interval no longer than the duration ({duration} s)")
+    prerun = r.number("prerun", 0.0, nonnegative=True, unit="s")
+    if not _whole_multiple(prerun, dt):
+        raise r.err("prerun", prerun, f"a whole multiple of dt = {dt} s (t = 0 falls on a time step)")
     return SimulationSettings(
         duration=duration,
         dt=dt,
         segments=r.integer("segments", 40, minimum=2),
         output_interval=interval,
         output_points=r.integer("output_points", 41, minimum=2),
-        prerun=r.number("prerun", 0.0, nonnegative=True, unit="s"),
+        prerun=prerun,
     )
+
+
+def _whole_multiple(value: float, step: float, rel: float = 1e-6) -> bool:
+    """True when ``value`` = k·``step`` for an integer k ≥ 0, within ``rel``·``step``."""
+    k = round(value / step)
+    return abs(value - k * step) <= rel * step
 
 
 def _build_payout(r: _Reader, length0: float, t_start: float) -> tuple[str, Payout]:
