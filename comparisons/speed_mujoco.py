@@ -5,11 +5,14 @@ Usage::
     python comparisons/speed_mujoco.py [--vertices 20 40 80] [--duration 50] [--dt 0.005]
                                        [--m1] [--dts 0.002 0.005 0.01 0.02] [--out logs/speed_mujoco.json]
 
-``--m1`` also runs M1 (tetherlab.solvers.shooting) once and reports, for each MuJoCo Δt in
-``--dts``, the largest relative difference of the two end tensions over the whole run (the
-cross-check holds where it is below 5 %). Timings come from the solver's own meta data
-(wall time of the stepping loop only; statics and settling excluded). The strain and path
-guards are relaxed (``max_strain`` = 1) so that a slow run is reported rather than aborted.
+``--dt`` and ``--dts`` are the method option ``max_dt``: the scenario's dt (0.1 s) is split
+into equal substeps no longer than it, and the step actually used is reported
+(``result.stats.dt``). ``--m1`` also runs M1 (tetherlab.solvers.shooting) once and reports,
+for each MuJoCo Δt in ``--dts``, the largest relative difference of the two end tensions over
+the whole run (the cross-check holds where it is below 5 %). Timings come from the Result's
+run statistics (wall time of the stepping loop only; statics and settling excluded) and the
+method's meta data (callback share). The strain and path guards are relaxed
+(``max_strain`` = 1) so that a slow run is reported rather than aborted.
 """
 
 from __future__ import annotations
@@ -45,10 +48,11 @@ def main() -> int:
     sc = load_scenario(SCENARIO).override({"simulation": {"duration": args.duration}})
     rows = []
     for n in args.vertices:
-        r = run(sc, "mujoco", options={"vertices": n, "dt": args.dt, "max_strain": 1.0})
-        m = r.meta
-        row = {k: m[k] for k in ("vertices", "steps", "rebuilds", "steps_per_second", "real_time_factor",
+        r = run(sc, "mujoco", options={"vertices": n, "max_dt": args.dt, "max_strain": 1.0})
+        m, st = r.meta, r.stats
+        row = {k: m[k] for k in ("vertices", "steps_per_second", "real_time_factor",
                                  "callback_share", "callback_us_per_call", "max_edge_strain")}
+        row.update(dt=st.dt, steps=st.time_steps, rebuilds=st.rebuilds, stepping_wall_time=st.stepping_wall_time)
         rows.append(row)
         log.info("N=%3d  %7.0f steps/s  RTF %6.2f  callback %4.1f %% (%4.0f us/call)  rebuilds %d  max strain %.1e",
                  row["vertices"], row["steps_per_second"], row["real_time_factor"], 100 * row["callback_share"],
@@ -59,7 +63,7 @@ def main() -> int:
         checks = []
         for dt in args.dts:
             try:
-                r = run(sc, "mujoco", options={"dt": dt, "max_strain": 1.0, "max_path_error": 1.0})
+                r = run(sc, "mujoco", options={"max_dt": dt, "max_strain": 1.0, "max_path_error": 1.0})
             except SolverError as exc:
                 checks.append({"dt": dt, "error": str(exc)})
                 continue
@@ -67,7 +71,7 @@ def main() -> int:
             for k in (0, -1):
                 a = np.interp(m1.time, r.time, r.tension[:, k])
                 errs.append(float(np.max(np.abs(a / m1.tension[:, k] - 1.0))))
-            checks.append({"dt": dt, "vehicle_rel_err": errs[0], "winch_rel_err": errs[1],
+            checks.append({"dt": r.stats.dt, "vehicle_rel_err": errs[0], "winch_rel_err": errs[1],
                            "holds": max(errs) < CROSS_CHECK_TOL})
             log.info("dt=%.4f  max |ΔT|/T vehicle %.3f  winch %.3f  %s", dt, errs[0], errs[1],
                      "holds" if max(errs) < CROSS_CHECK_TOL else "fails")

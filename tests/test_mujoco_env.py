@@ -42,7 +42,7 @@ def test_env_steps_with_random_actions_and_matches_its_specs() -> None:
             spec.validate(ts.observation[k])
             assert np.all(np.isfinite(ts.observation[k])), k
     task = env.task
-    dt = float(task.scene.opts["dt"])
+    dt = task.scene.dt
     assert abs(float(ts.observation["deployed_length"][0]) - (ell0 + PAYOUT_RATE * N_STEPS * dt)) < LENGTH_TOL
     assert abs(np.linalg.norm(ts.observation["rov_quaternion"]) - 1.0) < 1e-9
     assert task.scene.rebuilds >= 1                            # the winch added a vertex

@@ -110,7 +110,7 @@ def _cantilever_tip(n_vertices: int, length: float, cable: dict, env: dict) -> f
     zero = np.zeros_like(pos)
     static = StaticState(s=s, position=pos, tangent=t, force=zero, moment=zero, wet_length=0.0,
                          entry_angle=float("nan"), length=length)
-    scene = ms.TetherScene(sc, {"vertex_damping": 2.0, "dt": 0.002}, static=static)
+    scene = ms.TetherScene(sc, {"vertex_damping": 2.0, "max_dt": 0.002}, static=static)
     with ms.passive_callback(scene.callback):
         for _ in range(2500):
             scene.step(sc.t_start, hold=True)
@@ -195,7 +195,7 @@ def test_payout_out_and_back_in_keeps_length_and_mass() -> None:
     scene = ms.TetherScene(sc, {"max_strain": 1.0})
     nominal = scene.layout.nominal
     m = sc.cable.mass_per_length
-    dt = float(scene.opts["dt"])
+    dt = scene.dt
     worst_len = worst_mass = 0.0
     with ms.passive_callback(scene.callback):
         for k in range(1, round(20.0 / dt) + 1):
@@ -215,7 +215,7 @@ def test_payout_out_and_back_in_keeps_length_and_mass() -> None:
 
 
 # ---------------------------------------------------------------------------------------
-# hygiene, errors, rendering
+# hygiene and errors (rendering and the viewer: tests/test_render.py)
 # ---------------------------------------------------------------------------------------
 
 
@@ -247,29 +247,6 @@ def test_rov_path_error_raises_with_time_and_value() -> None:
     assert "prescribed path" in exc.value.reason and exc.value.time is not None
 
 
-def test_headless_render_writes_a_non_empty_image(tmp_path: Path) -> None:
-    sc = load_scenario(SCENARIOS / "paper_acceleration.toml")
-    out = ms.render_to(sc, tmp_path / "frames", duration=0.2, fps=5.0)
-    pngs = sorted(out.glob("*.png"))
-    assert pngs, "no frame written"
-    import matplotlib.image as mpimg
-
-    img = mpimg.imread(pngs[0])
-    assert img.shape[0] == 480 and img.shape[1] == 640
-    assert float(np.std(img[..., :3])) > 0.01          # not a blank frame
-
-
-def test_view_without_display_exits_1(monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:
-    monkeypatch.delenv("DISPLAY", raising=False)
-    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
-
-    class Args:
-        scenario = str(SCENARIOS / "paper_acceleration.toml")
-
-    assert ms.view_cli(Args()) == 1
-    assert "no display" in capsys.readouterr().err
-
-
 # ---------------------------------------------------------------------------------------
 # cross-check with M1
 # ---------------------------------------------------------------------------------------
@@ -286,7 +263,7 @@ def test_end_tensions_agree_with_m1_on_paper_acceleration(paper_runs: tuple) -> 
     """Vehicle accelerating to 0.4 m/s with chord pay-out: both end tensions within 5 % of M1 at every
     M1 output time (measured at dt = 0.005: 1.2 % at the vehicle, 1.6 % at the winch)."""
     m1, m4 = paper_runs
-    assert m4.meta["rebuilds"] > 10                   # the pay-out really moved the end along the cable
+    assert m4.stats.rebuilds > 10                   # the pay-out really moved the end along the cable
     for k in (0, -1):
         a = np.interp(m1.time, m4.time, m4.tension[:, k])
         err = np.max(np.abs(a / m1.tension[:, k] - 1.0))

@@ -131,7 +131,7 @@ class TetheredROVTask(base.Task):
     def before_step(self, action: FloatArray, physics: TetherPhysics) -> None:
         scene = self.scene
         assert scene is not None
-        t_next = scene.time + float(scene.opts["dt"])
+        t_next = scene.time + scene.dt
         ell = self.length_at(t_next)
         rate = self.payout_rate if self.length_limits[0] < ell < self.length_limits[1] else 0.0
         scene.prepare_step(t_next, length=ell, length_rate=rate)   # may rebuild and rebind
@@ -197,7 +197,7 @@ def make_env(scenario: Scenario | str | Path, *, time_limit: float = 60.0, payou
     payout_rate : float
         Winch speed, m/s.
     options : dict, optional
-        TetherScene options (vertices, dt, …).
+        TetherScene options (``vertices``, ``max_dt``, …; ``mujoco_scene.METHOD.options``).
     """
     sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
     task = TetheredROVTask(sc, payout_rate=payout_rate, options=options, random=random, **task_kw)

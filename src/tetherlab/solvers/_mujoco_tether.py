@@ -1,0 +1,646 @@
+"""The MuJoCo scene of one scenario: model, state, loads and pay-out (private to M4).
+
+:class:`TetherScene` owns the compiled model (:mod:`tetherlab.solvers._mujoco_build`), its
+``MjData``, the load callback (:mod:`tetherlab.solvers._mujoco_loads`, one compiled call
+per step) and the bookkeeping of a variable deployed length (split/merge of the pay-out
+edge with a model rebuild, mujoco.md §4 approach 3). :mod:`tetherlab.solvers.mujoco_scene`
+drives it through a scenario; :mod:`tetherlab.mujoco_env` through dm_control.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import time as _time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from typing import Any
+
+import mujoco
+import numpy as np
+from numpy.typing import NDArray
+
+from tetherlab.frames import unit
+from tetherlab.loads import LoadParams, load_params
+from tetherlab.scenario import Scenario, ScenarioError
+from tetherlab.solvers import SolverError, validate_options
+from tetherlab.solvers._mujoco_build import CABLE, SceneSpec, build_model, initial_layout
+from tetherlab.solvers._mujoco_loads import rod_vertex_loads, vertex_added_mass
+from tetherlab.solvers._mujoco_options import substeps
+from tetherlab.solvers._mujoco_rod import rod_internal_loads
+from tetherlab.statics import StaticState, static_state
+
+FloatArray = NDArray[np.float64]
+
+#: the method's name in errors
+METHOD_NAME = "mujoco"
+
+
+# ---------------------------------------------------------------------------------------
+# callback hygiene
+# ---------------------------------------------------------------------------------------
+
+
+@contextlib.contextmanager
+def passive_callback(callback: Callable[[mujoco.MjModel, mujoco.MjData], None] | None) -> Iterator[None]:
+    """Install ``callback`` as the process-global ``mjcb_passive`` and always restore the previous one.
+
+    Parameters
+    ----------
+    callback : callable or None
+        ``callback(model, data)``; it adds its forces to ``data.qfrc_passive``.
+    """
+    previous = mujoco.get_mjcb_passive()
+    mujoco.set_mjcb_passive(callback)
+    try:
+        yield
+    finally:
+        mujoco.set_mjcb_passive(previous)
+
+
+
+# ---------------------------------------------------------------------------------------
+# the scene
+# ---------------------------------------------------------------------------------------
+
+
+@dataclass
+class _Carry:
+    """Rod state carried across a rebuild (world frame)."""
+
+    X: FloatArray        # (N, 3)
+    V: FloatArray        # (N, 3)
+    theta: FloatArray    # (ne,) twist hinge angles (0 for stubs)
+    omega: FloatArray    # (ne,)
+    rov_qpos: FloatArray | None
+    rov_qvel: FloatArray | None
+
+
+class TetherScene:
+    """The MuJoCo model of one scenario with its state, loads and pay-out bookkeeping.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    options : dict, optional
+        Method options (``mujoco_scene.METHOD.options``), checked by the shared
+        :func:`tetherlab.solvers.validate_options`; missing ones take their defaults.
+    with_target : bool
+        Weld the ROV to the prescribed-motion target (False: a free ROV, for the dm_control
+        environment).
+    static : StaticState, optional
+        Initial shape (default: the shared :func:`tetherlab.statics.static_state`); tests use
+        it for set-ups the pinned–pinned statics does not cover (a horizontal cantilever).
+    """
+
+    def __init__(self, scenario: Scenario, options: dict[str, Any] | None = None, *, with_target: bool = True,
+                 static: StaticState | None = None) -> None:
+        from tetherlab.solvers.mujoco_scene import METHOD  # the declaration (its module imports this one)
+
+        opts = validate_options(METHOD, options, scenario.source)
+        self.opts = opts
+        self.sc = scenario
+        #: the MuJoCo time step, s (the scenario dt split into substeps no longer than max_dt)
+        self.dt, self.substeps = substeps(float(scenario.simulation.dt), float(opts["max_dt"]))
+        #: the scenario's cable and medium record (the only source of cable numbers here)
+        self.params: LoadParams = load_params(scenario)
+        if self.params.anisotropic:
+            raise SolverError(METHOD_NAME, "drag_binormal != drag_normal or drag_law = 'componentwise' needs the material "
+                                      "frame, which M4 does not track; use shooting or boxfd for anisotropic drag")
+        self.env = scenario.environment
+        self.static = static if static is not None else static_state(scenario)
+        seg = int(opts["vertices"]) - 1 if opts["vertices"] else scenario.simulation.segments
+        if seg < 2:
+            raise ScenarioError(scenario.source, "[methods.mujoco] vertices", opts["vertices"], "at least 3 vertices")
+        has_rov = not scenario.lower_end_free
+        self.layout = initial_layout(
+            float(scenario.motion.length(scenario.t_start)),
+            seg,
+            rov_clamped=has_rov and scenario.lower_end.bending == "clamped",
+            winch_clamped=scenario.winch.bending == "clamped",
+            has_rov=has_rov,
+            stub_fraction=float(opts["stub_fraction"]),
+        )
+        pts = [np.asarray(scenario.winch.position, float)]
+        if has_rov:
+            pts.append(np.asarray(scenario.motion.vehicle_position(np.linspace(scenario.t_start, scenario.simulation.duration, 101))))
+        pts.append(self.static.position)
+        allp = np.vstack([np.atleast_2d(p) for p in pts])
+        extent = np.maximum(np.max(np.abs(allp[:, :2]), axis=0) + 5.0, 10.0)
+        self.spec_numbers = SceneSpec(
+            winch=np.asarray(scenario.winch.position, float),
+            upper_tangent=self.static.upper_tangent,
+            lower_tangent=self.static.lower_tangent,
+            loads=self.params,
+            water_depth=self.env.water_depth,
+            dt=self.dt,
+            edge_solref=float(opts["edge_solref"]),
+            edge_dampratio=float(opts["edge_dampratio"]),
+            weld_solref=float(opts["weld_solref"]),
+            rod_damping=float(opts["rod_damping"]),
+            vertex_damping=float(opts["vertex_damping"]),
+            extent=extent,
+            with_target=with_target and has_rov,
+        )
+        self.with_target = with_target and has_rov
+        self.tension_edges = np.zeros(self.layout.rest.size)
+        self._T_filtered: FloatArray | None = None
+        self.payout_rate = 0.0      # dℓ/dt of the variable edge, m/s
+        self._damping_shift = 0.0   # B / (K imp) of the edge rows, s
+        self._weld_lead = 0.0       # B / (K imp) of the weld rows, s (time lead of the ROV target)
+        self.rebuilds = 0           # model rebuilds (= nodes_inserted + nodes_removed)
+        self.nodes_inserted = 0     # vertices added by pay-out (edge splits)
+        self.nodes_removed = 0      # vertices removed by haul-in (edge merges)
+        self.mj_steps = 0           # mj_step calls
+        self.newton_iterations = 0  # MuJoCo solver iterations summed over the mj_step calls
+        self.settling = False       # True inside a settling step (extra damping in the load callback)
+        self.cb_time = 0.0
+        self.cb_calls = 0
+        self.time = float(scenario.t_start)
+        self.external_rov_wrench: FloatArray | None = None  # (6,) world force and torque on the ROV, N, N m
+        self.rebuild_hook: Callable[[TetherScene], None] | None = None  # called after every rebuild
+        X0 = self.static.interpolate(self._vertex_s())["position"]
+        self._build(_Carry(X0, np.zeros_like(X0), np.zeros(self.layout.rest.size), np.zeros(self.layout.rest.size),
+                           None, None))
+        self.tension_edges = np.interp(self._edge_mid_s(), self.static.s, self.static.tension)
+        self._T_filtered = self.tension_edges.copy()
+        self._apply_rest_lengths()
+        # the static tension that sets the rest lengths while settling; the feedback starts from
+        # it after settling, so the first step sees no rest-length jump (a jump there put a
+        # one-step transient of up to 50 % into the t = 0 output)
+        self._T_hold = self._T_filtered.copy()
+        self._T_filtered = None
+
+    # -- geometry bookkeeping --------------------------------------------------------
+    def _vertex_s(self) -> FloatArray:
+        return np.concatenate([[0.0], np.cumsum(self.layout.rest)])
+
+    def _edge_mid_s(self) -> FloatArray:
+        S = self._vertex_s()
+        return 0.5 * (S[:-1] + S[1:])
+
+    @property
+    def deployed_length(self) -> float:
+        """Σ unstretched edge lengths, m."""
+        return float(np.sum(self.layout.rest))
+
+    # -- build / rebuild -----------------------------------------------------------------
+    def _build(self, carry: _Carry) -> None:
+        with passive_callback(None):  # compiling runs MuJoCo's setConst: keep our loads out of it
+            self.spec, self.model, geo = build_model(self.spec_numbers, self.layout)
+            self.data = mujoco.MjData(self.model)
+        self.data.time = self.time
+        m = self.model
+        lay = self.layout
+        self.line = geo["line"]
+        self.free = lay.free_vertices()
+        vb = lay.vertex_bodies()
+        self.free_body = np.array([m.body(vb[i]).id for i in self.free], dtype=np.int64)
+        qadr, dadr = [], []
+        for i in self.free:
+            j = [m.joint(f"{vb[i]}_{c}").id for c in "xyz"]
+            qadr.append(m.jnt_qposadr[j])
+            dadr.append(m.jnt_dofadr[j])
+        self.free_qadr = np.array(qadr, dtype=np.int64).reshape(-1, 3)
+        self.free_dof = np.array(dadr, dtype=np.int64).reshape(-1, 3)
+        self.tw_edges = lay.twist_edges()
+        tj = [m.joint(lay.twist_name(int(e))).id for e in self.tw_edges]
+        self.tw_qadr = np.array(m.jnt_qposadr[tj], dtype=np.int64) if tj else np.zeros(0, np.int64)
+        self.tw_dof = np.array(m.jnt_dofadr[tj], dtype=np.int64) if tj else np.zeros(0, np.int64)
+        self.tw_body = np.array([m.body(lay.twist_name(int(e))).id for e in self.tw_edges], dtype=np.int64)
+        self.flex_id = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_FLEX, CABLE)
+        self.eq_id = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_EQUALITY, "tether_edges")
+        self.vadr = int(m.flex_vertadr[self.flex_id])
+        self.eadr = int(m.flex_edgeadr[self.flex_id])
+        self.ne = int(m.flex_edgenum[self.flex_id])
+        self.plastic_adr = int(m.flex_plasticadr[self.flex_id]) if hasattr(m, "flex_plasticadr") else -1
+        self.rov_id = m.body("rov_hull").id if lay.has_rov else -1
+        if lay.has_rov:
+            fj = m.joint("rov_free").id
+            self.rov_qadr = int(m.jnt_qposadr[fj])
+            self.rov_dadr = int(m.jnt_dofadr[fj])
+        self.rov_vertices = np.array([i for i, b in enumerate(vb) if b == "rov_hull"], dtype=np.int64)
+        self.mocap_id = int(m.body_mocapid[m.body("rov_target").id]) if self.with_target else -1
+        self._rows: NDArray[np.int64] | None = None   # efc rows of the edge equality (cached per nefc)
+        self._rows_nefc = -1
+        self.weld_id = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_EQUALITY, "rov_weld") if self.with_target else -1
+        self._weld_rows: NDArray[np.int64] | None = None
+        self._weld_rows_nefc = -1
+        # bending records: stride 10 after a leading count; k1 at 4, kt at 8 (mujoco.md §1)
+        fb = m.flex_bending
+        nrec = round(fb[0]) if fb.size else 0
+        self.bend_rec = fb[1:1 + 10 * nrec].reshape(nrec, 10) if nrec else np.zeros((0, 10))
+        self.bend_vertex = self.bend_rec[:, 1].astype(np.int64) if nrec else np.zeros(0, np.int64)
+        self.EI_rec = self.bend_rec[:, 4].copy()
+        self.k1_scale = None
+        rest = lay.rest
+        if nrec:
+            lsum = rest[self.bend_vertex - 1] + rest[self.bend_vertex]
+            self.EI_model = float(np.median(self.bend_rec[:, 4] * lsum))
+            self.GJ_model = float(np.median(self.bend_rec[:, 8] * lsum))
+        else:
+            self.EI_model = self.GJ_model = 0.0
+        self._set_state(carry)
+
+    def _set_state(self, c: _Carry) -> None:
+        d = self.data
+        m = self.model
+        d.qpos[:] = m.qpos0
+        d.qvel[:] = 0.0
+        d.qpos[self.free_qadr] = c.X[self.free] - self.line[self.free]
+        d.qvel[self.free_dof] = c.V[self.free]
+        if self.tw_qadr.size:
+            d.qpos[self.tw_qadr] = c.theta[self.tw_edges]
+            d.qvel[self.tw_dof] = c.omega[self.tw_edges]
+        if self.layout.has_rov:
+            if c.rov_qpos is None:
+                d.qpos[self.rov_qadr:self.rov_qadr + 3] = self.static.position[0]
+                d.qpos[self.rov_qadr + 3:self.rov_qadr + 7] = [1.0, 0.0, 0.0, 0.0]
+            else:
+                d.qpos[self.rov_qadr:self.rov_qadr + 7] = c.rov_qpos
+                d.qvel[self.rov_dadr:self.rov_dadr + 6] = c.rov_qvel
+            if self.with_target:
+                d.mocap_pos[self.mocap_id] = d.qpos[self.rov_qadr:self.rov_qadr + 3]
+                d.mocap_quat[self.mocap_id] = d.qpos[self.rov_qadr + 3:self.rov_qadr + 7]
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_flex(m, d) if hasattr(mujoco, "mj_flex") else None
+        self._update_masses()
+
+    def adopt_data(self, data: mujoco.MjData) -> None:
+        """Continue in another MjData of the same model (e.g. the one a dm_control Physics owns)."""
+        c = self._carry()
+        self.data = data
+        self.data.time = self.time
+        self._set_state(c)
+
+    def _carry(self) -> _Carry:
+        d = self.data
+        # after mj_step the position-dependent data belong to the previous state (mujoco.md
+        # pitfall 7): refresh them, or a rebuild moves the cable back by h·v
+        mujoco.mj_kinematics(self.model, d)
+        mujoco.mj_comPos(self.model, d)
+        mujoco.mj_comVel(self.model, d)
+        X = self.vertex_positions()
+        V = self.vertex_velocities()
+        ne = self.layout.rest.size
+        theta = np.zeros(ne)
+        omega = np.zeros(ne)
+        theta[self.tw_edges] = d.qpos[self.tw_qadr]
+        omega[self.tw_edges] = d.qvel[self.tw_dof]
+        rq = rv = None
+        if self.layout.has_rov:
+            rq = d.qpos[self.rov_qadr:self.rov_qadr + 7].copy()
+            rv = d.qvel[self.rov_dadr:self.rov_dadr + 6].copy()
+        return _Carry(X, V, theta, omega, rq, rv)
+
+    # -- state access --------------------------------------------------------------------
+    def vertex_positions(self) -> FloatArray:
+        """Vertex positions (world), m; shape (N, 3). Call after mj_forward/kinematics for the current state."""
+        m, d = self.model, self.data
+        n = self.layout.n_vertices
+        X = np.empty((n, 3))
+        vb = m.flex_vertbodyid[self.vadr:self.vadr + n]
+        vloc = m.flex_vert[self.vadr:self.vadr + n] if hasattr(m, "flex_vert") else np.zeros((n, 3))
+        X[:] = d.xpos[vb] + np.einsum("nij,nj->ni", d.xmat[vb].reshape(-1, 3, 3), vloc)
+        return X
+
+    def vertex_velocities(self) -> FloatArray:
+        """Vertex velocities (world), m/s; shape (N, 3)."""
+        d = self.data
+        n = self.layout.n_vertices
+        V = np.zeros((n, 3))
+        V[self.free] = d.qvel[self.free_dof]
+        if self.rov_vertices.size:
+            res = np.zeros(6)
+            mujoco.mj_objectVelocity(self.model, d, mujoco.mjtObj.mjOBJ_BODY, self.rov_id, res, 0)
+            X = self.vertex_positions()[self.rov_vertices]
+            V[self.rov_vertices] = res[3:] + np.cross(res[:3], X - d.xpos[self.rov_id])
+        return V
+
+    # -- loads (the passive callback) --------------------------------------------------
+    def add_loads(self, m: mujoco.MjModel, d: mujoco.MjData, out: NDArray[np.float64]) -> None:
+        """Add the shared external loads (and the optional ROV wrench) to a generalised-force array.
+
+        Parameters
+        ----------
+        out : ndarray, shape (nv,)
+            ``d.qfrc_passive`` (callback) or ``d.qfrc_applied`` (step1/step2 or dm_control).
+        """
+        t0 = _time.perf_counter()
+        X = self.vertex_positions()
+        V = self.vertex_velocities()
+        c = self.spec_numbers.vertex_damping
+        if self.settling:
+            # settling towards the shared static state only: the hanging cable's slow swing is
+            # nearly undamped in still fluid, and a residual swing at t = 0 shows in every output
+            c += float(self.opts["settle_damping"]) * self.params.mass_per_length * float(np.mean(self.layout.rest))
+        Fv = np.empty_like(X)
+        rod_vertex_loads(self.params, self.time, X, V, self.layout.rest, c, Fv)  # one compiled call
+        out[self.free_dof] += Fv[self.free]
+        if self.rov_vertices.size:
+            zero = np.zeros(3)
+            for i in self.rov_vertices:
+                mujoco.mj_applyFT(m, d, Fv[i], zero, X[i], self.rov_id, out)
+        if self.external_rov_wrench is not None and self.rov_id >= 0:
+            w = self.external_rov_wrench
+            mujoco.mj_applyFT(m, d, w[:3], w[3:], d.xipos[self.rov_id], self.rov_id, out)
+        self.cb_time += _time.perf_counter() - t0
+        self.cb_calls += 1
+
+    def callback(self, m: mujoco.MjModel, d: mujoco.MjData) -> None:
+        """``mjcb_passive``: add the shared external loads to ``qfrc_passive``."""
+        if m.nv != self.model.nv or m.nbody != self.model.nbody:
+            return  # another model in the process: leave it alone
+        self.add_loads(m, d, d.qfrc_passive)
+
+    # -- runtime parameter updates ------------------------------------------------------
+    def _update_masses(self) -> None:
+        """Vertex masses m·l plus (optionally) lumped added mass C_a ρ(wet) A l."""
+        m, d = self.model, self.data
+        rest = self.layout.rest
+        share = np.zeros(self.layout.n_vertices)
+        share[:-1] += 0.5 * rest
+        share[1:] += 0.5 * rest
+        mass = self.params.mass_per_length * share
+        self._added = np.zeros(share.size)
+        if self.opts["added_mass"]:
+            z = np.ascontiguousarray(self.vertex_positions()[:, 2]) if d.xpos.any() else np.zeros(share.size)
+            self._added = vertex_added_mass(self.params, z, 0.5 * self.params.diameter, share)
+        m.body_mass[self.free_body] = (mass + self._added)[self.free]
+
+    def physical_mass(self) -> float:
+        """Physical cable mass the model holds in its free vertex bodies (body masses minus the
+        lumped added mass they were given), kg."""
+        return float(np.sum(self.model.body_mass[self.free_body]) - np.sum(self._added[self.free]))
+
+    def _initial_filtered_tension(self) -> FloatArray:
+        """Start of the rest-length feedback: the settling tension where the layout is unchanged."""
+        hold = getattr(self, "_T_hold", None)
+        if hold is not None and hold.shape == self.tension_edges.shape:
+            return hold.copy()
+        return self.tension_edges.copy()
+
+    def _apply_rest_lengths(self) -> None:
+        """flexedge_length0 = l0 (1 + T/EA); bending/torsion records and twist inertia of the variable edge."""
+        m = self.model
+        rest = self.layout.rest
+        if self.opts["axial_elasticity"]:
+            # relaxed towards l0 (1 + T/EA): the constraint answers a rest-length change
+            # impulsively, so the explicit update is low-pass filtered (time constant elastic_tau)
+            if self._T_filtered is None or self._T_filtered.shape != self.tension_edges.shape:
+                self._T_filtered = self._initial_filtered_tension()
+            a = min(1.0, self.dt / float(self.opts["elastic_tau"]))
+            self._T_filtered += a * (np.clip(self.tension_edges, 0.0, None) - self._T_filtered)
+            L0 = rest * (1.0 + np.maximum(self._T_filtered, 0.0) / self.params.axial_stiffness)
+        else:
+            L0 = rest
+        ev = self.layout.variable_edge
+        # MuJoCo's equality damping acts on the rate of the *geometric* edge length, so an edge
+        # whose rest length grows at ℓ̇ would feel a spurious tension B·m·ℓ̇ (≈ 2.9 kN per m/s at
+        # solref 5e-4 1). Shifting its reference by Δ = B ℓ̇ / (K imp) cancels it exactly:
+        # aref = −B v − K imp (r − Δ) = −B (v − ℓ̇) − K imp r.
+        L0 = L0.copy()
+        L0[ev] += self._damping_shift * self.payout_rate
+        m.flexedge_length0[self.eadr:self.eadr + self.ne] = L0
+        if self.bend_rec.shape[0]:
+            r = np.nonzero((self.bend_vertex == ev) | (self.bend_vertex == ev + 1))[0]
+            v = self.bend_vertex[r]
+            lsum = rest[v - 1] + rest[v]
+            m.flex_bending[1 + 10 * r + 4] = self.EI_model / lsum
+            m.flex_bending[1 + 10 * r + 8] = self.GJ_model / lsum
+        k = np.nonzero(self.tw_edges == ev)[0]
+        if k.size:
+            jr = 0.5 * self.params.mass_per_length * rest[ev] * (0.5 * self.params.diameter) ** 2
+            m.body_inertia[self.tw_body[k[0]]] = jr
+
+    def set_length(self, ell: float) -> None:
+        """Pay out / haul in to deployed length ℓ (split/merge the variable edge when needed)."""
+        lay = self.layout
+        ev = lay.variable_edge
+        others = float(np.sum(lay.rest) - lay.rest[ev])
+        lv = ell - others
+        l = lay.nominal
+        if lv >= 1.5 * l:
+            c = self._carry()
+            frac = l / lv
+            # at the new edge's rest length from vertex ev (not at the fraction l/lv of the
+            # current edge: under the discrete integrator the growing edge is short of its rest
+            # length by the lead (h + B/(K imp)) ℓ̇, and a fraction of it would start the new
+            # fixed edge compressed by ≈ 5e-4 m, which its stiff row answers with a kick of
+            # hundreds of newtons)
+            grow = 1.0
+            if self.opts["axial_elasticity"] and self._T_filtered is not None:
+                grow += max(float(self._T_filtered[ev]), 0.0) / self.params.axial_stiffness
+            Xn = c.X[ev] + l * grow * unit(c.X[ev + 1] - c.X[ev])
+            # the new vertex is a material point at distance l from vertex ev on the growing edge:
+            # it turns with the edge but does not share its growth (a linearly interpolated
+            # velocity would make the new fixed-length edge extend at frac·ℓ̇, which its
+            # equality row resists with a tension kick)
+            dV = c.V[ev + 1] - c.V[ev]
+            te = unit(c.X[ev + 1] - c.X[ev])
+            Vn = c.V[ev] + frac * (dV - float(dV @ te) * te)
+            lay.rest = np.insert(lay.rest, ev, l)
+            lay.rest[ev + 1] = lv - l
+            c.X = np.insert(c.X, ev + 1, Xn, axis=0)
+            c.V = np.insert(c.V, ev + 1, Vn, axis=0)
+            c.theta = np.insert(c.theta, ev, c.theta[ev])
+            c.omega = np.insert(c.omega, ev, c.omega[ev])
+            self.tension_edges = np.insert(self.tension_edges, ev, self.tension_edges[ev])
+            if self._T_filtered is not None:
+                self._T_filtered = np.insert(self._T_filtered, ev, self._T_filtered[ev])
+            self.rebuilds += 1
+            self.nodes_inserted += 1
+            self._build(c)
+            if self.rebuild_hook is not None:
+                self.rebuild_hook(self)
+        elif lv < 0.5 * l and ev >= 1 and (ev - 1) not in ((0,) if (lay.has_rov and lay.rov_clamped) else ()) \
+                and lay.rest.size > 2:
+            c = self._carry()
+            lay.rest = np.delete(lay.rest, ev)
+            lay.rest[ev - 1] = lay.rest[ev - 1] + lv
+            c.X = np.delete(c.X, ev, axis=0)
+            c.V = np.delete(c.V, ev, axis=0)
+            c.theta = np.delete(c.theta, ev)
+            c.omega = np.delete(c.omega, ev)
+            self.tension_edges = np.delete(self.tension_edges, ev)
+            if self._T_filtered is not None:
+                self._T_filtered = np.delete(self._T_filtered, ev)
+            self.rebuilds += 1
+            self.nodes_removed += 1
+            self._build(c)
+            if self.rebuild_hook is not None:
+                self.rebuild_hook(self)
+        else:
+            lay.rest[ev] = lv
+        if lay.rest[lay.variable_edge] <= 0.0:
+            raise SolverError(METHOD_NAME, f"deployed length {ell:.6g} m is shorter than the fixed edges", time=self.time)
+        self._apply_rest_lengths()
+
+    # -- motion ----------------------------------------------------------------------------
+    def target_pose(self, t: float) -> tuple[FloatArray, FloatArray]:
+        """Prescribed ROV position (m) and orientation quaternion at time t (roll about the static lower tangent)."""
+        pos = np.asarray(self.sc.motion.vehicle_position(t), float)
+        ang = float(self.sc.motion.roll_angle(t))
+        ax = self.static.lower_tangent
+        q = np.array([math.cos(ang / 2), *(math.sin(ang / 2) * ax / np.linalg.norm(ax))])
+        return pos, q
+
+    def prepare_step(self, t_next: float, *, hold: bool = False, length: float | None = None,
+                     length_rate: float | None = None) -> None:
+        """Everything before ``mj_step``: pay-out to ℓ(t_next), the ROV target, the vertex masses.
+
+        Parameters
+        ----------
+        length, length_rate : float, optional
+            ℓ and dℓ/dt to use instead of the scenario's law (the dm_control winch).
+        """
+        if not hold:
+            ell = float(self.sc.motion.length(t_next)) if length is None else float(length)
+            rate = float(self.sc.motion.length_rate(t_next)) if length_rate is None else float(length_rate)
+            self.payout_rate = rate
+            self.set_length(ell)
+            if self.with_target:
+                # a mocap body has no velocity, so the weld's damping resists the vehicle speed
+                # (steady lag B v / (K imp), 8 mm at 0.4 m/s with solref 0.01): lead the target
+                # by that time so that aref = −B (v − v_target) − … and the ROV is on its path
+                pos, q = self.target_pose(t_next + self._weld_lead)
+                self.data.mocap_pos[self.mocap_id] = pos
+                self.data.mocap_quat[self.mocap_id] = q
+        self._update_masses()
+
+    def finish_step(self, t_next: float, *, hold: bool = False) -> None:
+        """Everything after ``mj_step``: the clock, the tension, the elastic rest lengths (and the counts)."""
+        d = self.data
+        self.mj_steps += 1
+        self.newton_iterations += int(np.sum(d.solver_niter[:max(int(d.nisland), 1)]))
+        if hold:
+            # settling: keep the rest lengths of the shared static tension (no feedback yet)
+            self._read_tension()
+            return
+        self.time = t_next
+        if self._T_filtered is None:
+            self._read_tension()
+            self._T_filtered = self._initial_filtered_tension()
+        self._read_tension()
+        if self.opts["axial_elasticity"]:
+            self._apply_rest_lengths()
+
+    def step(self, t_next: float, *, hold: bool = False) -> None:
+        """Advance one MuJoCo step to ``t_next`` (the scenario clock).
+
+        Parameters
+        ----------
+        hold : bool
+            Keep the ends and ℓ where they are (settling).
+        """
+        self.prepare_step(t_next, hold=hold)
+        self.settling = hold
+        try:
+            mujoco.mj_step(self.model, self.data)
+        finally:
+            self.settling = False
+        self.finish_step(t_next, hold=hold)
+
+    def _read_tension(self) -> None:
+        d = self.data
+        rows = self._rows
+        if rows is None or self._rows_nefc != d.nefc or (rows.size and rows[-1] >= d.nefc):
+            rows = np.nonzero((d.efc_type == mujoco.mjtConstraint.mjCNSTR_EQUALITY) & (d.efc_id == self.eq_id))[0]
+            self._rows, self._rows_nefc = rows, int(d.nefc)
+        if rows.size:
+            K, B, imp = d.efc_KBIP[rows[-1], 0], d.efc_KBIP[rows[-1], 1], d.efc_KBIP[rows[-1], 2]
+            if K > 0 and imp > 0:
+                self._damping_shift = float(B / (K * imp))
+        if self.with_target and self.layout.has_rov:
+            if self._weld_rows is None or self._weld_rows_nefc != d.nefc:
+                self._weld_rows = np.nonzero((d.efc_type == mujoco.mjtConstraint.mjCNSTR_EQUALITY)
+                                             & (d.efc_id == self.weld_id))[0]
+                self._weld_rows_nefc = int(d.nefc)
+            if self._weld_rows.size:
+                K, B, imp = d.efc_KBIP[self._weld_rows[0], :3]
+                if K > 0 and imp > 0:
+                    self._weld_lead = float(B / (K * imp))
+        if rows.size == self.ne:
+            self.tension_edges = -d.efc_force[rows]
+        elif rows.size:
+            # rigid stubs produce no row: fill the non-rigid edges in order
+            T = np.interp(np.arange(self.ne), self._nonrigid_edges(), -d.efc_force[rows]) if rows.size == self._nonrigid_edges().size else self.tension_edges
+            self.tension_edges = T
+
+    def _nonrigid_edges(self) -> NDArray[np.int64]:
+        skip = set()
+        if self.layout.has_rov and self.layout.rov_clamped:
+            skip.add(0)
+        if self.layout.winch_clamped:
+            skip.add(self.ne - 1)
+        return np.array([e for e in range(self.ne) if e not in skip], dtype=np.int64)
+
+    # -- measurements -------------------------------------------------------------------
+    def forward(self, t_next: float | None = None) -> None:
+        """mj_forward at the current state (positions, constraint forces); refreshes the tension.
+
+        Parameters
+        ----------
+        t_next : float, optional
+            The time of the next step. Under ``integrator="discrete"`` MuJoCo's reference
+            acceleration of a soft equality row is −(B v + K I (r + h v)) / (1 + h B + h² K I):
+            it uses the residual *predicted* at the end of the step, r + h v. A moving end (the
+            pay-out edge growing at ℓ̇, the ROV weld target moving at the vehicle speed) then
+            needs the rest length / target of t + h to read a consistent force; with those of
+            t the predicted residual h·ℓ̇ is resisted by the stiffness K I and the edge forces
+            are inflated (the "moving-end tension", ≈ +50 N at the winch per 0.03 m/s). So the
+            loads are measured with the parameters of the next step (``prepare_step(t_next)``,
+            idempotent: the following :meth:`step` to ``t_next`` applies the same values), which
+            is exactly the constraint solve of that step.
+        """
+        if t_next is not None:
+            self.prepare_step(t_next)
+        mujoco.mj_forward(self.model, self.data)
+        self._read_tension()
+
+    def torsion_angles(self) -> FloatArray:
+        """θ_e − θ_{e−1} + reference twist at each interior vertex, rad; shape (N−2,)."""
+        d = self.data
+        ne = self.ne
+        theta = np.zeros(ne)
+        theta[self.tw_edges] = d.qpos[self.tw_qadr]
+        dth = theta[1:] - theta[:-1]
+        if self.plastic_adr >= 0:
+            ref = d.plastic[self.plastic_adr + 6 * ne: self.plastic_adr + 6 * ne + (ne - 1)]
+            if ref.size == ne - 1:
+                dth = dth + ref
+        return dth
+
+    def internal_loads(self) -> dict[str, FloatArray]:
+        """Internal loads at the edge midpoints (call :meth:`forward` first); see :func:`rod_internal_loads`."""
+        X = self.vertex_positions()
+        out = rod_internal_loads(X, self.layout.rest, self.tension_edges, self.torsion_angles(),
+                                 self.EI_model if self.params.bending_stiffness > 0 else 0.0,
+                                 self.GJ_model if self.params.torsional_stiffness > 0 else 0.0,
+                                 clamped=(self.layout.has_rov and self.layout.rov_clamped, self.layout.winch_clamped))
+        out["position"] = X
+        out["s_vertex"] = self._vertex_s()
+        out["s_edge"] = self._edge_mid_s()
+        return out
+
+    def step_strain(self) -> float:
+        """Largest numerical edge strain right after ``mj_step``, without the pay-out lead.
+
+        After ``mj_step`` the edge lengths belong to the state before the step, while the
+        rest length of the growing edge is already that of the new time plus the damping shift
+        B/(K imp)·ℓ̇ (see :meth:`forward`); that lead, (h + B/(K imp))·ℓ̇, is a prescribed
+        offset, not a stretch, and is added back before comparing.
+        """
+        L = self.data.flexedge_length[self.eadr:self.eadr + self.ne].copy()
+        L0 = self.model.flexedge_length0[self.eadr:self.eadr + self.ne]
+        L[self.layout.variable_edge] += (self.dt + self._damping_shift) * self.payout_rate
+        return float(np.max(np.abs(L / L0 - 1.0)))
+
+    def path_error(self) -> float:
+        """Distance of the ROV attachment point from the prescribed position, m (0 without ROV)."""
+        if not self.layout.has_rov:
+            return 0.0
+        pos, _ = self.target_pose(self.time)
+        return float(np.linalg.norm(self.data.xpos[self.rov_id] - pos))
+
+
