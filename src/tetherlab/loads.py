@@ -663,7 +663,6 @@ class CableLoads:
         velocity: FloatArray,
         strain: FloatArray | None = None,
         normal: FloatArray | None = None,
-        binormal: FloatArray | None = None,
     ) -> FloatArray:
         """Drag per unit unstretched length with partial submergence (:func:`point_drag`), N/m.
 
@@ -678,9 +677,7 @@ class CableLoads:
         strain : ndarray, shape (n,), optional
             Axial strain ε (drag ∝ √(1+ε)).
         normal : ndarray, shape (n, 3), optional
-            Material normal (needed for anisotropic drag).
-        binormal : ignored
-            Kept for compatibility: the binormal is t × n.
+            Material normal (needed for anisotropic drag; the binormal is t × n).
 
         Returns
         -------

@@ -461,7 +461,11 @@ def _solve(scenario: Scenario, n_samples: int) -> StaticState:
     y0 = np.concatenate([rv, F0])
     _, crossings, pieces = integrate_across_waterline(pb.rhs_flexible, y0, (0.0, ell), dense=True)
     s_f, y_f = _sample(pieces, n_samples, ell, 6)
-    s_all, y, crossings, col_info = _collocation(pb, s_f, y_f, crossings, rv, rw, ell, scenario.name)
+    T_max = float(np.max(np.linalg.norm(y_f[:, 3:6], axis=1)))
+    stages = _continuation_stages(T_max, ell, scenario.cable.EI)
+    s_all, y, crossings, col_info = _collocation(
+        pb, _flexible_guess(s_f, y_f), crossings, (rv, rw, ell), scenario.name, stages, len(s_f)
+    )
     info.update(col_info)
     return _state(s_all, y[:, 0:3], unit(y[:, 3:6]), y[:, 6:9], y[:, 9:12], crossings, ell, info)
 
@@ -481,26 +485,11 @@ def _rhs_bending_vec(pb: "_StaticProblem", y: FloatArray, wet: float) -> FloatAr
     return dy
 
 
-def _collocation(
-    pb: "_StaticProblem",
-    s_f: FloatArray,
-    y_f: FloatArray,
-    crossings: list[float],
-    rv: FloatArray,
-    rw: FloatArray,
-    ell: float,
-    name: str,
-) -> tuple[FloatArray, FloatArray, list[float], dict[str, Any]]:
-    """Pinned–pinned rod statics by collocation (``solve_bvp``), started from the flexible shape.
+GuessFn = Callable[[FloatArray, float], FloatArray]
 
-    With one waterline crossing the cable is split into a wet and a dry sub-domain, each
-    mapped to x ∈ [0, 1], joined at the unknown s_P with z(s_P) = 0 (physics.md §2.6), so the
-    medium switch stays sharp. EI is raised by continuation from a value where the flexible
-    shape is a good guess.
-    """
-    from scipy.integrate import solve_bvp
 
-    EI_target = pb.EI
+def _flexible_guess(s_f: FloatArray, y_f: FloatArray) -> GuessFn:
+    """``guess(s, EI) -> (12, m)`` from the flexible shape: r, t, F and M = EI t × t'."""
     t_f = unit(y_f[:, 3:6])
     F_f = y_f[:, 3:6]
     dt_ds = np.gradient(t_f, s_f, axis=0)
@@ -513,17 +502,52 @@ def _collocation(
         M = ei * np.cross(t.T, kap.T).T
         return np.vstack([r, t, F, M])
 
+    return guess_at
+
+
+def _continuation_stages(T_est: float, ell: float, EI_target: float, per_decade: int = 3) -> FloatArray:
+    """EI values from one where the flexible shape is a good guess (T ℓ²/400) up to the target."""
+    ei_start = min(EI_target, max(T_est, 1e-9) * ell**2 / 400.0)
+    n_stages = (
+        int(np.clip(math.ceil(math.log10(EI_target / ei_start) * per_decade), 1, 10 * per_decade))
+        if EI_target > ei_start
+        else 1
+    )
+    return np.geomspace(ei_start, EI_target, n_stages)
+
+
+def _collocation(
+    pb: "_StaticProblem",
+    guess_at: GuessFn,
+    crossings: list[float],
+    ends: tuple[FloatArray, FloatArray, float],
+    name: str,
+    stages: FloatArray,
+    n_out: int,
+    max_nodes: int = 5000,
+) -> tuple[FloatArray, FloatArray, list[float], dict[str, Any]]:
+    """Pinned–pinned rod statics by collocation (``solve_bvp``) through the EI ``stages``.
+
+    With one waterline crossing the cable is split into a wet and a dry sub-domain, each
+    mapped to x ∈ [0, 1], joined at the unknown s_P with z(s_P) = 0 (physics.md §2.6), so the
+    medium switch stays sharp. ``ends`` = (r at s = 0, r at s = ℓ, ℓ); ``guess_at(s, EI)``
+    gives the (12, m) start; the result is sampled at about ``n_out`` points.
+    """
+    from scipy.integrate import solve_bvp
+
+    rv, rw, ell = ends
+    EI_target = pb.EI
     split = len(crossings) == 1
-    sP0 = crossings[0] if split else None
+    sP0 = crossings[0] if split else 0.0
     if len(crossings) > 1:
         raise StaticsError(f"{name}: the static cable crosses the waterline {len(crossings)} times; not supported")
     wet_lower = 1.0 if rv[2] < 0.0 else 0.0
     x = np.linspace(0.0, 1.0, 41)
+    scaleM = ell / EI_target
 
     def end_bc(ya: FloatArray, yb: FloatArray) -> list[FloatArray]:
         n0, b0 = geometric_frame(yb[3:6])
         Mb = yb[9:12]
-        scaleM = ell / EI_target
         return [
             ya[0:3] - rv,
             ya[9:12] * scaleM,
@@ -532,78 +556,68 @@ def _collocation(
             np.array([Mb @ n0 * scaleM, Mb @ b0 * scaleM]),
         ]
 
+    def fun_split(xx: FloatArray, Y: FloatArray, p: FloatArray) -> FloatArray:
+        sP = p[0]
+        dw = sP * _rhs_bending_vec(pb, Y[:12], 1.0 if wet_lower else 0.0)
+        da = (ell - sP) * _rhs_bending_vec(pb, Y[12:], 0.0 if wet_lower else 1.0)
+        return np.vstack([dw, da])
+
+    def bc_split(ya: FloatArray, yb: FloatArray, p: FloatArray) -> FloatArray:
+        return np.concatenate(end_bc(ya[:12], yb[12:]) + [yb[:12] - ya[12:], [yb[2]]])
+
+    def fun_one(xx: FloatArray, Y: FloatArray) -> FloatArray:
+        return ell * _rhs_bending_vec(pb, Y, wet_lower)
+
+    def bc_one(ya: FloatArray, yb: FloatArray) -> FloatArray:
+        return np.concatenate(end_bc(ya, yb))
+
+    ei0 = float(stages[0])
     if split:
-        def fun(xx: FloatArray, Y: FloatArray, p: FloatArray) -> FloatArray:
-            sP = p[0]
-            dw = sP * _rhs_bending_vec(pb, Y[:12], 1.0 if wet_lower else 0.0)
-            da = (ell - sP) * _rhs_bending_vec(pb, Y[12:], 0.0 if wet_lower else 1.0)
-            return np.vstack([dw, da])
-
-        def bc(ya: FloatArray, yb: FloatArray, p: FloatArray) -> FloatArray:
-            lo = end_bc(ya[:12], yb[12:])
-            return np.concatenate(lo + [yb[:12] - ya[12:], [yb[2]]])
-
-        def guess(ei: float, sP: float) -> FloatArray:
-            return np.vstack([guess_at(sP * x, ei), guess_at(sP + (ell - sP) * x, ei)])
-
-        params: FloatArray | None = np.array([sP0])
+        Y = np.vstack([guess_at(sP0 * x, ei0), guess_at(sP0 + (ell - sP0) * x, ei0)])
     else:
-        def fun(xx: FloatArray, Y: FloatArray, p: FloatArray | None = None) -> FloatArray:
-            return ell * _rhs_bending_vec(pb, Y, wet_lower)
-
-        def bc(ya: FloatArray, yb: FloatArray, p: FloatArray | None = None) -> FloatArray:
-            return np.concatenate(end_bc(ya, yb))
-
-        def guess(ei: float, sP: float) -> FloatArray:
-            return guess_at(ell * x, ei)
-
-        params = None
-
-    T_est = float(np.max(np.linalg.norm(F_f, axis=1)))
-    ei_start = min(EI_target, max(T_est, 1e-9) * ell**2 / 400.0)
-    n_stages = int(np.clip(math.ceil(math.log10(EI_target / ei_start) * 3), 1, 30)) if EI_target > ei_start else 1
-    stages = np.geomspace(ei_start, EI_target, n_stages)
-    Y = guess(float(stages[0]), sP0 if split else 0.0)
+        Y = guess_at(ell * x, ei0)
+    params: FloatArray | None = np.array([sP0]) if split else None
     xs = x
     sol = None
-    for ei in stages:
-        pb.EI = float(ei)
-        kw = {"p": params} if split else {}
-        sol = solve_bvp(fun if split else (lambda xx, YY: fun(xx, YY)),
-                        bc if split else (lambda ya, yb: bc(ya, yb)),
-                        xs, Y, tol=1e-6, max_nodes=5000, **kw)
-        log.debug("stage EI=%g status=%s nodes=%d T0=%s", ei, sol.status, sol.x.size, sol.y[6:9, 0] @ sol.y[3:6, 0])
-        if sol.status != 0:
-            pb.EI = EI_target
-            raise StaticsError(f"{name}: static collocation failed at EI = {ei:.4g} N·m²: {sol.message}")
-        xs, Y = sol.x, sol.y
-        if split:
-            params = sol.p
-    pb.EI = EI_target
+    try:
+        for ei in stages:
+            pb.EI = float(ei)
+            if split:
+                sol = solve_bvp(fun_split, bc_split, xs, Y, p=params, tol=1e-6, max_nodes=max_nodes)
+            else:
+                sol = solve_bvp(fun_one, bc_one, xs, Y, tol=1e-6, max_nodes=max_nodes)
+            log.debug("stage EI=%g status=%s nodes=%d T0=%s", ei, sol.status, sol.x.size, sol.y[6:9, 0] @ sol.y[3:6, 0])
+            if sol.status != 0:
+                raise StaticsError(f"{name}: static collocation failed at EI = {ei:.4g} N·m²: {sol.message}")
+            xs, Y = sol.x, sol.y
+            if split:
+                params = sol.p
+    finally:
+        pb.EI = EI_target
     assert sol is not None
-    # sample on a uniform s grid plus the crossing
-    if split:
-        sP = float(params[0])  # type: ignore[index]
-        n_half = max(len(s_f) // 2, 50)
-        xw = np.linspace(0.0, 1.0, max(int(len(s_f) * sP / ell), 20))
-        xa = np.linspace(0.0, 1.0, max(int(len(s_f) * (ell - sP) / ell), 20))
-        yw = sol.sol(xw)[:12]
-        ya = sol.sol(xa)[12:]
-        s_all = np.concatenate([sP * xw, sP + (ell - sP) * xa[1:]])
-        y = np.hstack([yw, ya[:, 1:]]).T
-        out_cross = [sP]
-        del n_half
-    else:
-        xx = np.linspace(0.0, 1.0, len(s_f))
-        s_all = ell * xx
-        y = sol.sol(xx).T
-        out_cross = []
+    s_all, y, out_cross = _sample_collocation(sol, params, ell, n_out)
     return s_all, y, out_cross, {
         "method": "collocation (solve_bvp" + (", two sub-domains" if split else "") + ")",
         "continuation_stages": len(stages),
         "mesh_nodes": int(sol.x.size),
         "residual": float(np.max(sol.rms_residuals)),
     }
+
+
+def _sample_collocation(
+    sol: Any, params: FloatArray | None, ell: float, n_out: int
+) -> tuple[FloatArray, FloatArray, list[float]]:
+    """A collocation solution on a uniform s grid (plus the crossing): s (m,), y (m, 12), crossings."""
+    if params is not None:
+        sP = float(params[0])
+        xw = np.linspace(0.0, 1.0, max(int(n_out * sP / ell), 20))
+        xa = np.linspace(0.0, 1.0, max(int(n_out * (ell - sP) / ell), 20))
+        yw = sol.sol(xw)[:12]
+        ya = sol.sol(xa)[12:]
+        s_all = np.concatenate([sP * xw, sP + (ell - sP) * xa[1:]])
+        return s_all, np.hstack([yw, ya[:, 1:]]).T, [sP]
+    xx = np.linspace(0.0, 1.0, n_out)
+    return ell * xx, sol.sol(xx).T, []
 
 
 def _free_hanging(scenario: Scenario, pb: _StaticProblem, ell: float, rw: FloatArray, n: int) -> StaticState:
