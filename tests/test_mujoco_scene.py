@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import math
 import os
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -25,11 +26,12 @@ from tetherlab.statics import StaticState
 SCENARIOS = Path(__file__).resolve().parents[1] / "comparisons" / "scenarios"
 
 CATENARY_TOL = 5e-3          # sag and H vs Irvine at 41 vertices
-CANTILEVER_TOL = 0.02        # tip deflection at 41 vertices vs w L⁴ / (8 EI)
+CANTILEVER_TOL = 0.01        # tip deflection at 81 vertices vs w L⁴ / (8 EI) (measured 0.23 %)
+CANTILEVER_MIN_ORDER = 0.7   # observed order of the tip error from 41 to 81 vertices (measured 0.90)
 TORSION_TOL = 0.01           # M_t vs GJ φ / ℓ
 WET_WEIGHT_TOL = 0.01        # tension slopes vs dry and wet weights
 TERMINAL_ANGLE_TOL_DEG = 1.0
-MASS_TOL = 1e-6              # total cable mass vs m ℓ(t), relative
+COMPILED_MASS_TOL = 1e-4     # Σ body_mass of the compiled cable bodies vs m (ℓ(t) − held length), relative
 LENGTH_TOL_SEGMENTS = 0.01   # deployed length vs ℓ(t), in segment lengths
 STIFFNESS_TOL = 1e-9         # compiled flex_bending EI, GJ vs the scenario's
 M1_TENSION_TOL = 0.05        # end tensions vs M1 on paper_acceleration
@@ -59,6 +61,27 @@ def _scenario(cable: dict, winch: dict, lower: dict, *, duration: float = 2.0, e
     })
 
 
+def _compiled_mass_error(scene: ms.TetherScene, ell: float, mass_per_length: float) -> float:
+    """|Σ body_mass of the compiled cable bodies / (m (ℓ − ℓ_held)) − 1|, from the model alone.
+
+    The cable's bodies are every body named ``tether_*`` (vertex and twist bodies). A vertex
+    held by the winch or the ROV carries no mass of its own: ℓ_held is half the geometric
+    length of every edge next to a held vertex, read from ``flexedge_length`` (so a stale or
+    missing vertex mass after a rebuild shows as a mismatch against the pay-out law ℓ(t)).
+    """
+    m, d = scene.model, scene.data
+    mujoco.mj_kinematics(m, d)
+    mujoco.mj_flex(m, d)
+    names = [m.body(i).name for i in range(m.nbody)]
+    total = float(np.sum(m.body_mass[[i for i, n in enumerate(names) if n.startswith("tether_")]]))
+    f = scene.flex_id
+    vb = m.flex_vertbodyid[m.flex_vertadr[f]:m.flex_vertadr[f] + m.flex_vertnum[f]]
+    held = np.array([not names[b].startswith("tether_") for b in vb])
+    le = d.flexedge_length[m.flex_edgeadr[f]:m.flex_edgeadr[f] + m.flex_edgenum[f]]
+    ell_held = 0.5 * float(np.sum(le * held[:-1]) + np.sum(le * held[1:]))
+    return abs(total / (mass_per_length * (ell - ell_held)) - 1.0)
+
+
 # ---------------------------------------------------------------------------------------
 # the rod itself
 # ---------------------------------------------------------------------------------------
@@ -74,11 +97,10 @@ def test_compiled_stiffness_and_mass_match_the_scenario() -> None:
     GJ = scene.bend_rec[:, 8] * lsum
     assert np.max(np.abs(EI / sc.cable.EI - 1.0)) < STIFFNESS_TOL
     assert np.max(np.abs(GJ / sc.cable.GJ - 1.0)) < STIFFNESS_TOL
-    # mass: free vertices + the shares of the vertices held by the ROV and the winch = m ℓ
-    share = scene.layout.vertex_mass(sc.cable.mass_per_length)
-    held = np.setdiff1d(np.arange(scene.layout.n_vertices), scene.free)
-    total = scene.physical_mass() + float(np.sum(share[held]))
-    assert abs(total / (sc.cable.mass_per_length * sc.cable.length) - 1.0) < MASS_TOL
+    # the mass the dynamics carry: the compiled model's cable bodies (added mass off)
+    bare = ms.TetherScene(sc, {"vertices": 41, "added_mass": False}, static=scene.static)
+    err = _compiled_mass_error(bare, float(sc.motion.length(sc.t_start)), sc.cable.mass_per_length)
+    assert err < COMPILED_MASS_TOL, err
     # clamped winch: two vertices in the winch body, no twist joint on that stub
     assert scene.layout.vertex_bodies()[-2:] == ["winch_frame", "winch_frame"]
     assert mujoco.mj_name2id(scene.model, mujoco.mjtObj.mjOBJ_JOINT, "tether_twist") == -1
@@ -118,20 +140,24 @@ def _cantilever_tip(n_vertices: int, length: float, cable: dict, env: dict) -> f
     return float(sc.winch.position[2] - scene.vertex_positions()[0, 2])
 
 
-def test_cantilever_tip_deflection_converges_to_small_deflection_formula() -> None:
+def test_cantilever_tip_deflection_converges_to_small_deflection_formula(record_property: Callable[[str, object], None]) -> None:
+    """Tip error against w L⁴/(8 EI) at 21/41/81 vertices falls at every halving with an observed
+    order ≥ 0.7 (measured: errors 0.76 %, 0.44 %, 0.23 %; orders 0.79 and 0.90; 11 vertices is
+    pre-asymptotic at 1.05 %). The order is recorded as the test property ``cantilever_order``."""
     length = 3.0
     cable = _cable(length=length)
     env = {"water_depth": 20.0}
     sc = _scenario(cable, {"position": [0.0, 0.0, 5.0], "bending": "clamped", "payout": "fixed"}, {"kind": "free"}, env=env)
     w = sc.cable.net_weight(sc.environment.air_density, sc.environment.gravity)
     exact = ref.Cantilever(w, sc.cable.EI, length).tip_deflection
-    ns = (11, 21, 41)
+    ns = (21, 41, 81)
     tips = np.array([_cantilever_tip(n, length, cable, env) for n in ns])
     err = np.abs(tips / exact - 1.0)
-    # converged in N: the error falls at every refinement; observed order from the last halving
+    order = math.log(err[1] / err[2]) / math.log((ns[2] - 1) / (ns[1] - 1))
+    record_property("cantilever_order", order)
+    record_property("cantilever_errors", [float(e) for e in err])
     assert err[0] > err[1] > err[2], (tips, exact)
-    order = math.log(err[1] / err[2]) / math.log(2.0)
-    assert order > 0.3, (err, order)
+    assert order >= CANTILEVER_MIN_ORDER, (err, order)
     assert err[2] < CANTILEVER_TOL, (tips, exact)
 
 
@@ -185,18 +211,21 @@ def test_free_hanging_cable_settles_at_terminal_angle_in_current() -> None:
     assert abs(math.degrees(angle - beta)) < TERMINAL_ANGLE_TOL_DEG, (math.degrees(angle), math.degrees(beta))
 
 
-def test_payout_out_and_back_in_keeps_length_and_mass() -> None:
+def test_payout_out_and_back_in_keeps_length_and_the_compiled_mass() -> None:
+    """10 → 20 → 10 m at 1 m/s with splits and merges: the deployed length follows ℓ(t) and the
+    compiled model's cable bodies carry m (ℓ(t) − ℓ_held) after every rebuild."""
     sc = _scenario(
         _cable(length=10.0),
         {"position": [0.0, 0.0, 12.0], "bending": "pinned",
          "payout": {"time": [0.0, 10.0, 20.0], "length": [10.0, 20.0, 10.0]}},
         {"kind": "free"}, duration=20.0, segments=20,
     )
-    scene = ms.TetherScene(sc, {"max_strain": 1.0})
+    scene = ms.TetherScene(sc, {"max_strain": 1.0, "added_mass": False})
     nominal = scene.layout.nominal
     m = sc.cable.mass_per_length
     dt = scene.dt
     worst_len = worst_mass = 0.0
+    checked_models = set()
     with ms.passive_callback(scene.callback):
         for k in range(1, round(20.0 / dt) + 1):
             t = k * dt
@@ -204,13 +233,13 @@ def test_payout_out_and_back_in_keeps_length_and_mass() -> None:
             if k % 100 == 0:
                 ell = float(sc.motion.length(t))
                 worst_len = max(worst_len, abs(scene.deployed_length - ell) / nominal)
-                share = scene.layout.vertex_mass(m)
-                held = np.setdiff1d(np.arange(scene.layout.n_vertices), scene.free)
-                total = scene.physical_mass() + float(np.sum(share[held]))
-                worst_mass = max(worst_mass, abs(total / (m * ell) - 1.0))
-    assert scene.rebuilds >= 2 * int(10.0 / nominal) - 2      # split on the way out, merged back in
+                worst_mass = max(worst_mass, _compiled_mass_error(scene, ell, m))
+                checked_models.add(id(scene.model))
+    assert scene.nodes_inserted >= int(10.0 / nominal) - 1     # split on the way out ...
+    assert scene.nodes_removed >= int(10.0 / nominal) - 1      # ... and merged back in
+    assert len(checked_models) > 10                           # the mass was checked on rebuilt models
     assert worst_len < LENGTH_TOL_SEGMENTS
-    assert worst_mass < MASS_TOL
+    assert worst_mass < COMPILED_MASS_TOL, worst_mass
     assert abs(scene.layout.n_vertices - 21) <= 1
 
 
