@@ -2,7 +2,9 @@
 
 Outputs are written to a temporary file in the destination folder and renamed onto the
 final name only when complete, so a failed or interrupted run never leaves a half-written
-Result, table, figure or recording behind.
+Result, table, figure or recording behind, nor its temporary file (removed on any exception,
+including KeyboardInterrupt; the ``tetherlab`` command turns SIGTERM into one). Only SIGKILL,
+which no process can catch, can leave a ``.<name>.*.tmp`` file; the final name is never corrupt.
 """
 
 from __future__ import annotations
@@ -10,6 +12,7 @@ from __future__ import annotations
 import contextlib
 import math
 import os
+import signal
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
@@ -48,15 +51,38 @@ def atomic_path(path: str | Path, suffix: str | None = None) -> Iterator[Path]:
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=suffix if suffix is not None else path.suffix + ".tmp", dir=path.parent)
-    os.close(fd)
+    tmp: str | None = None
     try:
+        with _signals_deferred():  # no interrupt between creating the file and knowing its name
+            fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=suffix if suffix is not None else path.suffix + ".tmp",
+                                       dir=path.parent)
+            os.close(fd)
         yield Path(tmp)
-        publish(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
+        with _signals_deferred():
+            publish(tmp, path)
+    except BaseException:  # also KeyboardInterrupt and the CLI's SIGTERM (tetherlab.cli.Interrupted)
+        if tmp is not None and os.path.exists(tmp):
             os.unlink(tmp)
         raise
+
+
+@contextlib.contextmanager
+def _signals_deferred() -> Iterator[None]:
+    """Hold SIGINT and SIGTERM for the few system calls inside (POSIX, any thread).
+
+    A signal that arrives meanwhile is delivered when the block ends, so its handler (a
+    KeyboardInterrupt, or the CLI's SIGTERM exception) is raised where the caller can still
+    remove the temporary file. Without ``pthread_sigmask`` (Windows) this does nothing.
+    """
+    mask = getattr(signal, "pthread_sigmask", None)
+    if mask is None:
+        yield
+        return
+    old = mask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
+    try:
+        yield
+    finally:
+        mask(signal.SIG_SETMASK, old)
 
 
 def atomic_write_text(path: str | Path, text: str) -> Path:

@@ -243,6 +243,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     out = check_output_path(args.out or _default_out(scenario.name, args.method, variant), "--out", ".npz")
     rrd = check_output_path(args.rrd, "--rrd") if args.rrd else None
     _progress.stage = f"solving {args.method} on {scenario.name}"
+    log.info("%s; the Result goes to %s", _progress.stage, out)
     result = solvers.run(scenario, args.method, variant=variant, options=options or None, progress=not args.quiet)
     _progress.stage = f"writing the Result to {out}"
     path = result.save(out)
