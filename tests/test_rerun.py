@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import shutil
+import re
 import subprocess
 import sys
 import types
@@ -17,29 +18,52 @@ from rerun.chunk import RrdReader
 from tetherlab import cli, solvers
 from tetherlab.reference import TANK_OBSERVATION_POINTS
 from tetherlab.rerun_log import (
+    QUANTITIES,
     SCALAR_QUANTITIES,
+    ProfileAxes,
     entity_label,
     location_label,
+    method_color,
+    method_title,
+    read_blueprint,
     write_recording,
 )
-from tetherlab.result import ResultRecorder
+from tetherlab.result import Result, ResultRecorder
 from tetherlab.scenario import load_scenario
 
 SCENARIOS = Path(__file__).resolve().parents[1] / "comparisons" / "scenarios"
 #: logged values are float64 and must come back bit-exact up to arithmetic in at_arc_length
 VALUE_TOL = 1e-12
+#: node distances of the stand-ins to the closed form: linear resampling error of the Result, m
+DISTANCE_TOL = 5e-4
+#: linear-in-time interpolation of a straight cable between 0.5 s output times on paper case A, m
+TIME_INTERP_TOL = 3e-3
 
 
-def _standin_result(scenario, label: str, factor: float):
-    """A Result with the scenario's static closed form, tension × factor × (1 + 0.01 t)."""
+def _standin_result(scenario, label: str, factor: float, shift: float = 0.0, variant: str | None = None,
+                    n: int = 201) -> Result:
+    """A Result with the scenario's static closed form, tension × factor × (1 + 0.01 t), the
+    shape moved along x by shift × (1 + 0.02 t) × sin(π s / L) (m; largest at mid-length)."""
     from tetherlab.reference import reference_for
 
     ref = reference_for(scenario)
     rec = ResultRecorder(scenario.sigma())
-    s = np.linspace(0.0, ref.length, 201)
+    s = np.linspace(0.0, ref.length, n)
+    bump = np.sin(np.pi * s / ref.length)[:, None] * np.array([1.0, 0.0, 0.0])
     for t in scenario.output_times():
-        rec.record(float(t), ref.length, s, ref.position(s), {"tension": ref.tension(s) * factor * (1 + 0.01 * t)})
-    return rec.build({"method": label, "scenario": scenario.name})
+        rec.record(float(t), ref.length, s, ref.position(s) + shift * (1 + 0.02 * t) * bump,
+                   {"tension": ref.tension(s) * factor * (1 + 0.01 * t)})
+    meta = {"method": label, "scenario": scenario.name}
+    if variant:
+        meta["variant"] = variant
+    return rec.build(meta)
+
+
+def standin_comparison(scenario) -> list[Result]:
+    """Six stand-in Results named like a compare run, cables apart by 0.3 m at mid-length."""
+    spec = [("shooting", None, 1.0, 0.0), ("lumped", "like-for-like", 1.02, 0.3), ("lumped", "published", 1.05, 0.6),
+            ("boxfd", "like-for-like", 0.98, -0.3), ("boxfd", "published", 0.95, -0.6), ("mujoco", None, 1.01, 0.9)]
+    return [_standin_result(scenario, m, f, d, v) for m, v, f, d in spec]
 
 
 def _read(path: Path) -> dict[str, list]:
@@ -120,3 +144,119 @@ def test_cli_run_writes_rrd_and_figures(tmp_path, monkeypatch, capsys):
     chunks = _read(rrd)
     assert _rows(chunks["/cable/standin"]) == sc.output_times().size
     assert set(SCALAR_QUANTITIES) >= {"tension", "force_magnitude"}
+
+
+def _values(chunks, entity: str, column: str = "Scalars:scalars") -> tuple[np.ndarray, list]:
+    (ch,) = [c for c in chunks[entity] if not c.is_static]
+    batch = ch.to_record_batch()
+    return np.array(batch.column("sim_time").cast("int64").to_numpy()) * 1e-9, batch.column(column).to_pylist()
+
+
+def test_rrd_comparison_entities_views_and_differences(tmp_path):
+    """Per-method and overlay views, a tab per quantity with units, the note, and the difference
+    series against the closed form: known shifts and tension factors come back exactly."""
+    sc = load_scenario(SCENARIOS / "catenary_two_media.toml")
+    results = standin_comparison(sc)
+    path = write_recording(results, sc, tmp_path / "cmp.rrd")
+    chunks = _read(path)
+    labels = [entity_label(r.method) for r in results]
+    nt = results[0].time.size
+    for lab in labels:
+        for e in (f"/cable/{lab}", f"/cable/{lab}/lower_end", f"/cable/{lab}/label", f"/profile/tension/{lab}"):
+            assert _rows(chunks[e]) == nt, e
+        for loc in ("winch", "lower_end"):
+            assert _rows(chunks[f"/loads/tension/{loc}/{lab}"]) == nt
+    # the reference is the closed form: every method has a difference series, M1 included
+    for r, lab in zip(results, labels):
+        # (the Result resamples the 201 input nodes linearly onto its grid: ≤ 0.3 mm chord error)
+        t, d = _values(chunks, f"/difference/position/{lab}")
+        assert np.allclose([v[0] for v in d], abs(_shift_of(r)) * (1 + 0.02 * t), atol=DISTANCE_TOL), lab
+        t, dT = _values(chunks, f"/difference/tension/winch/{lab}")
+        T = r.tension[:, -1]
+        assert np.allclose([v[0] for v in dT], T - T / (_factor_of(r) * (1 + 0.01 * t)), rtol=1e-9, atol=1e-9), lab
+    # the water surface is a line grid, not a sheet
+    water = chunks["/environment/water_surface"]
+    assert any("LineStrips3D:strips" in c.to_record_batch().schema.names for c in water)
+    assert not any(any(n.startswith("Mesh3D") for n in c.to_record_batch().schema.names) for c in water)
+    # the colour bar is above the water surface (in the air)
+    (bar,) = [c for c in chunks["/legend/tension_scale"] if "LineStrips3D:strips" in c.to_record_batch().schema.names]
+    zs = np.array([p[2] for strip in bar.to_record_batch().column("LineStrips3D:strips").to_pylist()[0] for p in strip])
+    assert zs.min() > 0.0
+    # the tension profile: x = s, y = -k (T - T_lo)
+    ax = ProfileAxes.for_results(results, _scene_of(sc, results))
+    t, strips = _values(chunks, f"/profile/tension/{labels[2]}", "LineStrips2D:strips")
+    k = nt // 2
+    xy = np.array(strips[k][0])
+    assert np.allclose(xy, ax.xy(results[2].length[k] * results[2].sigma, results[2].tension[k]))
+
+    views = {v["name"]: v for v in read_blueprint(path).values() if v["kind"] == "view"}
+    containers = {v["name"]: v for v in read_blueprint(path).values() if v["kind"] == "container"}
+    overlay = views["all methods: colour = method"]
+    assert overlay["class"] == "3D" and overlay["overrides"] == sorted(f"/cable/{lab}" for lab in labels)
+    for r, lab in zip(results, labels):
+        v = views[f"{method_title(r)}: colour = T [N]"]
+        assert v["class"] == "3D" and f"+ /cable/{lab}/**" in v["query"]
+        assert not any(q.startswith("+ /cable/") and q != f"+ /cable/{lab}/**" for q in v["query"])
+    assert method_title(results[2]) == "M2 lumped [published]"
+    assert len({method_color(k) for k in range(len(results))}) == len(results)
+    for q, (sym, unit, _) in QUANTITIES.items():
+        name = f"{sym} [{unit}]"
+        assert name in containers or f"{name}: not modelled" in views, q
+    assert containers["T [N]"]["class"] == "Vertical"
+    assert views["T at the winch [N]"]["origin"] == "/loads/tension/winch"
+    assert views["T at the lower end [N]"]["origin"] == "/loads/tension/lower_end"
+    for v in views.values():
+        if v["class"] == "TimeSeries":
+            assert re.search(r"\[(N|N·m|m)\]$", v["name"]), v["name"]
+    assert views["note"]["class"] == "TextDocument" and views["note"]["origin"] == "/legend/note"
+    assert views["T [N] along s [m] from the lower end, now"]["class"] == "2D"
+    assert "largest node distance to closed form (two_media_catenary) [m]" in views
+
+
+def _shift_of(r: Result) -> float:
+    return {"shooting": 0.0, "lumped[like-for-like]": 0.3, "lumped[published]": 0.6, "boxfd[like-for-like]": -0.3,
+            "boxfd[published]": -0.6, "mujoco": 0.9}[r.method]
+
+
+def _factor_of(r: Result) -> float:
+    return {"shooting": 1.0, "lumped[like-for-like]": 1.02, "lumped[published]": 1.05, "boxfd[like-for-like]": 0.98,
+            "boxfd[published]": 0.95, "mujoco": 1.01}[r.method]
+
+
+def _scene_of(sc, results):
+    from tetherlab.rerun_log import _scene
+
+    return _scene(sc, results)
+
+
+def _line_result(sc, method: str, times: np.ndarray, offset: np.ndarray, tension: float) -> Result:
+    """A straight cable from the vehicle to the winch of sc, moved by offset (m), constant tension."""
+    rec = ResultRecorder(sc.sigma())
+    for t in times:
+        ell = float(sc.motion.length(t))
+        s = np.linspace(0.0, ell, 11)
+        a = np.asarray(sc.motion.vehicle_position(t), dtype=float)
+        b = np.asarray(sc.motion.winch_position, dtype=float)
+        p = a + (b - a) * (s / ell)[:, None] + offset
+        rec.record(float(t), ell, s, p, {"tension": np.full(s.size, tension)})
+    return rec.build({"method": method, "scenario": sc.name})
+
+
+def test_rrd_differences_against_m1_without_a_closed_form(tmp_path):
+    """No closed form (paper case A): differences are taken against M1, at M1's times
+    interpolated linearly; M1 itself has no difference series."""
+    sc = load_scenario(SCENARIOS / "paper_acceleration.toml").override({"simulation": {"duration": 2.0}})
+    m1 = _line_result(sc, "shooting", np.linspace(0.0, 2.0, 5), np.zeros(3), 100.0)
+    other = _line_result(sc, "lumped", np.linspace(0.0, 2.0, 9), np.array([0.0, 0.03, 0.04]), 104.0)
+    path = write_recording([other, m1], sc, tmp_path / "m1.rrd")
+    chunks = _read(path)
+    assert "/difference/position/shooting" not in chunks
+    t, d = _values(chunks, "/difference/position/lumped")
+    d = np.array([v[0] for v in d])
+    assert t.size == 9 and np.allclose(d[::2], 0.05, atol=1e-9)          # at M1's own times: exact
+    # between them M1 is interpolated linearly in time (the vehicle accelerates, the chord pays out)
+    assert np.all(np.abs(d[1::2] - 0.05) < TIME_INTERP_TOL)
+    t, dT = _values(chunks, "/difference/tension/lower_end/lumped")
+    assert np.allclose([v[0] for v in dT], 4.0, atol=1e-9)
+    views = {v["name"] for v in read_blueprint(path).values() if v["kind"] == "view"}
+    assert "largest node distance to M1 shooting [m]" in views
