@@ -321,3 +321,24 @@ def test_atomic_path_removes_its_file_on_interrupt(tmp_path):
             tmp.write_bytes(b"partial")
             raise cli.Interrupted(signal.SIGTERM)
     assert list(tmp_path.iterdir()) == []
+
+
+def test_static_state_failure_is_one_line_and_exit_3(capsys, monkeypatch):
+    from tetherlab import statics
+
+    def fails(scenario, *args, **kwargs):
+        raise statics.StaticsError("collocation stopped: the maximum number of mesh nodes is exceeded")
+
+    monkeypatch.setattr(statics, "static_state", fails)
+    code, _, err = run_cli(["info", str(SHIPPED)], capsys)
+    assert code == 3 and "Traceback" not in err
+    assert err.strip().splitlines() == ["tetherlab: error: collocation stopped: the maximum number of mesh nodes is exceeded"]
+
+
+def test_a_defect_keeps_its_traceback(capsys, monkeypatch):
+    """Only input errors and method failures become one line; a bug still shows where it is."""
+    from tetherlab import statics
+
+    monkeypatch.setattr(statics, "static_state", lambda *a, **k: 1 / 0)
+    with pytest.raises(ZeroDivisionError):
+        cli.main(["info", str(SHIPPED)])

@@ -402,6 +402,24 @@ def _install_signal_handlers() -> dict[int, Any]:
     return previous
 
 
+#: (module, class, exit status) of the other errors that report a failure, not a defect;
+#: looked up only when the module is loaded (an exception of an unloaded module cannot occur)
+_FAILURES = (
+    ("tetherlab.statics", "StaticsError", EXIT_SOLVER),
+    ("tetherlab.peers.moordyn_peer", "PeerError", EXIT_SOLVER),
+    ("tetherlab.result", "ResultFileError", EXIT_INPUT),
+)
+
+
+def _known_failure(exc: BaseException) -> int | None:
+    """Exit status for a known failure type (static state, peer, Result file), else None."""
+    for module, name, code in _FAILURES:
+        cls = getattr(sys.modules.get(module), name, None)
+        if isinstance(cls, type) and isinstance(exc, cls):
+            return code
+    return None
+
+
 def _error(message: str) -> None:
     """One line on stderr (newlines inside a message are folded)."""
     print("tetherlab: error: " + " ".join(str(message).split()), file=sys.stderr)
@@ -424,6 +442,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     except SolverError as exc:
         _error(str(exc))
         return EXIT_SOLVER
+    except (ValueError, RuntimeError) as exc:
+        code = _known_failure(exc)
+        if code is None:
+            raise  # a defect, not an input or a method failure: keep the traceback
+        _error(str(exc))
+        return code
     except OSError as exc:
         _error(f"{exc.filename + ': ' if getattr(exc, 'filename', None) else ''}{exc.strerror or exc}")
         return EXIT_INPUT
