@@ -175,3 +175,83 @@ def test_two_point_current_with_weight_against_collocation(load_named):
     # weight makes the two end tensions differ by about the cable's wet weight
     W = sc.cable.net_weight(sc.environment.water_density, sc.environment.gravity)
     assert ref.scalars["tension_upper"] - ref.scalars["tension_lower"] > 0.5 * W * sc.cable.length
+
+
+# ---------------------------------------------------------------------------------------
+# issue #11: a light, slack, bending-dominated tether fully under water (several equilibria)
+# ---------------------------------------------------------------------------------------
+
+
+def _slack_under_water(load_named):
+    """flexible_tether (EI = 240 N·m², W_w = 0.31 N/m), 30 m between 1 m and 9 m depth, 15 m apart."""
+    sc = load_named("flexible_tether")
+    return sc.override({"winch": {"position": [0.0, 0.0, -1.0]},
+                        "lower_end": {"position": [0.0, -15.0, -9.0], "motion": {"kind": "rest"}}})
+
+
+def test_slack_tether_under_water_settles_by_relaxation(load_named):
+    sc = _slack_under_water(load_named)
+    st = static_state(sc)
+    # EI continuation from the flexible catenary folds here: the fallback is used, and says so
+    assert st.info["method"].startswith("dynamic relaxation")
+    assert any("dynamic relaxation" in w for w in st.info["warnings"])
+    # the polished state is the one the damped dynamics settled to (a few cm of discretisation)
+    assert st.info["relaxation_gap_m"] < 0.05
+    assert np.linalg.norm(st.position[0] - sc.motion.vehicle_position(sc.t_start)) < END_POSITION_TOL
+    assert np.linalg.norm(st.position[-1] - sc.winch.position) < END_POSITION_TOL
+    L = st.loads()
+    assert abs(L["moment_binormal"][0]) < PINNED_MOMENT_TOL and abs(L["moment_binormal"][-1]) < PINNED_MOMENT_TOL
+    # global balance, exact for any EI: F(ℓ) − F(0) = W_w ℓ ẑ (fully wet, no current)
+    W_w = sc.cable.net_weight(sc.environment.water_density, sc.environment.gravity)
+    dF = st.force[-1] - st.force[0]
+    assert abs(dF[0]) < 1e-6 and abs(dF[1]) < 1e-6 and rel(dF[2], W_w * st.length) < 1e-6
+    assert np.all(st.position[:, 2] < 0.0) and st.wet_length == pytest.approx(st.length)
+    # bending carries this shape: part of the cable is in compression
+    assert np.min(L["tension"]) < 0.0 < np.max(L["tension"])
+
+
+@pytest.mark.slow
+def test_slack_tether_relaxation_equals_fine_continuation(load_named):
+    from tetherlab import statics
+
+    sc = _slack_under_water(load_named)
+    st = static_state(sc)
+    flex = static_state(sc.override({"cable": {"bending_stiffness": 0.0, "torsional_stiffness": 0.0}}))
+    stages = statics._continuation_stages(float(np.max(np.linalg.norm(flex.force, axis=1))), st.length,
+                                          sc.cable.EI, per_decade=12)
+    guess = statics._flexible_guess(flex.s, np.hstack([flex.position, flex.force]))
+    s, y, _, _ = statics._collocation(statics._StaticProblem(sc), guess, [], (flex.position[0], flex.position[-1],
+                                      st.length), sc.name, stages, 401, max_nodes=50000)
+    T = np.sum(y[:, 3:6] * y[:, 6:9], axis=1)
+    assert np.max(np.abs(np.interp(st.s, s, T) - st.tension)) < 1e-6 * np.max(np.abs(st.tension))
+
+
+def test_no_static_state_is_a_clear_error(load_named, monkeypatch):
+    from tetherlab import _statics_relax, statics
+
+    sc = _slack_under_water(load_named).override({"cable": {"bending_stiffness": 241.0}})  # not cached
+
+    def stuck(x0, ell, *a, **k):
+        return _statics_relax.Relaxed(np.linspace(0, ell, x0.shape[0]), x0, 7, 0.5, False)
+
+    monkeypatch.setattr(_statics_relax, "relax", stuck)
+    with pytest.raises(statics.StaticsError, match=r"flexible_tether: no static state: .*collocation failed.*"
+                                                   r"dynamic relaxation fallback stopped at its cap of 7 iterations"):
+        static_state(sc)
+
+
+def test_relaxation_of_a_flexible_cable_is_the_catenary(load_named):
+    # an independent path to the same equilibrium: damped dynamics of 60 segments vs shooting
+    from tetherlab._statics_relax import relax
+    from tetherlab.loads import load_params
+
+    sc = load_named("catenary_air")
+    st = static_state(sc)
+    s = np.linspace(0.0, st.length, 61)
+    a, b = st.position[0], st.position[-1]
+    x0 = a + np.outer(s / st.length, b - a)
+    x0[:, 2] -= 0.3 * st.length * (s / st.length) * (1 - s / st.length)  # a sagging start
+    r = relax(x0, st.length, load_params(sc), sc.t_start, include_drag=False, axial_stiffness=sc.cable.EA)
+    assert r.converged
+    exact = np.stack([np.interp(s, st.s, st.position[:, k]) for k in range(3)], axis=1)
+    assert np.max(np.linalg.norm(r.position - exact, axis=1)) < 2e-3 * st.length

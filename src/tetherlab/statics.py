@@ -463,9 +463,13 @@ def _solve(scenario: Scenario, n_samples: int) -> StaticState:
     s_f, y_f = _sample(pieces, n_samples, ell, 6)
     T_max = float(np.max(np.linalg.norm(y_f[:, 3:6], axis=1)))
     stages = _continuation_stages(T_max, ell, scenario.cable.EI)
-    s_all, y, crossings, col_info = _collocation(
-        pb, _flexible_guess(s_f, y_f), crossings, (rv, rw, ell), scenario.name, stages, len(s_f)
-    )
+    try:
+        s_all, y, crossings, col_info = _collocation(
+            pb, _flexible_guess(s_f, y_f), crossings, (rv, rw, ell), scenario.name, stages, len(s_f)
+        )
+    except StaticsError as exc:
+        # several equilibria (slack, light, bending-dominated cable): the one the dynamics settle to
+        s_all, y, crossings, col_info = _relaxed_collocation(pb, s_f, y_f, (rv, rw, ell), scenario.name, str(exc))
     info.update(col_info)
     return _state(s_all, y[:, 0:3], unit(y[:, 3:6]), y[:, 6:9], y[:, 9:12], crossings, ell, info)
 
@@ -602,6 +606,58 @@ def _collocation(
         "mesh_nodes": int(sol.x.size),
         "residual": float(np.max(sol.rms_residuals)),
     }
+
+
+def _relaxed_collocation(
+    pb: "_StaticProblem",
+    s_f: FloatArray,
+    y_f: FloatArray,
+    ends: tuple[FloatArray, FloatArray, float],
+    name: str,
+    why: str,
+) -> tuple[FloatArray, FloatArray, list[float], dict[str, Any]]:
+    """Fallback: release the rod from the flexible shape, damp it to rest, then collocate at EI.
+
+    Gives the equilibrium the dynamics settle to from the flexible catenary (dynamic
+    relaxation, :mod:`tetherlab._statics_relax`), polished by one collocation solve.
+    """
+    from tetherlab._statics_relax import relax, rod_fields
+
+    rv, rw, ell = ends
+    n_seg = int(np.clip(math.ceil(ell / 0.5), 40, 200))
+    s_nodes = np.linspace(0.0, ell, n_seg + 1)
+    x0 = np.stack([np.interp(s_nodes, s_f, y_f[:, k]) for k in range(3)], axis=1)
+    x0[0], x0[-1] = rv, rw
+    T_max = float(np.max(np.linalg.norm(y_f[:, 3:6], axis=1)))
+    ea_relax = min(pb.EA, 300.0 * max(T_max, 1e-3))
+    rel = relax(x0, ell, pb.params, pb.t0, include_drag=pb.has_current, axial_stiffness=ea_relax)
+    if not rel.converged and rel.residual > 1e-3:
+        raise StaticsError(
+            f"{name}: no static state: {why}; the dynamic relaxation fallback stopped at its cap of "
+            f"{rel.iterations} iterations (force residual {rel.residual:.2e} of the load per node)"
+        )
+    z = rel.position[:, 2]
+    k = np.nonzero(np.sign(z[1:]) * np.sign(z[:-1]) < 0)[0]
+    crossings = [float(s_nodes[i] + (s_nodes[i + 1] - s_nodes[i]) * z[i] / (z[i] - z[i + 1])) for i in k]
+    s_g, y_g = rod_fields(rel, pb.EI, ea_relax)
+
+    def guess_at(s: FloatArray, ei: float) -> FloatArray:
+        return np.stack([np.interp(s, s_g, y_g[:, j]) for j in range(12)])
+
+    try:
+        s_all, y, out_cross, info = _collocation(
+            pb, guess_at, crossings, ends, name, np.array([pb.EI]), len(s_f), max_nodes=50000
+        )
+    except StaticsError as exc:
+        raise StaticsError(f"{name}: no static state: {why}; after dynamic relaxation: {exc}") from None
+    info["method"] = f"dynamic relaxation ({n_seg} segments) + {info['method']}"
+    info["relaxation_iterations"] = rel.iterations
+    info["relaxation_residual"] = rel.residual
+    info["relaxation_gap_m"] = float(
+        np.max(np.linalg.norm(rel.position - np.stack([np.interp(s_nodes, s_all, y[:, j]) for j in range(3)], axis=1), axis=1))
+    )
+    info["warnings"] = [f"static state by dynamic relaxation from the flexible catenary ({why})"]
+    return s_all, y, out_cross, info
 
 
 def _sample_collocation(
