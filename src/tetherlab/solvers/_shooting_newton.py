@@ -17,6 +17,39 @@ FloatArray = NDArray[np.float64]
 log = logging.getLogger(__name__)
 
 
+class _Layout:
+    """Unknowns and residual rows of single (K = 1) or multiple shooting over K segments.
+
+    x = (p, y_1, …, y_{K−1}): the unknowns at s = 0, then the full states at the interior
+    nodes; the rows are the K − 1 continuity blocks (scaled by the state scale and
+    ``tol_continuity``), then the winch-end residuals.
+    """
+
+    def __init__(self, pb: NodeProblem, segments: int) -> None:
+        self.pb = pb
+        N = pb.n_steps
+        self.Kseg = max(1, min(segments, N // 4))
+        self.nodes = np.round(np.linspace(0, N, self.Kseg + 1)).astype(int)
+        self.npar = pb.n_unknowns
+        self.ny = pb.ny
+        self.sc = pb.state_scale()
+        self.xs = np.concatenate([pb.p_scale()] + [self.sc] * (self.Kseg - 1))
+
+    def starts(self, x: FloatArray) -> list[FloatArray]:
+        npar, ny = self.npar, self.ny
+        return [self.pb.lower_state(x[:npar])] + [x[npar + ny * j: npar + ny * (j + 1)] for j in range(self.Kseg - 1)]
+
+    def seg_res(self, j: int, yend: FloatArray, x: FloatArray) -> FloatArray:
+        if j < self.Kseg - 1:
+            nxt = x[self.npar + self.ny * j: self.npar + self.ny * (j + 1)]
+            return (yend - nxt) / self.sc / self.pb.tol_continuity
+        return self.pb.end_residual(yend)
+
+    def row_block(self, j: int) -> slice:
+        ny, K = self.ny, self.Kseg
+        return slice(ny * j, ny * (j + 1)) if j < K - 1 else slice(ny * (K - 1), ny * (K - 1) + self.npar)
+
+
 class _Shooter:
     """Single or multiple shooting with damped Newton and a (reusable) FD Jacobian."""
 
@@ -26,13 +59,53 @@ class _Shooter:
         self.J_key: tuple[Any, ...] | None = None
         self.cross = np.zeros(4)
         self.xrec = np.zeros((8, 16))
+        #: s-integrations over one shooting segment (or the whole cable), FD columns included
+        self.shots = 0
+        #: Newton iterations of every solve, failed tries included
+        self.iterations = 0
+        #: one line per step that needed a retry with more segments
+        self.retries: list[str] = []
 
     def _integrate(self, pb: NodeProblem, y0: FloatArray, i0: int, i1: int, rec: FloatArray | None = None) -> FloatArray:
         record = 1 if rec is not None else 0
         buf = rec if rec is not None else np.empty((1, pb.ny))
         hk, hc, he = pb.hist
+        self.shots += 1
         return K.integrate(y0, i0, i1, pb.h, 1 if pb.flexible else 0, pb.lp, pb.par, hk, hc, he, pb.breaks, buf, record,
                            self.cross, self.xrec)
+
+    def _residual(self, lay: _Layout, x: FloatArray) -> tuple[FloatArray, list[FloatArray]]:
+        """Scaled residuals of all segments and the segment end states."""
+        st = lay.starts(x)
+        ends = []
+        out = []
+        for j in range(lay.Kseg):
+            ye = self._integrate(lay.pb, st[j], lay.nodes[j], lay.nodes[j + 1])
+            if not np.all(np.isfinite(ye)):
+                raise FloatingPointError("non-finite state in the s-integration")
+            ends.append(ye)
+            out.append(lay.seg_res(j, ye, x))
+        return np.concatenate(out), ends
+
+    def _jacobian(self, lay: _Layout, x: FloatArray, r: FloatArray, ends: list[FloatArray]) -> FloatArray:
+        """Forward-difference Jacobian; a column re-integrates only the segment it starts."""
+        pb, npar, ny = lay.pb, lay.npar, lay.ny
+        n = x.size
+        J = np.zeros((r.size, n))
+        fd = self.opts["fd_step"]
+        for k in range(n):
+            hk = fd * max(abs(x[k]), lay.xs[k])
+            xp = x.copy()
+            xp[k] += hk
+            j = 0 if k < npar else 1 + (k - npar) // ny
+            s0 = pb.lower_state(xp[:npar]) if j == 0 else xp[npar + ny * (j - 1): npar + ny * j]
+            ye = self._integrate(pb, s0, lay.nodes[j], lay.nodes[j + 1])
+            rb = lay.row_block(j)
+            J[rb, k] = (lay.seg_res(j, ye, xp) - r[rb]) / hk
+            if j >= 1:  # the continuity residual of the previous segment
+                rp = lay.row_block(j - 1)
+                J[rp, k] = (lay.seg_res(j - 1, ends[j - 1], xp) - r[rp]) / hk
+        return J
 
     def solve(self, pb: NodeProblem, x0: FloatArray, segments: int) -> tuple[FloatArray, int, int, float]:
         """Newton on the unknowns x (p, then the interior states for segments > 1).
@@ -41,56 +114,14 @@ class _Shooter:
         -------
         x, iterations, jacobian evaluations, final residual (max |R|/tol)
         """
-        N = pb.n_steps
-        Kseg = max(1, min(segments, N // 4))
-        nodes = np.round(np.linspace(0, N, Kseg + 1)).astype(int)
-        npar = pb.n_unknowns
-        ny = pb.ny
-        sc = pb.state_scale()
-        xs = np.concatenate([pb.p_scale()] + [sc] * (Kseg - 1))
-        n_end = npar
-
-        def starts(x: FloatArray) -> list[FloatArray]:
-            return [pb.lower_state(x[:npar])] + [x[npar + ny * j: npar + ny * (j + 1)] for j in range(Kseg - 1)]
-
-        def seg_res(j: int, yend: FloatArray, x: FloatArray) -> FloatArray:
-            if j < Kseg - 1:
-                nxt = x[npar + ny * j: npar + ny * (j + 1)]
-                return (yend - nxt) / sc / pb.tol_continuity
-            return pb.end_residual(yend)
+        lay = _Layout(pb, segments)
+        Kseg, npar, xs = lay.Kseg, lay.npar, lay.xs
 
         def residual(x: FloatArray) -> tuple[FloatArray, list[FloatArray]]:
-            st = starts(x)
-            ends = []
-            out = []
-            for j in range(Kseg):
-                ye = self._integrate(pb, st[j], nodes[j], nodes[j + 1])
-                if not np.all(np.isfinite(ye)):
-                    raise FloatingPointError("non-finite state in the s-integration")
-                ends.append(ye)
-                out.append(seg_res(j, ye, x))
-            return np.concatenate(out), ends
-
-        def row_block(j: int) -> slice:
-            return slice(ny * j, ny * (j + 1)) if j < Kseg - 1 else slice(ny * (Kseg - 1), ny * (Kseg - 1) + n_end)
+            return self._residual(lay, x)
 
         def jacobian(x: FloatArray, r: FloatArray, ends: list[FloatArray]) -> FloatArray:
-            n = x.size
-            J = np.zeros((r.size, n))
-            fd = self.opts["fd_step"]
-            for k in range(n):
-                hk = fd * max(abs(x[k]), xs[k])
-                xp = x.copy()
-                xp[k] += hk
-                j = 0 if k < npar else 1 + (k - npar) // ny
-                s0 = pb.lower_state(xp[:npar]) if j == 0 else xp[npar + ny * (j - 1): npar + ny * j]
-                ye = self._integrate(pb, s0, nodes[j], nodes[j + 1])
-                rb = row_block(j)
-                J[rb, k] = (seg_res(j, ye, xp) - r[rb]) / hk
-                if j >= 1:  # the continuity residual of the previous segment
-                    rp = row_block(j - 1)
-                    J[rp, k] = (seg_res(j - 1, ends[j - 1], xp) - r[rp]) / hk
-            return J
+            return self._jacobian(lay, x, r, ends)
 
         x = np.asarray(x0, dtype=float).copy()
         try:
@@ -115,6 +146,7 @@ class _Shooter:
                 n_jac += 1
                 fresh = True
             it += 1
+            self.iterations += 1
             try:
                 with np.errstate(all="ignore"):
                     step = np.linalg.solve(J, -r)
@@ -216,6 +248,8 @@ def _solve_with_fallback(shooter: _Shooter, pb: NodeProblem, sols: list[NodeSolu
             shooter.J = None
             if n == len(tries) - 1:
                 raise
+            shooter.retries.append(f"t = {pb.par[K.P_TIME]:.6g} s: {exc.reason} with {seg} segment(s); "
+                                   f"retried with {tries[n + 1]}")
             log.info("%s with %d segment(s); retrying with %d", exc.reason, seg, tries[n + 1])
     raise AssertionError("unreachable")
 

@@ -130,7 +130,7 @@ class NodeProblem:
         """Typical size of each unknown (Jacobian steps, Newton step limits)."""
         ell, Fs = self.length, self.force_scale
         if self.flexible:
-            return np.full(3, Fs)
+            return np.full(3, ell if self.lower == "free" else Fs)
         Ms = max(self.EI / ell, 1e-12)
         if self.lower == "pinned":
             return np.array([Fs, Fs, Fs, max(self.GJ / ell, 1e-12), 1.0, 1.0])
@@ -145,6 +145,9 @@ class NodeProblem:
     def lower_state(self, p: FloatArray) -> FloatArray:
         """The state at s = 0 from the unknowns p; shape (ny,)."""
         if self.flexible:
+            if self.lower == "free":
+                # F = 0 at the tip: the kernel starts from the series solution (free_tip_tangent)
+                return np.concatenate([p[0:3], np.zeros(3)])
             return np.concatenate([self.r_lower, p[0:3]])
         if self.lower == "pinned":
             t = self.tangent_lower(p[4], p[5])
@@ -163,7 +166,7 @@ class NodeProblem:
     def p_of_state(self, y: FloatArray) -> FloatArray:
         """Inverse of :meth:`lower_state` (a guess from a full state at s = 0)."""
         if self.flexible:
-            return y[3:6].copy()
+            return (y[0:3] if self.lower == "free" else y[3:6]).copy()
         t = unit(y[3:6])
         e1, e2 = self.e_lower
         c = t @ self.t_lower_ref
