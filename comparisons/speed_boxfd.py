@@ -29,10 +29,11 @@ def bench(duration: float, segments: list[int], repeat: int) -> list[dict[str, f
     """Time both variants on paper_acceleration; one row per (variant, N)."""
     base = load_scenario(HERE / "scenarios" / "paper_acceleration.toml")
     warm = base.override({"simulation": {"duration": 0.5, "segments": 10}})
-    for variant in boxfd.VARIANTS:
+    variants = boxfd.METHOD.variants
+    for variant in variants:
         boxfd.solve(warm, variant=variant)
     rows = []
-    for variant in boxfd.VARIANTS:
+    for variant in variants:
         for n in segments:
             sc = base.override({"simulation": {"duration": duration, "segments": n}})
             best = float("inf")
@@ -41,17 +42,19 @@ def bench(duration: float, segments: list[int], repeat: int) -> list[dict[str, f
                 t0 = time.perf_counter()
                 res = boxfd.solve(sc, variant=variant)
                 best = min(best, time.perf_counter() - t0)
-            assert res is not None
-            stats = res.meta["step_stats"]
+            assert res is not None and res.stats is not None
+            stats = res.stats
             rows.append({
                 "variant": variant,
                 "N": n,
                 "N_final": res.meta["segments_final"],
                 "wall_s": best,
                 "wall_per_sim_s": best / duration,
-                "steps": stats["steps"],
-                "newton_mean": stats["newton_iterations_mean"],
-                "ms_per_newton_iteration": 1e3 * best / max(1.0, stats["steps"] * stats["newton_iterations_mean"]),
+                "setup_s": stats.setup_wall_time,
+                "steps": stats.time_steps,
+                "newton_mean": stats.nonlinear_iterations / max(1, stats.time_steps),
+                "residuals_per_step": stats.function_evaluations / max(1, stats.time_steps),
+                "ms_per_newton_iteration": 1e3 * stats.stepping_wall_time / max(1, stats.nonlinear_iterations),
             })
     return rows
 
@@ -66,12 +69,14 @@ def main() -> None:
     lines = [
         f"boxfd speed on paper_acceleration, {args.duration:g} s simulated, dt = 0.1 s "
         f"({platform.processor() or platform.machine()}, python {platform.python_version()})",
-        f"{'variant':<15}{'N':>5}{'N_end':>7}{'wall s':>10}{'wall/sim s':>12}{'steps':>7}{'Newton/step':>13}{'ms/iter':>9}",
+        f"{'variant':<15}{'N':>5}{'N_end':>7}{'wall s':>10}{'setup s':>9}{'wall/sim s':>12}{'steps':>7}"
+        f"{'Newton/step':>13}{'R evals/step':>14}{'ms/iter':>9}",
     ]
     for r in rows:
         lines.append(
-            f"{r['variant']:<15}{r['N']:>5}{r['N_final']:>7}{r['wall_s']:>10.3f}{r['wall_per_sim_s']:>12.4f}"
-            f"{r['steps']:>7}{r['newton_mean']:>13.2f}{r['ms_per_newton_iteration']:>9.3f}"
+            f"{r['variant']:<15}{r['N']:>5}{r['N_final']:>7}{r['wall_s']:>10.3f}{r['setup_s']:>9.3f}"
+            f"{r['wall_per_sim_s']:>12.4f}{r['steps']:>7}{r['newton_mean']:>13.2f}{r['residuals_per_step']:>14.1f}"
+            f"{r['ms_per_newton_iteration']:>9.3f}"
         )
     text = "\n".join(lines)
     print(text)

@@ -12,14 +12,17 @@ from typing import Callable
 import numpy as np
 import pytest
 
-from tetherlab.reference import reference_for, uniform_torsion
-from tetherlab.result import Result
+from tetherlab.reference import reference_for, string_frequencies, uniform_torsion
+from tetherlab.result import PROFILE_FIELDS, Result, ResultRecorder
 from tetherlab.scenario import Scenario, ScenarioError
-from tetherlab.solvers import SolverError, run
+from tetherlab.solvers import SolverError, method_spec, run, validate_options
+from tetherlab.solvers import _boxfd_geometry as G
 from tetherlab.solvers import boxfd
+from tetherlab.statics import StaticState
 
-#: relative error of the tension profile and of the shape against the elastic catenary (N ≥ 40)
-TOL_CATENARY = 0.005
+#: relative error of the tension, point by point, and of the shape / ℓ against the elastic
+#: catenary (N ≥ 40); the method's declared tolerance
+TOL_CATENARY = boxfd.METHOD.tolerance
 #: relative error against the two-point cable in a uniform current (tension, deflection)
 TOL_CURRENT = 0.01
 #: terminal angle of the free-hanging cable in a current, degrees
@@ -45,6 +48,13 @@ TOL_SETTLED = 0.005
 TOL_SAME_SOLUTION = 1e-7
 #: segments used for the closed-form comparisons (the task asks for N ≥ 40)
 N_CLOSED_FORM = 40
+#: relative error of the first string frequency (physics.md §6.4), as M2's test
+TOL_FREQUENCY = 0.01
+#: taut-string test: tension, N; transverse amplitude, m (small: with the paper's EA the
+#: stretching of a 1 mm swing would already raise T by 8 %); time steps per period
+STRING_TENSION = 100.0
+STRING_AMPLITUDE = 1e-5
+STRING_STEPS_PER_PERIOD = 40
 
 
 def _static(sc: Scenario, segments: int, duration: float = 0.0) -> Scenario:
@@ -52,10 +62,10 @@ def _static(sc: Scenario, segments: int, duration: float = 0.0) -> Scenario:
 
 
 def _rel_profile_error(res: Result, ref, k: int) -> tuple[float, float]:
-    """(max |T − T_ref| / max T_ref, max |r − r_ref| / ℓ) at output time index k."""
+    """(max over the points of |T − T_ref| / T_ref, max |r − r_ref| / ℓ) at output time index k."""
     s = res.sigma * res.length[k]
     t_ref = ref.tension(s)
-    e_t = float(np.max(np.abs(res.tension[k] - t_ref)) / np.max(t_ref))
+    e_t = float(np.max(np.abs(res.tension[k] - t_ref) / t_ref))
     e_r = float(np.max(np.linalg.norm(res.position[k] - ref.position(s), axis=1)) / res.length[k])
     return e_t, e_r
 
@@ -89,6 +99,112 @@ def test_catenary_static_and_at_rest(load_named: Callable[[str], Scenario], name
     assert set(res.not_modelled) >= {"shear_normal", "moment_binormal", "twist"}
 
 
+@pytest.mark.parametrize("name", ["catenary_two_media", "current_two_point"])
+def test_default_variant_runs_a_flexible_cable(load_named: Callable[[str], Scenario], name: str) -> None:
+    """#11: like-for-like (the default) on EI = GJ = 0 runs the flexible equations, as M2 does.
+
+    Checked against the closed form point by point (two-media catenary §6.1, two-point cable
+    in a current §6.5); the flexible equations are the exact EI = GJ = 0 limit of E1–E12, so
+    the result is the published variant's, and the shears, moments and twist are NaN.
+    """
+    sc = _static(load_named(name), N_CLOSED_FORM, duration=0.5)
+    assert sc.cable.is_flexible
+    ref = reference_for(sc)
+    assert ref is not None
+    res = run(sc, "boxfd")
+    assert res.meta["variant"] == "like-for-like" and res.meta["equations"] == "flexible"
+    s = res.sigma * res.length[0]
+    if ref.case == "two_point_current":
+        t_ref = np.full(s.shape, ref.scalars["tension"])
+        tol = TOL_CURRENT
+    else:
+        t_ref = ref.tension(s)
+        tol = TOL_CATENARY
+        assert np.max(np.linalg.norm(res.position[0] - ref.position(s), axis=1)) / res.length[0] < tol
+    for k in range(res.time.size):
+        assert float(np.max(np.abs(res.tension[k] - t_ref) / t_ref)) < tol
+    published = run(sc, "boxfd", variant="published")
+    assert np.array_equal(res.tension, published.tension)
+    assert np.array_equal(res.position, published.position)
+    nan_fields = set(PROFILE_FIELDS) - set(boxfd.METHOD.models(sc, "like-for-like"))
+    assert nan_fields == set(boxfd.FLEXIBLE_NOT_MODELLED)
+    assert set(res.not_modelled) >= nan_fields
+    assert all(np.all(np.isnan(getattr(res, f))) for f in nan_fields)
+
+
+def _taut_string(sc: Scenario, tension: float) -> StaticState:
+    """A straight string between the scenario's two ends at the given tension (no scenario can
+    ask for it: a cable shorter than its chord is refused, and without loads a longer one is slack)."""
+    a = np.asarray(sc.lower_end.position, dtype=float)
+    b = np.asarray(sc.winch.position, dtype=float)
+    D = float(np.linalg.norm(b - a))
+    s = np.linspace(0.0, D, 201)
+    t = (b - a) / D
+    return StaticState(s=s, position=a + np.outer(s / D, b - a), tangent=np.tile(t, (s.size, 1)),
+                       force=np.tile(tension * t, (s.size, 1)), moment=np.zeros((s.size, 3)),
+                       wet_length=D, entry_angle=math.nan, length=D)
+
+
+def test_first_string_frequency(load_named: Callable[[str], Scenario]) -> None:
+    """Taut string, no gravity, no drag, in water: f1 = (1/2L)√(T/μ_n) within 1 % (§6.4, as M2's test).
+
+    The box equations impose the end velocities, not positions, so the string is started from
+    a straight state at T = 100 N between the scenario's ends (cable length = chord) with the
+    first mode's velocity sin(πs/L); the frequency is read from the zero crossings of the
+    mid-node's transverse position. A wrong normal inertia (e.g. no added mass) is ~40 % off.
+    """
+    base = load_named("current_two_point")
+    st = _taut_string(base, STRING_TENSION)
+    D = st.length
+    mu = base.cable.normal_inertia(base.environment.water_density)
+    f_ref = float(string_frequencies(np.array([1]), D, STRING_TENSION, mu)[0])
+    dt = 1.0 / (f_ref * STRING_STEPS_PER_PERIOD)
+    N = N_CLOSED_FORM
+    sc = base.override({
+        "environment": {"gravity": 0.0, "current": [0.0, 0.0, 0.0]},
+        "cable": {"length": D, "drag_normal": 0.0, "drag_binormal": 0.0, "drag_tangential": 0.0},
+        "simulation": {"dt": dt, "duration": 2.5 / f_ref, "output_interval": dt, "segments": N, "output_points": N + 1},
+    })
+    pb, _ = boxfd._setup(sc, "like-for-like", validate_options(boxfd.METHOD, {}, None), st)
+    X, r = boxfd._dynamic_layout(pb, boxfd._nodal_state(pb, st)[0])
+    ds = np.full(N, D / N)
+    s = np.linspace(0.0, D, N + 1)
+    t, n, b = G.frames(X[:, 4], X[:, 5], np.zeros(N + 1))
+    across = pb.P.T @ np.array([1.0, 0.0, 0.0])  # the string runs along z; swing it along x
+    speed = STRING_AMPLITUDE * 2.0 * math.pi * f_ref * np.sin(math.pi * s / D)
+    X[:, 1], X[:, 2], X[:, 3] = speed * (t @ across), speed * (n @ across), speed * (b @ across)
+    march = boxfd._March(X1=X, r=r, ds=ds, rec=ResultRecorder(sc.sigma()))
+    boxfd._march(pb, march, boxfd._time_grid(sc), progress=False, label="string")
+    res = march.rec.build({})
+    x = res.position[1:, N // 2, 0]
+    tt = res.time[1:]
+    idx = np.nonzero(np.signbit(x[1:]) != np.signbit(x[:-1]))[0]
+    assert idx.size >= 4
+    tz = tt[idx] - x[idx] * (tt[idx + 1] - tt[idx]) / (x[idx + 1] - x[idx])
+    f = 0.5 / float(np.mean(np.diff(tz)))  # half a period between crossings
+    assert abs(f / f_ref - 1.0) < TOL_FREQUENCY, f"f = {f:.5f} Hz, closed form {f_ref:.5f} Hz"
+
+
+def test_run_statistics(load_named: Callable[[str], Scenario]) -> None:
+    """result.stats: the step announced before solving, the steps and Newton counts of the run."""
+    sc = load_named("paper_acceleration").override({"simulation": {"duration": 20.0, "segments": 20}})
+    spec = method_spec("boxfd")
+    dt, rule = spec.time_step(sc, "like-for-like", spec.defaults())
+    assert dt == sc.simulation.dt and "[simulation] dt" in rule
+    res = run(sc, "boxfd")
+    st = res.stats
+    assert st is not None and st.dt == dt and st.dt_rule == rule
+    assert st.time_steps == round(20.0 / dt)
+    assert st.nonlinear_iterations >= st.time_steps + res.meta["static_newton_iterations"]
+    # each iteration evaluates the residual at least once in its line search, each Jacobian 2·nc times
+    assert st.function_evaluations >= st.nonlinear_iterations + 2 * 12 * res.meta["jacobian_evaluations"]
+    ell = sc.motion.length(np.array([0.0, 20.0]))
+    assert st.nodes_inserted == math.floor((ell[1] - ell[0]) / (ell[0] / 20) + 0.5) >= 1
+    assert st.nodes_removed == 0
+    assert st.setup_wall_time > 0.0 and st.stepping_wall_time > 0.0
+    assert st.warnings == []
+
+
 def test_two_point_cable_in_current(load_named: Callable[[str], Scenario]) -> None:
     """Flexible cable between two points across a uniform current (closed form §6.5).
 
@@ -107,7 +223,7 @@ def test_two_point_cable_in_current(load_named: Callable[[str], Scenario]) -> No
         assert abs(deflection - ref.scalars["max_deflection"]) / ref.scalars["max_deflection"] < TOL_CURRENT
 
 
-@pytest.mark.parametrize("variant", boxfd.VARIANTS)
+@pytest.mark.parametrize("variant", boxfd.METHOD.variants)
 def test_terminal_angle_free_hanging(load_named: Callable[[str], Scenario], variant: str) -> None:
     """Tank case, pinned top, free lower end: the straight line at the terminal angle (§6.6).
 
@@ -221,13 +337,26 @@ def test_newton_failure_raises_solver_error(load_named: Callable[[str], Scenario
 
 
 def test_bad_options_are_refused(load_named: Callable[[str], Scenario]) -> None:
+    """The shared validator refuses bad options before solving, through run and in a direct call."""
     sc = load_named("catenary_air")
-    with pytest.raises(ScenarioError, match="theta_t"):
-        boxfd.solve(sc, variant="published", options={"theta_t": 0.3})
-    with pytest.raises(ScenarioError, match="no_such_option"):
-        boxfd.solve(sc, variant="published", options={"no_such_option": 1})
-    with pytest.raises(SolverError, match="EI > 0"):
+    for bad, key in (({"theta_t": 0.3}, "theta_t"), ({"no_such_option": 1}, "no_such_option"),
+                     ({"newton_tol": 1.0}, "newton_tol"), ({"parametrization": "polar"}, "parametrization"),
+                     ({"max_newton": 2.5}, "max_newton")):
+        with pytest.raises(ScenarioError, match=key) as info:
+            run(sc, "boxfd", options=bad)
+        assert "[methods.boxfd]" in info.value.key
+        with pytest.raises(ScenarioError, match=key):
+            boxfd.solve(sc, options=bad)
+
+
+def test_one_stiffness_zero_is_refused_up_front(load_named: Callable[[str], Scenario]) -> None:
+    """EI > 0 with GJ = 0 cannot go into the bending equations (Ω_t = M_t/GJ): refused, naming both."""
+    sc = load_named("paper_compound").override({"cable": {"torsional_stiffness": 0.0}})
+    with pytest.raises(SolverError, match="EI > 0 and GJ > 0") as info:
         boxfd.solve(sc, variant="like-for-like")
+    assert info.value.step is None  # before any solving
+    res = boxfd.solve(sc.override({"simulation": {"duration": 1.0, "output_interval": 0.5}}), variant="published")
+    assert res.meta["equations"] == "flexible"
 
 
 def test_payout_inserts_nodes_and_keeps_winch_closed(load_named: Callable[[str], Scenario]) -> None:
@@ -304,7 +433,8 @@ def test_reused_jacobian_gives_the_same_solution(load_named: Callable[[str], Sce
     sc = load_named("paper_acceleration").override({"simulation": {"duration": 15.0, "segments": 20}})
     fresh = boxfd.solve(sc, options={"reuse_jacobian": False})
     reused = boxfd.solve(sc, options={"reuse_jacobian": True})
-    assert reused.meta["step_stats"]["jacobian_evaluations"] < fresh.meta["step_stats"]["jacobian_evaluations"]
+    assert reused.meta["jacobian_evaluations"] < fresh.meta["jacobian_evaluations"]
+    assert reused.stats.function_evaluations < fresh.stats.function_evaluations
     assert reused.meta["nodes_inserted"] == fresh.meta["nodes_inserted"] >= 1
     scale = np.max(np.abs(fresh.tension))
     assert np.max(np.abs(reused.tension - fresh.tension)) / scale < TOL_SAME_SOLUTION

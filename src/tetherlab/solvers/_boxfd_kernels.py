@@ -3,8 +3,10 @@
 Pure functions free of I/O (numba). The physics is physics.md §2.3 (the PDE set E1–E12 and
 its flexible limit) discretised as in §5 (Ablow & Schechter 1983): every equation is written
 as R(Y, ∂sY, ∂tY) = 0 and evaluated at the centre of each space–time cell. External loads
-come from :mod:`tetherlab.loads` (its kernels are called here; no load formula is written in
-this module).
+come from :func:`tetherlab.loads.point_load` with the scenario's
+:class:`~tetherlab.loads.LoadParams` record ``lp`` (cable, medium and current), passed into
+every kernel; no load formula and no cable or medium parameter is written in this module.
+The stiffnesses EA, EI, GJ and the mass per length are read from the same record.
 
 Layout of the unknowns per node (``nc`` components):
 
@@ -12,7 +14,10 @@ Layout of the unknowns per node (``nc`` components):
 * flexible (6): T, u, v, w, θ, φ (static: x, y, z instead of u, v, w)
 
 All vectors are components in the parametrization frame P (physics.md §1.3): the angles
-are measured in P, gravity enters as −W·e_z with e_z = Pᵀẑ, positions are P components.
+are measured in P and positions are P components. The loads are evaluated in the global
+frame (``point_load`` knows the global gravity and current): the cell's tangent, normal and
+velocity are turned to global components with the 3×3 matrix ``Pm`` (columns x_P, y_P, z_P),
+and the returned force is projected on the global (t, n, b) — the same material components.
 
 Rows of the residual: ``nb0`` lower-end conditions, then ``nc`` rows per cell j = 1..N,
 then the ``nc − nb0`` upper-end conditions. Cell j couples nodes j−1 and j only, so the
@@ -27,25 +32,24 @@ import math
 import numba
 import numpy as np
 
-from tetherlab.loads import (
-    added_mass_kernel,
-    drag_kernel,
-    drag_kernel_material,
-    net_weight_kernel,
-    segment_wet_fraction,
-)
+from tetherlab.loads import LoadParams, current_at, point_load, segment_wet_fraction
 
-# indices of the float parameter vector ``prm``
-P_DT, P_THETA, P_EA, P_EI, P_GJ, P_MU_T, P_CA, P_UNUSED = 0, 1, 2, 3, 4, 5, 6, 7
-P_RHO_W, P_RHO_A, P_D, P_CN, P_CTL, P_MASS, P_AREA, P_G = 8, 9, 10, 11, 12, 13, 14, 15
-P_LDOT_N, P_LDOT_O, P_GAM_V, P_GAM_W, P_TH_V, P_PH_V, P_TH_W, P_PH_W, P_CB = 16, 17, 18, 19, 20, 21, 22, 23, 24
-N_PRM = 25
+# indices of the float vector ``prm`` of the method's own numerical and boundary data (the
+# cable and the medium are in the LoadParams record):
+#: P_DT Δt, s; P_THETA θ_t (box weight in time, ½ = Ablow–Schechter, 1 = backward Euler);
+#: P_T_LOAD the time at which the loads (the current ramp) are evaluated, s;
+#: P_LDOT_N, P_LDOT_O pay-out rate ℓ̇ at the new and the old level, m/s;
+#: P_GAM_V, P_GAM_W imposed twist γ at the vehicle and the winch (in P), rad;
+#: P_TH_V, P_PH_V, P_TH_W, P_PH_W clamp angles θ, φ at the vehicle and the winch, rad
+P_DT, P_THETA, P_T_LOAD, P_LDOT_N, P_LDOT_O, P_GAM_V, P_GAM_W, P_TH_V, P_PH_V, P_TH_W, P_PH_W = range(11)
+N_PRM = 11
 # indices of the integer flag vector ``flg``
-F_FLEX, F_STATIC, F_FREE, F_LCLAMP, F_UCLAMP, F_SWIVEL, F_ANISO, F_COMPWISE = 0, 1, 2, 3, 4, 5, 6, 7
-N_FLG = 8
-# rows of the vector table ``vec`` (each a 3-vector in P components)
-V_EZ, V_UC, V_VV, V_RV, V_RW = 0, 1, 2, 3, 4
-N_VEC = 5
+F_FLEX, F_STATIC, F_FREE, F_LCLAMP, F_UCLAMP, F_SWIVEL = 0, 1, 2, 3, 4, 5
+N_FLG = 6
+# rows of the vector table ``vec`` (each a 3-vector in P components): e_z = Pᵀẑ (for the
+# heights), the vehicle velocity, the vehicle and the winch positions (static)
+V_EZ, V_VV, V_RV, V_RW = 0, 1, 2, 3
+N_VEC = 4
 
 
 @numba.njit(cache=True)
@@ -122,67 +126,84 @@ def advance_positions(
 
 
 @numba.njit(cache=True)
-def residual(
-    X: np.ndarray,
-    Xo: np.ndarray,
-    ds_n: np.ndarray,
-    ds_o: np.ndarray,
-    cmove: np.ndarray,
-    r_old: np.ndarray,
-    prm: np.ndarray,
-    vec: np.ndarray,
-    flg: np.ndarray,
-    rsc: np.ndarray,
-) -> np.ndarray:
-    """Scaled residual of the box equations on the whole grid.
+def _to_global(Pm: np.ndarray, x: float, y: float, z: float) -> tuple:
+    """Global components of the vector with P components (x, y, z): Pm (x, y, z)ᵀ."""
+    return (
+        Pm[0, 0] * x + Pm[0, 1] * y + Pm[0, 2] * z,
+        Pm[1, 0] * x + Pm[1, 1] * y + Pm[1, 2] * z,
+        Pm[2, 0] * x + Pm[2, 1] * y + Pm[2, 2] * z,
+    )
+
+
+@numba.njit(cache=True)
+def material_load(
+    lp: LoadParams, Pm: np.ndarray, uc: tuple, wet: float, f: tuple, u: float, v: float, w: float, stretch: float
+) -> tuple:
+    """External load of one point in material components, from :func:`tetherlab.loads.point_load`.
 
     Parameters
     ----------
-    X, Xo : ndarray, shape (nn, nc)
-        Unknowns at the new and the previous time level (static: Xo unused).
-    ds_n, ds_o : ndarray, shape (nn−1,)
-        Unstretched cell lengths at the two levels, m (only the top cell changes).
-    cmove : ndarray, shape (nn−1,)
-        Speed of each cell centre in s, m/s ((Δs^i − Δs^{i−1}) / 2Δt for the top cell, else 0).
-    r_old : ndarray, shape (nn, 3)
-        Node positions at the previous level, P components, m (dynamic only).
-    prm, vec, flg : parameter vectors (indices ``P_*``, ``V_*``, ``F_*`` of this module).
-    rsc : ndarray, shape (nn·nc,)
-        Row scales (the residual is returned multiplied by them).
+    lp : LoadParams
+    Pm : ndarray, shape (3, 3)
+        The parametrization frame (columns x_P, y_P, z_P in global components).
+    uc : tuple of 3 floats
+        Current velocity at the load time, global frame, m/s.
+    wet : float
+        Wet fraction F of the point (its cell).
+    f : tuple of 9 floats
+        Material frame (t, n, b) in P components (:func:`frame`).
+    u, v, w : float
+        Material velocity components V = u t + v n + w b, m/s (zeros for the static equations).
+    stretch : float
+        √(1+ε).
 
     Returns
     -------
-    ndarray, shape (nn·nc,)
+    tuple (f_t, f_n, f_b, added_mass)
+        Load per unit unstretched length projected on (t, n, b), N/m, and the normal added
+        mass C_a ρ(F) A, kg/m.
     """
-    flex = flg[F_FLEX] == 1
-    static = flg[F_STATIC] == 1
-    free = flg[F_FREE] == 1
+    tx, ty, tz = _to_global(Pm, f[0], f[1], f[2])
+    nx, ny, nz = _to_global(Pm, f[3], f[4], f[5])
+    bx, by, bz = _to_global(Pm, f[6], f[7], f[8])
+    vx = u * tx + v * nx + w * bx
+    vy = u * ty + v * ny + w * by
+    vz = u * tz + v * nz + w * bz
+    fx, fy, fz, added = point_load(lp, uc[0], uc[1], uc[2], wet, tx, ty, tz, vx, vy, vz, stretch, nx, ny, nz)
+    return (
+        fx * tx + fy * ty + fz * tz,
+        fx * nx + fy * ny + fz * nz,
+        fx * bx + fy * by + fz * bz,
+        added,
+    )
+
+
+@numba.njit(cache=True)
+def _level_positions(
+    X: np.ndarray, Xo: np.ndarray, r_old: np.ndarray, prm: np.ndarray, EA: float, flex: bool, static: bool
+) -> np.ndarray:
+    """Node positions at the time centre of the box, P components, m; shape (nn, 3).
+
+    Static: the position unknowns. Dynamic: θ_t r^i + (1−θ_t) r^{i−1}, with r^i from the
+    trapezoidal update (:func:`advance_positions`).
+    """
+    if static:
+        ip = 1 if flex else 9
+        return X[:, ip:ip + 3].copy()
+    th = prm[P_THETA]
+    r_new = advance_positions(X, Xo, r_old, prm[P_DT], prm[P_LDOT_N], prm[P_LDOT_O], EA, flex)
+    return th * r_new + (1.0 - th) * r_old
+
+
+@numba.njit(cache=True)
+def _cell_averages(
+    X: np.ndarray, Xo: np.ndarray, ds_n: np.ndarray, ds_o: np.ndarray, cmove: np.ndarray,
+    th: float, dt: float, static: bool,
+) -> tuple:
+    """Box averages (Ȳ, ∂sY, ∂tY) at the cell centres, each (ncell, nc) (module docstring of boxfd)."""
     nn = X.shape[0]
     nc = X.shape[1]
     ncell = nn - 1
-    nb0 = 3 if flex else 6
-    dt = prm[P_DT]
-    th = 1.0 if static else prm[P_THETA]
-    EA = prm[P_EA]
-    EI = prm[P_EI]
-    GJ = prm[P_GJ]
-    ez = vec[V_EZ]
-    ip = 1 if flex else 9  # first velocity / position component
-    ith = 4 if flex else 6  # θ
-    R = np.zeros(nn * nc)
-
-    # --- node positions (for the wet fraction) --------------------------------------
-    if static:
-        pos = X[:, ip:ip + 3].copy()
-    else:
-        r_new = advance_positions(X, Xo, r_old, dt, prm[P_LDOT_N], prm[P_LDOT_O], EA, flex)
-        pos = th * r_new + (1.0 - th) * r_old
-    zc = np.empty(nn)
-    for j in range(nn):
-        zc[j] = ez[0] * pos[j, 0] + ez[1] * pos[j, 1] + ez[2] * pos[j, 2]
-    wet = segment_wet_fraction(zc[:ncell].copy(), zc[1:].copy())
-
-    # --- cell-centre states -----------------------------------------------------------
     Yb = np.empty((ncell, nc))
     Ys = np.empty((ncell, nc))
     Yt = np.zeros((ncell, nc))
@@ -199,136 +220,182 @@ def residual(
         if not static:
             for c in range(nc):
                 Yt[j, c] = (X[a, c] + X[b, c] - Xo[a, c] - Xo[b, c]) / (2.0 * dt) - cmove[j] * Ys[j, c]
+    return Yb, Ys, Yt
 
-    # --- loads at the cell centres (tetherlab.loads kernels) ----------------------
-    tan = np.empty((ncell, 3))
-    nor = np.empty((ncell, 3))
-    bin_ = np.empty((ncell, 3))
-    vrw = np.empty((ncell, 3))
-    vra = np.empty((ncell, 3))
-    stretch = np.empty(ncell)
+
+@numba.njit(cache=True)
+def _cell_loads(
+    Yb: np.ndarray, wet: np.ndarray, lp: LoadParams, Pm: np.ndarray, uc: tuple, flex: bool, static: bool
+) -> tuple:
+    """Loads at the cell centres: (f_t, f_n, f_b) per cell (ncell, 3), N/m, and the added mass (ncell,), kg/m."""
+    ncell = Yb.shape[0]
+    ip = 1 if flex else 9
+    EA = lp.axial_stiffness
+    out = np.empty((ncell, 3))
+    added = np.empty(ncell)
     for j in range(ncell):
         if flex:
             f = frame(Yb[j, 4], Yb[j, 5], 0.0)
         else:
             f = frame(Yb[j, 6], Yb[j, 7], Yb[j, 8])
-        for k in range(3):
-            tan[j, k] = f[k]
-            nor[j, k] = f[3 + k]
-            bin_[j, k] = f[6 + k]
-        for k in range(3):
-            if static:
-                V = 0.0
-            else:
-                V = Yb[j, ip] * f[k] + Yb[j, ip + 1] * f[3 + k] + Yb[j, ip + 2] * f[6 + k]
-            vrw[j, k] = vec[V_UC, k] - V
-            vra[j, k] = -V
-        stretch[j] = math.sqrt(max(1.0 + Yb[j, 0] / EA, 0.0))
-    rho_w = np.full(ncell, prm[P_RHO_W])
-    rho_a = np.full(ncell, prm[P_RHO_A])
-    if flg[F_ANISO] == 1:
-        cw = flg[F_COMPWISE] == 1
-        Dw = drag_kernel_material(rho_w, prm[P_D], prm[P_CN], prm[P_CB], prm[P_CTL], tan, nor, bin_, vrw, stretch, cw)
-        Da = drag_kernel_material(rho_a, prm[P_D], prm[P_CN], prm[P_CB], prm[P_CTL], tan, nor, bin_, vra, stretch, cw)
-    else:
-        Dw = drag_kernel(rho_w, prm[P_D], prm[P_CN], prm[P_CTL], tan, vrw, stretch)
-        Da = drag_kernel(rho_a, prm[P_D], prm[P_CN], prm[P_CTL], tan, vra, stretch)
-    W = net_weight_kernel(prm[P_MASS], prm[P_AREA], prm[P_G], prm[P_RHO_W], prm[P_RHO_A], wet)
-    madd = added_mass_kernel(prm[P_CA], prm[P_AREA], prm[P_RHO_W], prm[P_RHO_A], wet)
+        if static:
+            u = 0.0
+            v = 0.0
+            w = 0.0
+        else:
+            u = Yb[j, ip]
+            v = Yb[j, ip + 1]
+            w = Yb[j, ip + 2]
+        stretch = math.sqrt(max(1.0 + Yb[j, 0] / EA, 0.0))
+        ft, fn, fb, ma = material_load(lp, Pm, uc, wet[j], f, u, v, w, stretch)
+        out[j, 0] = ft
+        out[j, 1] = fn
+        out[j, 2] = fb
+        added[j] = ma
+    return out, added
 
-    # --- cell equations ---------------------------------------------------------------
-    mut = prm[P_MU_T]
-    for j in range(ncell):
-        F = wet[j]
-        fx = -W[j] * ez[0] + F * Dw[j, 0] + (1.0 - F) * Da[j, 0]
-        fy = -W[j] * ez[1] + F * Dw[j, 1] + (1.0 - F) * Da[j, 1]
-        fz = -W[j] * ez[2] + F * Dw[j, 2] + (1.0 - F) * Da[j, 2]
-        ft = fx * tan[j, 0] + fy * tan[j, 1] + fz * tan[j, 2]
-        fn = fx * nor[j, 0] + fy * nor[j, 1] + fz * nor[j, 2]
-        fb = fx * bin_[j, 0] + fy * bin_[j, 1] + fz * bin_[j, 2]
-        mun = prm[P_MASS] + madd[j]  # μ_n = m + C_a ρ A (physics.md §1.1)
+
+@numba.njit(cache=True)
+def _flexible_cells(
+    R: np.ndarray, Yb: np.ndarray, Ys: np.ndarray, Yt: np.ndarray, load: np.ndarray, added: np.ndarray,
+    lp: LoadParams, static: bool,
+) -> None:
+    """Rows of the flexible cell equations (6 per cell, after the 3 lower-end rows), in place.
+
+    Balance T' − μ a_t + f_t = 0, T Ω_b − μ_n a_n + f_n = 0, −T Ω_n − μ_n a_b + f_b = 0 with
+    Ω = (θ' sin φ, θ' cos φ, φ') and a the material acceleration; compatibility of the
+    velocities (dynamic) or of the positions r' = (1+ε) t (static). physics.md §2.3.
+    """
+    EA = lp.axial_stiffness
+    mut = lp.mass_per_length  # no tangential added mass (physics.md §2.2)
+    nc = Yb.shape[1]
+    for j in range(Yb.shape[0]):
+        ft = load[j, 0]
+        fn = load[j, 1]
+        fb = load[j, 2]
+        mun = lp.mass_per_length + added[j]  # μ_n = m + C_a ρ A (physics.md §1.1)
         T = Yb[j, 0]
         eps = T / EA
-        r0 = nb0 + j * nc
-        if flex:
-            phb = Yb[j, 5]
-            cp = math.cos(phb)
-            sp = math.sin(phb)
-            Ot = Ys[j, 4] * sp
-            On = Ys[j, 4] * cp
-            Ob = Ys[j, 5]
-            if static:
-                R[r0 + 0] = Ys[j, 0] + ft
-                R[r0 + 1] = T * Ob + fn
-                R[r0 + 2] = -T * On + fb
-                for k in range(3):
-                    R[r0 + 3 + k] = Ys[j, 1 + k] - (1.0 + eps) * tan[j, k]
-            else:
-                u = Yb[j, 1]
-                v = Yb[j, 2]
-                w = Yb[j, 3]
-                wt = Yt[j, 4] * sp
-                wn = Yt[j, 4] * cp
-                wb = Yt[j, 5]
-                R[r0 + 0] = Ys[j, 0] - mut * (Yt[j, 1] + wn * w - wb * v) + ft
-                R[r0 + 1] = T * Ob - mun * (Yt[j, 2] + wb * u - wt * w) + fn
-                R[r0 + 2] = -T * On - mun * (Yt[j, 3] + wt * v - wn * u) + fb
-                R[r0 + 3] = Ys[j, 1] - Yt[j, 0] / EA + On * w - Ob * v
-                R[r0 + 4] = Ys[j, 2] - (1.0 + eps) * wb + Ob * u - Ot * w
-                R[r0 + 5] = Ys[j, 3] + (1.0 + eps) * wn + Ot * v - On * u
+        r0 = 3 + j * nc
+        phb = Yb[j, 5]
+        cp = math.cos(phb)
+        sp = math.sin(phb)
+        Ot = Ys[j, 4] * sp
+        On = Ys[j, 4] * cp
+        Ob = Ys[j, 5]
+        if static:
+            fr = frame(Yb[j, 4], Yb[j, 5], 0.0)
+            R[r0 + 0] = Ys[j, 0] + ft
+            R[r0 + 1] = T * Ob + fn
+            R[r0 + 2] = -T * On + fb
+            for k in range(3):
+                R[r0 + 3 + k] = Ys[j, 1 + k] - (1.0 + eps) * fr[k]
         else:
-            Sn = Yb[j, 1]
-            Sb = Yb[j, 2]
-            Mt = Yb[j, 3]
-            Mn = Yb[j, 4]
-            Mb = Yb[j, 5]
-            Ot = Mt / GJ
-            On = Mn / EI
-            Ob = Mb / EI
-            cbt = 1.0 / EI - 1.0 / GJ
-            phb = Yb[j, 7]
-            gab = Yb[j, 8]
-            cp = math.cos(phb)
-            sp = math.sin(phb)
-            cg = math.cos(gab)
-            sg = math.sin(gab)
-            if static:
-                at = 0.0
-                an = 0.0
-                ab = 0.0
-            else:
-                u = Yb[j, 9]
-                v = Yb[j, 10]
-                w = Yb[j, 11]
-                tht = Yt[j, 6]
-                pht = Yt[j, 7]
-                gat = Yt[j, 8]
-                wt = gat + tht * sp
-                wn = tht * cp * cg + pht * sg
-                wb = -tht * cp * sg + pht * cg
-                at = mut * (Yt[j, 9] + wn * w - wb * v)
-                an = mun * (Yt[j, 10] + wb * u - wt * w)
-                ab = mun * (Yt[j, 11] + wt * v - wn * u)
-            R[r0 + 0] = Ys[j, 0] - at + ft + On * Sb - Ob * Sn
-            R[r0 + 1] = Ys[j, 1] - an + fn + Ob * T - Ot * Sb
-            R[r0 + 2] = Ys[j, 2] - ab + fb + Ot * Sn - On * T
-            R[r0 + 3] = Ys[j, 3]
-            R[r0 + 4] = Ys[j, 4] - (1.0 + eps) * Sb + cbt * Mt * Mb
-            R[r0 + 5] = Ys[j, 5] + (1.0 + eps) * Sn - cbt * Mt * Mn
-            if static:
-                for k in range(3):
-                    R[r0 + 6 + k] = Ys[j, 9 + k] - (1.0 + eps) * tan[j, k]
-            else:
-                R[r0 + 6] = Ys[j, 9] - Yt[j, 0] / EA + On * w - Ob * v
-                R[r0 + 7] = Ys[j, 10] - (1.0 + eps) * wb + Ob * u - Ot * w
-                R[r0 + 8] = Ys[j, 11] + (1.0 + eps) * wn + Ot * v - On * u
-            R[r0 + 9] = cp * Ys[j, 6] - (On * cg - Ob * sg)
-            R[r0 + 10] = Ys[j, 7] - (On * sg + Ob * cg)
-            R[r0 + 11] = Ys[j, 8] + Ys[j, 6] * sp - Ot
+            u = Yb[j, 1]
+            v = Yb[j, 2]
+            w = Yb[j, 3]
+            wt = Yt[j, 4] * sp
+            wn = Yt[j, 4] * cp
+            wb = Yt[j, 5]
+            R[r0 + 0] = Ys[j, 0] - mut * (Yt[j, 1] + wn * w - wb * v) + ft
+            R[r0 + 1] = T * Ob - mun * (Yt[j, 2] + wb * u - wt * w) + fn
+            R[r0 + 2] = -T * On - mun * (Yt[j, 3] + wt * v - wn * u) + fb
+            R[r0 + 3] = Ys[j, 1] - Yt[j, 0] / EA + On * w - Ob * v
+            R[r0 + 4] = Ys[j, 2] - (1.0 + eps) * wb + Ob * u - Ot * w
+            R[r0 + 5] = Ys[j, 3] + (1.0 + eps) * wn + Ot * v - On * u
 
-    # --- boundary conditions ------------------------------------------------------------
+
+@numba.njit(cache=True)
+def _bending_cells(
+    R: np.ndarray, Yb: np.ndarray, Ys: np.ndarray, Yt: np.ndarray, load: np.ndarray, added: np.ndarray,
+    lp: LoadParams, static: bool,
+) -> None:
+    """Rows of the bending cell equations E1–E12 (12 per cell, after the 6 lower-end rows), in place.
+
+    Force balance (E1–E3), moment balance (E4–E6), velocity or position compatibility
+    (E7–E9) and the curvature–angle relations (E10–E12) with Ω = (M_t/GJ, M_n/EI, M_b/EI);
+    physics.md §2.3.
+    """
+    EA = lp.axial_stiffness
+    EI = lp.bending_stiffness
+    GJ = lp.torsional_stiffness
+    mut = lp.mass_per_length  # no tangential added mass (physics.md §2.2)
+    cbt = 1.0 / EI - 1.0 / GJ
+    nc = Yb.shape[1]
+    for j in range(Yb.shape[0]):
+        ft = load[j, 0]
+        fn = load[j, 1]
+        fb = load[j, 2]
+        mun = lp.mass_per_length + added[j]  # μ_n = m + C_a ρ A (physics.md §1.1)
+        T = Yb[j, 0]
+        eps = T / EA
+        r0 = 6 + j * nc
+        Sn = Yb[j, 1]
+        Sb = Yb[j, 2]
+        Mt = Yb[j, 3]
+        Mn = Yb[j, 4]
+        Mb = Yb[j, 5]
+        Ot = Mt / GJ
+        On = Mn / EI
+        Ob = Mb / EI
+        phb = Yb[j, 7]
+        gab = Yb[j, 8]
+        cp = math.cos(phb)
+        sp = math.sin(phb)
+        cg = math.cos(gab)
+        sg = math.sin(gab)
+        if static:
+            at = 0.0
+            an = 0.0
+            ab = 0.0
+        else:
+            u = Yb[j, 9]
+            v = Yb[j, 10]
+            w = Yb[j, 11]
+            tht = Yt[j, 6]
+            pht = Yt[j, 7]
+            gat = Yt[j, 8]
+            wt = gat + tht * sp
+            wn = tht * cp * cg + pht * sg
+            wb = -tht * cp * sg + pht * cg
+            at = mut * (Yt[j, 9] + wn * w - wb * v)
+            an = mun * (Yt[j, 10] + wb * u - wt * w)
+            ab = mun * (Yt[j, 11] + wt * v - wn * u)
+        R[r0 + 0] = Ys[j, 0] - at + ft + On * Sb - Ob * Sn
+        R[r0 + 1] = Ys[j, 1] - an + fn + Ob * T - Ot * Sb
+        R[r0 + 2] = Ys[j, 2] - ab + fb + Ot * Sn - On * T
+        R[r0 + 3] = Ys[j, 3]
+        R[r0 + 4] = Ys[j, 4] - (1.0 + eps) * Sb + cbt * Mt * Mb
+        R[r0 + 5] = Ys[j, 5] + (1.0 + eps) * Sn - cbt * Mt * Mn
+        if static:
+            fr = frame(Yb[j, 6], Yb[j, 7], Yb[j, 8])
+            for k in range(3):
+                R[r0 + 6 + k] = Ys[j, 9 + k] - (1.0 + eps) * fr[k]
+        else:
+            R[r0 + 6] = Ys[j, 9] - Yt[j, 0] / EA + On * w - Ob * v
+            R[r0 + 7] = Ys[j, 10] - (1.0 + eps) * wb + Ob * u - Ot * w
+            R[r0 + 8] = Ys[j, 11] + (1.0 + eps) * wn + Ot * v - On * u
+        R[r0 + 9] = cp * Ys[j, 6] - (On * cg - Ob * sg)
+        R[r0 + 10] = Ys[j, 7] - (On * sg + Ob * cg)
+        R[r0 + 11] = Ys[j, 8] + Ys[j, 6] * sp - Ot
+
+
+@numba.njit(cache=True)
+def _boundary_rows(
+    R: np.ndarray, X: np.ndarray, Xo: np.ndarray, wet0: float, lp: LoadParams, Pm: np.ndarray, uc: tuple,
+    prm: np.ndarray, vec: np.ndarray, flg: np.ndarray,
+) -> None:
+    """The end conditions (physics.md §5 table): ``nb0`` rows at the lower end, ``nc − nb0`` at the winch."""
+    flex = flg[F_FLEX] == 1
+    static = flg[F_STATIC] == 1
+    free = flg[F_FREE] == 1
+    nn = X.shape[0]
+    nc = X.shape[1]
+    nb0 = 3 if flex else 6
+    ip = 1 if flex else 9  # first velocity / position component
+    ith = 4 if flex else 6  # θ
     N = nn - 1
-    ru = nb0 + ncell * nc  # first upper-end row
+    ru = nb0 + N * nc  # first upper-end row
     if static:
         Vl = X[0, ip:ip + 3] - vec[V_RV]
         Vu = X[N, ip:ip + 3] - vec[V_RW]
@@ -341,7 +408,8 @@ def residual(
             Vu[k] = Vnode[N, k] + prm[P_LDOT_N] * fN[k]
     if free and flex:
         R[0] = X[0, 0]  # T = 0; the end's normal balance μ_n a_n = f_n, μ_n a_b = f_b (the T → 0 limit)
-        an, ab_, fn0, fb0 = _free_end_balance(X, Xo, wet[0], static, th, dt, prm, vec, flg)
+        th = 1.0 if static else prm[P_THETA]
+        an, ab_, fn0, fb0 = _free_end_balance(X, Xo, wet0, static, th, prm[P_DT], lp, Pm, uc)
         R[1] = an - fn0
         R[2] = ab_ - fb0
     elif free:
@@ -371,6 +439,73 @@ def residual(
         else:
             R[ru + 4] = X[N, 4]
             R[ru + 5] = X[N, 5]
+
+
+@numba.njit(cache=True)
+def residual(
+    X: np.ndarray,
+    Xo: np.ndarray,
+    ds_n: np.ndarray,
+    ds_o: np.ndarray,
+    cmove: np.ndarray,
+    r_old: np.ndarray,
+    lp: LoadParams,
+    Pm: np.ndarray,
+    prm: np.ndarray,
+    vec: np.ndarray,
+    flg: np.ndarray,
+    rsc: np.ndarray,
+) -> np.ndarray:
+    """Scaled residual of the box equations on the whole grid.
+
+    Stages: positions and wet fractions of the cells (:func:`_level_positions`,
+    ``segment_wet_fraction``), box averages (:func:`_cell_averages`), loads
+    (:func:`_cell_loads`), cell equations (:func:`_flexible_cells` / :func:`_bending_cells`)
+    and end conditions (:func:`_boundary_rows`).
+
+    Parameters
+    ----------
+    X, Xo : ndarray, shape (nn, nc)
+        Unknowns at the new and the previous time level (static: Xo unused).
+    ds_n, ds_o : ndarray, shape (nn−1,)
+        Unstretched cell lengths at the two levels, m (only the top cell changes).
+    cmove : ndarray, shape (nn−1,)
+        Speed of each cell centre in s, m/s ((Δs^i − Δs^{i−1}) / 2Δt for the top cell, else 0).
+    r_old : ndarray, shape (nn, 3)
+        Node positions at the previous level, P components, m (dynamic only).
+    lp : LoadParams
+        Cable, medium and current (:func:`tetherlab.loads.load_params`).
+    Pm : ndarray, shape (3, 3)
+        The parametrization frame P (columns x_P, y_P, z_P, global components).
+    prm, vec, flg : the method's numerical and boundary data (indices ``P_*``, ``V_*``, ``F_*``).
+    rsc : ndarray, shape (nn·nc,)
+        Row scales (the residual is returned multiplied by them).
+
+    Returns
+    -------
+    ndarray, shape (nn·nc,)
+    """
+    flex = flg[F_FLEX] == 1
+    static = flg[F_STATIC] == 1
+    nn = X.shape[0]
+    nc = X.shape[1]
+    ncell = nn - 1
+    th = 1.0 if static else prm[P_THETA]
+    ez = vec[V_EZ]
+    pos = _level_positions(X, Xo, r_old, prm, lp.axial_stiffness, flex, static)
+    zc = np.empty(nn)
+    for j in range(nn):
+        zc[j] = ez[0] * pos[j, 0] + ez[1] * pos[j, 1] + ez[2] * pos[j, 2]
+    wet = segment_wet_fraction(zc[:ncell].copy(), zc[1:].copy())
+    Yb, Ys, Yt = _cell_averages(X, Xo, ds_n, ds_o, cmove, th, prm[P_DT], static)
+    uc = current_at(lp, prm[P_T_LOAD])
+    load, added = _cell_loads(Yb, wet, lp, Pm, uc, flex, static)
+    R = np.zeros(nn * nc)
+    if flex:
+        _flexible_cells(R, Yb, Ys, Yt, load, added, lp, static)
+    else:
+        _bending_cells(R, Yb, Ys, Yt, load, added, lp, static)
+    _boundary_rows(R, X, Xo, wet[0], lp, Pm, uc, prm, vec, flg)
     for k in range(R.shape[0]):
         R[k] *= rsc[k]
     return R
@@ -379,11 +514,12 @@ def residual(
 @numba.njit(cache=True)
 def _free_end_balance(
     X: np.ndarray, Xo: np.ndarray, wet0: float, static: bool, th: float, dt: float,
-    prm: np.ndarray, vec: np.ndarray, flg: np.ndarray,
+    lp: LoadParams, Pm: np.ndarray, uc: tuple,
 ) -> tuple:
     """Normal inertia and load at a free end of the flexible cable (time-centred), N/m.
 
-    Returns (μ_n a_n, μ_n a_b, f_n, f_b) at node 0; the wet fraction is that of the first cell.
+    Returns (μ_n a_n, μ_n a_b, f_n, f_b) at node 0; the wet fraction is that of the first
+    cell, the stretch is taken as 1 (T = 0 there).
     """
     if static:
         Y = X[0].copy()
@@ -392,40 +528,11 @@ def _free_end_balance(
         Y = th * X[0] + (1.0 - th) * Xo[0]
         Yt = (X[0] - Xo[0]) / dt
     f = frame(Y[4], Y[5], 0.0)
-    tan = np.empty((1, 3))
-    nor = np.empty((1, 3))
-    bin_ = np.empty((1, 3))
-    vrw = np.empty((1, 3))
-    vra = np.empty((1, 3))
-    for k in range(3):
-        tan[0, k] = f[k]
-        nor[0, k] = f[3 + k]
-        bin_[0, k] = f[6 + k]
-        V = 0.0 if static else Y[1] * f[k] + Y[2] * f[3 + k] + Y[3] * f[6 + k]
-        vrw[0, k] = vec[V_UC, k] - V
-        vra[0, k] = -V
-    stretch = np.ones(1)
-    wet = np.full(1, wet0)
-    rho_w = np.full(1, prm[P_RHO_W])
-    rho_a = np.full(1, prm[P_RHO_A])
-    if flg[F_ANISO] == 1:
-        cw = flg[F_COMPWISE] == 1
-        Dw = drag_kernel_material(rho_w, prm[P_D], prm[P_CN], prm[P_CB], prm[P_CTL], tan, nor, bin_, vrw, stretch, cw)
-        Da = drag_kernel_material(rho_a, prm[P_D], prm[P_CN], prm[P_CB], prm[P_CTL], tan, nor, bin_, vra, stretch, cw)
-    else:
-        Dw = drag_kernel(rho_w, prm[P_D], prm[P_CN], prm[P_CTL], tan, vrw, stretch)
-        Da = drag_kernel(rho_a, prm[P_D], prm[P_CN], prm[P_CTL], tan, vra, stretch)
-    W = net_weight_kernel(prm[P_MASS], prm[P_AREA], prm[P_G], prm[P_RHO_W], prm[P_RHO_A], wet)
-    ez = vec[V_EZ]
-    fn = 0.0
-    fb = 0.0
-    for k in range(3):
-        fk = -W[0] * ez[k] + wet0 * Dw[0, k] + (1.0 - wet0) * Da[0, k]
-        fn += fk * nor[0, k]
-        fb += fk * bin_[0, k]
     if static:
+        _, fn, fb, _ = material_load(lp, Pm, uc, wet0, f, 0.0, 0.0, 0.0, 1.0)
         return 0.0, 0.0, fn, fb
-    mun = prm[P_MASS] + added_mass_kernel(prm[P_CA], prm[P_AREA], prm[P_RHO_W], prm[P_RHO_A], wet)[0]
+    _, fn, fb, added = material_load(lp, Pm, uc, wet0, f, Y[1], Y[2], Y[3], 1.0)
+    mun = lp.mass_per_length + added
     sp = math.sin(Y[5])
     cp = math.cos(Y[5])
     wt = Yt[4] * sp
@@ -446,6 +553,8 @@ def banded_jacobian(
     ds_o: np.ndarray,
     cmove: np.ndarray,
     r_old: np.ndarray,
+    lp: LoadParams,
+    Pm: np.ndarray,
     prm: np.ndarray,
     vec: np.ndarray,
     flg: np.ndarray,
@@ -487,7 +596,7 @@ def banded_jacobian(
             for n in range(parity, nn, 2):
                 h[n] = 1e-7 * max(abs(X[n, c]), xsc[c])
                 Xp[n, c] += h[n]
-            Rp = residual(Xp, Xo, ds_n, ds_o, cmove, r_old, prm, vec, flg, rsc)
+            Rp = residual(Xp, Xo, ds_n, ds_o, cmove, r_old, lp, Pm, prm, vec, flg, rsc)
             for n in range(parity, nn, 2):
                 col = n * nc + c
                 lo = 0 if n == 0 else nb0 + (n - 1) * nc
