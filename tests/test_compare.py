@@ -5,17 +5,20 @@ end to end with every method available at test time (catenary_two_media; Fig. 9 
 from __future__ import annotations
 
 import csv
+import os
+import signal
 import sys
+import time
 import types
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from tetherlab import cli, compare, solvers
+from tetherlab import cli, compare, evaluate, solvers
 from tetherlab.reference import TANK_OBSERVATION_POINTS, reference_for
-from tetherlab.result import Result, ResultRecorder
-from tetherlab.scenario import load_scenario
+from tetherlab.result import Result, ResultRecorder, RunStats
+from tetherlab.scenario import ScenarioError, load_scenario
 
 SCENARIOS = Path(__file__).resolve().parents[1] / "comparisons" / "scenarios"
 
@@ -28,6 +31,9 @@ OFFSET = 0.02
 #: variants documented by their method as refusing a flexible cable (EI = GJ = 0): on the
 #: flexible catenary they may fail with a message naming EI; if they run they must meet the tolerance
 REFUSES_FLEXIBLE: dict[str, str] = {"boxfd[like-for-like]": "EI"}
+#: Fig. 9 tolerances of M1 on tank_pinned (issue 5): points 2–4, and point 1 (near the free end)
+FIG9_TOLERANCE = 0.02
+FIG9_TOLERANCE_POINT1 = 0.05
 
 
 def _scenario(name: str):
@@ -49,6 +55,12 @@ def closed_form_result(scenario, factor=1.0, offset=0.0, label="standin", varian
         f = factor * (1.0 + (time_factor or 0.0) * t)
         rec.record(float(t), ell, s, pos, {"tension": T * f})
     return rec.build({"method": label, "variant": variant, "scenario": scenario.name, "step_stats": {"iterations": [2] * len(times)}})
+
+
+@pytest.fixture(autouse=True)
+def _private_cache(monkeypatch, tmp_path_factory):
+    """Cached references and wall times of these tests go to a temporary folder."""
+    monkeypatch.setenv(evaluate.CACHE_ENV, str(tmp_path_factory.mktemp("cache")))
 
 
 @pytest.fixture
@@ -110,20 +122,32 @@ def test_tank_window_and_observation_errors():
     ref = reference_for(sc)
     t = sc.output_times()
     cf = compare.closed_form_reference(sc, t, sc.sigma())
-    # the steady closed form holds over the final 10 s only
+    # the steady closed form holds over the final 10 s only, and is compared with the mean there
     assert cf.valid.sum() == round(compare.STEADY_WINDOW / sc.simulation.output_interval) + 1
     assert cf.time[cf.valid][0] == pytest.approx(t[-1] - compare.STEADY_WINDOW)
-    # a tension that is 2 % high at the end and drifts linearly over the window: the paper's
-    # metric (mean over the final window) sees the mean of the drift
+    assert cf.average
+    # a tension that is 2 % high and drifts linearly over the window: the paper's metric
+    # (mean over the final window) sees the mean of the drift
     drift = 0.001
     res = closed_form_result(sc, 1.02, time_factor=drift)
     pts = TANK_OBSERVATION_POINTS
     errs = compare.observation_errors(res, pts, ref.tension(np.array(pts)))
     t_mean = float(np.mean(res.time[res.time >= res.time[-1] - compare.STEADY_WINDOW - 1e-9]))
-    assert errs == pytest.approx(np.full(len(pts), 1.02 * (1 + drift * t_mean) - 1.0), rel=1e-6)
-    # the free end carries no tension: the end-tension error is the winch end's, over the window
-    sc_ = compare.score(compare.resample(res, t, sc.sigma()), cf)
-    assert sc_.end_tension_error == pytest.approx(1.02 * (1 + drift * t[-1]) - 1.0, rel=1e-6)
+    expect = 1.02 * (1 + drift * t_mean) - 1.0
+    assert errs == pytest.approx(np.full(len(pts), expect), rel=1e-6)
+    # the same mean sets the end-tension error; the free end (T_ref = 0, here T = 0 too) is
+    # measured against the winch end's tension and adds nothing
+    sc_ = compare.score(res, cf)
+    assert sc_.tension_error == pytest.approx(expect, rel=1e-6)
+
+
+def test_free_end_error_is_relative_to_the_other_end():
+    sc = _scenario("tank_pinned")
+    cf = compare.closed_form_reference(sc)
+    res = closed_form_result(sc)
+    res.tension[:, 0] += 0.1  # 0.1 N at the free end, where the reference carries none
+    t_top = float(np.mean(cf.fields["tension"][cf.valid, -1]))
+    assert compare.score(res, cf).tension_error == pytest.approx(0.1 / t_top, rel=1e-6)
 
 
 def test_fig9_table_layout_and_errors(standin):
@@ -145,16 +169,17 @@ def test_fig9_table_layout_and_errors(standin):
     assert rms.shape == (4,) and np.all(rms > 0)
 
 
-def test_solver_counts_layouts():
-    assert compare.solver_counts({"steps": 10, "iterations": 31}) == (10, 31)
-    assert compare.solver_counts({"step_stats": {"newton_iterations": [1, 2, 3], "residual": [0, 0, 0]}}) == (3, 6)
-    assert compare.solver_counts({"step_stats": [{"iterations": 2}, {"iterations": 4}]}) == (2, 6)
-    assert compare.solver_counts({}) == (None, None)
-    assert compare.solver_counts({"rk4_steps": 1340}) == (1340, None)
-    # per-step lists win over an RK4 count in s; totals win over sums
-    assert compare.solver_counts({"rk4_steps": 166, "newton_iterations_total": 7,
-                                  "step_stats": {"time": [0.1, 0.2], "newton_iterations": [3, 3]}}) == (2, 7)
-    assert compare.solver_counts({"step_stats": {"steps": 20, "newton_iterations_mean": 1.5}}) == (20, 30)
+def test_stats_are_read_from_the_result():
+    sc = _scenario("catenary_two_media")
+    res = closed_form_result(sc)
+    res.stats = RunStats(dt=0.025, dt_rule="stability: test", time_steps=40, nonlinear_iterations=80,
+                         warnings=["relaxation stopped at its cap"])
+    cells = evaluate.stats_cells(res)
+    assert cells["dt_used_s"] == 0.025 and cells["time_steps"] == 40 and cells["nonlinear_iterations"] == 80
+    assert cells["warnings"] == ["relaxation stopped at its cap"]
+    table = evaluate.stats_table(["standin"], [res])
+    assert "| standin | 0.025 | stability: test | 40 | 80 |" in table and "relaxation stopped at its cap" in table
+    assert evaluate.stats_cells(None)["dt_used_s"] is None
 
 
 def test_plan_runs_expands_variants(standin):
@@ -203,15 +228,94 @@ def test_compare_against_a_method(standin):
     assert cmp.scores["standin[exact]"].end_tension_error == 0.0
     none = compare.compare(sc, methods=["standin"], variants=["exact"], reference="none", parallel=False, write=False)
     assert none.reference is None and not none.scores
-    with pytest.raises(KeyError, match="neither a mode"):
+    calls = []
+    monkey = standin.solve
+    standin.solve = lambda *a, **k: calls.append(1) or monkey(*a, **k)
+    with pytest.raises(ScenarioError, match="--reference"):
         compare.compare(sc, methods=["standin"], variants=["exact"], reference="bogus", parallel=False, write=False)
+    assert not calls, "a bogus reference is refused before any solving"
 
 
 def test_compare_all_failed_exit_status(standin, tmp_path):
     sc = _scenario("catenary_two_media")
-    cmp = compare.compare(sc, methods=["standin", "no_such_method"], variants=["broken"], out_dir=tmp_path, parallel=False)
+    cmp = compare.compare(sc, methods=["standin"], variants=["broken"], out_dir=tmp_path, parallel=False)
     assert cmp.exit_status == 1
-    assert "unknown method 'no_such_method'" in cmp.run("no_such_method").error
+    with pytest.raises(ScenarioError, match="no_such_method"):
+        compare.compare(sc, methods=["standin", "no_such_method"], out_dir=tmp_path, parallel=False)
+
+
+def test_serial_interrupt_keeps_finished_runs(standin, tmp_path):
+    """SIGINT during the second run: the first Result is kept, nothing after it runs, the tables
+    say INCOMPLETE, the exit status is 130 and no figure or temporary file is written."""
+    solve = standin.solve
+
+    def interrupting(scenario, *, variant=None, options=None, progress=False):
+        if variant == "perturbed":
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(5.0)  # the handler interrupts this at once
+        return solve(scenario, variant=variant, options=options, progress=progress)
+
+    standin.solve = interrupting
+    cmp = compare.compare(_scenario("catenary_two_media"), methods=["standin"], out_dir=tmp_path, parallel=False)
+    assert cmp.interrupted == signal.SIGINT and cmp.exit_status == 130
+    assert cmp.run("standin[exact]").ok
+    assert all(cmp.run(lab).interrupted and not cmp.run(lab).ok for lab in ("standin[perturbed]", "standin[broken]"))
+    md = (tmp_path / "comparison.md").read_text()
+    assert "INCOMPLETE: interrupted by SIGINT" in md and "Finished: standin[exact]" in md
+    assert "| standin[broken] | INTERRUPTED" in md
+    assert (tmp_path / "results" / "standin_exact.npz").is_file()
+    assert not (tmp_path / "end_loads.png").exists() and not list(tmp_path.rglob("*.tmp"))
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler, "handlers restored"
+
+
+def test_converged_reference_is_cached_on_disk(tmp_path, monkeypatch):
+    monkeypatch.setenv(evaluate.CACHE_ENV, str(tmp_path))
+    sc = _scenario("catenary_two_media")
+    calls = []
+
+    def runner(scenario, method, **kw):
+        calls.append((method, scenario.simulation.dt))
+        return closed_form_result(scenario)
+
+    a = evaluate.converged_reference(sc, runner=runner)
+    assert calls == [(evaluate.CONVERGED_METHOD, sc.simulation.dt / evaluate.REFINEMENT)]
+    b = evaluate.converged_reference(sc, runner=runner)
+    assert len(calls) == 1, "the second call reads the cache"
+    assert np.array_equal(a.tension, b.tension) and np.array_equal(a.position, b.position)
+    (entry,) = (tmp_path / "references").glob("*.npz")
+    # the key follows the scenario's content, the settings and the code
+    assert evaluate.reference_key(sc.override({"cable": {"drag_normal": 1.3}})) != evaluate.reference_key(sc)
+    assert evaluate.reference_key(sc, refinement=8) != evaluate.reference_key(sc)
+    monkeypatch.setattr(evaluate, "_CODE_HASH", "another version of the solvers")
+    assert evaluate.reference_key(sc) != entry.stem.split("-")[-1]
+    monkeypatch.setattr(evaluate, "_CODE_HASH", None)
+    # a damaged entry is recomputed, never trusted
+    entry.write_bytes(b"not an npz")
+    evaluate.converged_reference(sc, runner=runner)
+    assert len(calls) == 2 and not list(tmp_path.rglob("*.tmp"))
+
+
+def test_longest_jobs_first(tmp_path, monkeypatch):
+    from tetherlab import runner
+
+    monkeypatch.setenv(evaluate.CACHE_ENV, str(tmp_path))
+    sc = _scenario("catenary_two_media")
+    jobs = [runner.Job("a"), runner.Job("b"), runner.Job("c"), runner.Job("shooting", reference=True), runner.Job("d")]
+    # never timed: the reference first, then in plan order
+    assert runner.schedule(sc, jobs) == [3, 0, 1, 2, 4]
+    done = [runner.Run(j.method, None, closed_form_result(sc), None, w) for j, w in zip(jobs, (1.0, 30.0, 5.0, 60.0, 2.0))]
+    runner._save_wall_times(sc, jobs, done)
+    assert runner.schedule(sc, jobs) == [3, 1, 2, 4, 0]
+    assert runner.schedule(sc, jobs + [runner.Job("new")]) == [5, 3, 1, 2, 4, 0], "untimed jobs first"
+
+
+def test_static_state_is_solved_once_for_the_workers():
+    from tetherlab import runner, statics
+
+    sc = _scenario("catenary_two_media")
+    cache = runner._static_cache(sc)
+    st = statics.static_state(sc)
+    assert any(v is st for v in cache.values()), "the parent's static state is what the workers receive"
 
 
 def test_compare_cli_prints_table(standin, tmp_path, capsys):
@@ -247,8 +351,8 @@ def test_compare_every_available_method_within_tolerance(tmp_path):
             failures.append(f"{r.label}: failed: {r.error}")
             continue
         sc = cmp.scores[r.label]
-        tol = compare.tolerance_for(r.label, r.method)
-        assert np.isfinite(tol), f"{r.method} has no documented tolerance in compare.TOLERANCES"
+        tol = evaluate.method_tolerance(r.method)[0]
+        assert np.isfinite(tol), f"{r.method} declares no tolerance (METHOD.tolerance)"
         if not sc.within:
             failures.append(f"{r.label}: end-tension error {100 * sc.end_tension_error:.3f} % > {100 * tol:g} %")
     assert cmp.exit_status == 0
@@ -277,5 +381,5 @@ def test_fig9_shooting_on_tank_pinned():
     assert runs[0].ok, runs[0].error
     (tab,) = [t for t in compare.observation_tables(sc, runs) if t.quantity == "tension"]
     err = tab.errors["shooting"]
-    assert err[0] <= compare.FIG9_TOLERANCE_POINT1, tab.markdown()
-    assert np.all(err[1:] <= compare.FIG9_TOLERANCE), tab.markdown()
+    assert err[0] <= FIG9_TOLERANCE_POINT1, tab.markdown()
+    assert np.all(err[1:] <= FIG9_TOLERANCE), tab.markdown()

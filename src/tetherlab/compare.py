@@ -1,37 +1,39 @@
 """Side by side: run every method × variant on one scenario and compare their Results.
 
-:func:`compare` runs the methods (in separate processes when there is more than one core),
-puts the Results on a common grid (the scenario's output times and σ grid), scores each
-against a reference — the closed form of :func:`tetherlab.reference.reference_for` where the
-scenario has one, else the converged reference of physics.md §8.1 (:func:`converged_reference`,
-M1 at a finer Δt) — and against each other, and writes ``logs/<scenario>/``:
+:func:`compare` is thin orchestration over :mod:`tetherlab.runner` (the worker processes) and
+:mod:`tetherlab.evaluate` (the reference, the scores, the formatter):
 
-* ``comparison.md`` / ``comparison.csv`` — per method: status (or the error), wall time, steps,
-  iterations, the end loads at chosen times, the max and RMS differences to the reference,
-  the relative end-tension error against the method's documented tolerance
-  (:data:`TOLERANCES`); ``pairwise.csv`` — the max |ΔT| between every two methods;
-* ``end_loads.png``, ``shapes.png``, ``reference_difference.png``;
-* ``comparison.rrd`` — one rerun recording with all methods; ``results/<method>.npz``.
+1. plan the runs (every available method × variant) and check the request before any solving
+   (unknown methods, an unknown ``--reference``, an output folder that cannot be written);
+2. the reference: the closed form of :func:`tetherlab.reference.reference_for` where the
+   scenario has one, else the converged reference of physics.md §8.1
+   (:func:`tetherlab.evaluate.converged_reference`: M1 at Δt/4, read from the on-disk cache or
+   run beside the methods and then cached);
+3. run the methods (static state solved once here, longest jobs first, interruptible);
+4. put the Results on the common grid, score each against the reference and each other;
+5. write ``logs/<scenario>/`` (or ``--out``): ``comparison.md`` / ``comparison.csv`` (status or
+   error, wall time, the time step actually used and the run statistics, warnings, the end
+   loads at chosen times, the errors against the method's documented tolerance),
+   ``pairwise.csv``, ``end_loads.png``, ``shapes.png``, ``reference_difference.png``,
+   ``comparison.rrd`` and ``results/<method>.npz``.
+
+Interrupted (SIGINT/SIGTERM), it keeps the Results that had finished, writes their tables
+marked INCOMPLETE (no figures, no recording) and :func:`compare_cli` returns 130 / 143.
 
 Nothing here knows which solver made a Result: everything goes through the Result contract
-and :mod:`tetherlab.solvers` (``available_methods``, ``variants``, ``run``).
-
-The Fig. 9 metric of the tank test (physics.md §7.2 C: mean over the final 10 s at the
-observation points, relative to the closed form) is :func:`observation_errors`.
+and :mod:`tetherlab.solvers`. The Fig. 9 metric of the tank test is
+:func:`tetherlab.evaluate.observation_errors` (tables: :func:`observation_tables`).
 """
 
 from __future__ import annotations
 
-import csv
 import io
 import logging
 import math
-import multiprocessing
 import os
+import signal
 import time as _time
-import traceback
 from collections.abc import Mapping, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -40,146 +42,50 @@ import numpy as np
 from numpy.typing import NDArray
 
 from tetherlab.atomic import atomic_write_text
-from tetherlab.reference import (
-    TANK_AVERAGE_WINDOW,
-    TANK_OBSERVATION_POINTS,
-    reference_for,
+from tetherlab.evaluate import (  # noqa: F401  (re-exported: the comparison's vocabulary)
+    END_QUANTITIES,
+    REFINEMENT,
+    STEADY_WINDOW,
+    Reference,
+    Score,
+    _interp_time,
+    cached_reference,
+    closed_form_reference,
+    common_grid,
+    converged_name,
+    converged_overrides,
+    converged_reference,
+    csv_text,
+    declared_time_step,
+    fmt,
+    markdown_table,
+    method_tolerance,
+    observation_errors,
+    observation_values,
+    pairwise_differences,
+    percent,
+    resample,
+    result_reference,
+    score,
+    stats_cells,
+    stats_table,
+    store_reference,
 )
-from tetherlab.result import LOAD_FIELDS, Result
-from tetherlab.scenario import Scenario, load_scenario
-from tetherlab.solvers import solver_counts  # noqa: F401  (re-exported: compare.solver_counts)
+from tetherlab.reference import TANK_OBSERVATION_POINTS, reference_for
+from tetherlab.result import Result
+from tetherlab.runner import Job, Run, RunList, run_methods  # noqa: F401  (re-exported)
+from tetherlab.scenario import Scenario, ScenarioError, load_scenario
 
 FloatArray = NDArray[np.float64]
 log = logging.getLogger(__name__)
 
-#: Documented tolerance of each method against a closed form: the largest relative error of
-#: the end tensions (both ends, every time where the reference holds). The methods' own test
-#: suites assert these on the catenaries (M1 0.5 % two media; M2/M3 0.5 % at N ≥ 40; M4
-#: 0.5 % in air at 41 vertices, 1 % across the waterline where the medium switches inside a
-#: segment). A key ``"method[variant]"`` overrides the method's entry.
-TOLERANCES: dict[str, float] = {
-    "shooting": 0.005,
-    "lumped": 0.005,
-    "boxfd": 0.005,
-    "mujoco": 0.01,
-}
-#: Fig. 9 tolerances of M1 on tank_pinned (issue 5): points 2–4 and point 1 (near the free end)
-FIG9_TOLERANCE = 0.02
-FIG9_TOLERANCE_POINT1 = 0.05
-#: averaging window of the tank test's error metric (physics.md §7.2 C: the final 10 s), s
-STEADY_WINDOW = TANK_AVERAGE_WINDOW
-#: an end whose reference tension is below this fraction of the largest is a free end
-_FREE_END_FRACTION = 1e-9
-#: Δt refinement of the converged reference (physics.md §8.1)
-REFERENCE_REFINEMENT = 4
-#: the loads reported at the ends, with units
-END_QUANTITIES: tuple[tuple[str, str], ...] = (
-    ("tension", "N"),
-    ("shear_normal", "N"),
-    ("shear_binormal", "N"),
-    ("moment_torsion", "N·m"),
-    ("moment_normal", "N·m"),
-    ("moment_binormal", "N·m"),
-)
+#: reference modes of :func:`compare` (besides a planned run's label)
+REFERENCE_MODES: tuple[str, ...] = ("auto", "closed", "converged", "none")
 
 
 # ---------------------------------------------------------------------------------------
 # records
 # ---------------------------------------------------------------------------------------
-
-
-@dataclass
-class Run:
-    """One method × variant on one scenario: its Result, or the error it failed with.
-
-    Attributes
-    ----------
-    method, variant : str
-        ``variant`` is None for the method's only variant.
-    result : Result or None
-        None when the method failed.
-    error : str or None
-        The failure message (``SolverError`` text, or the exception type and message).
-    wall_time : float
-        Wall time of the run including process start-up, s.
-    """
-
-    method: str
-    variant: str | None
-    result: Result | None = None
-    error: str | None = None
-    wall_time: float = float("nan")
-
-    @property
-    def label(self) -> str:
-        """``method`` or ``method[variant]``."""
-        return f"{self.method}[{self.variant}]" if self.variant else self.method
-
-    @property
-    def ok(self) -> bool:
-        return self.result is not None
-
-
-@dataclass
-class Reference:
-    """A reference on the common grid.
-
-    Attributes
-    ----------
-    name : str
-        What it is (e.g. ``"closed form: two-media catenary"``, ``"converged shooting, dt/4"``).
-    time : ndarray, shape (nt,)
-    sigma : ndarray, shape (ns,)
-    fields : dict of ndarray, each shape (nt, ns)
-        At least ``tension``; any of the six loads and ``force_magnitude`` where defined.
-    position : ndarray, shape (nt, ns, 3), or None
-    valid : ndarray of bool, shape (nt,)
-        Times at which the reference holds (a steady closed form holds only after the
-        current ramp: the final :data:`STEADY_WINDOW` seconds).
-    closed_form : bool
-        True for a closed form (the method tolerances apply), False for a converged solution.
-    scalars : dict
-        Named scalars of the reference (H, sag, terminal angle …).
-    """
-
-    name: str
-    time: FloatArray
-    sigma: FloatArray
-    fields: dict[str, FloatArray]
-    position: FloatArray | None = None
-    valid: NDArray[np.bool_] | None = None
-    closed_form: bool = True
-    scalars: dict[str, float] = field(default_factory=dict)
-
-    def __post_init__(self) -> None:
-        if self.valid is None:
-            self.valid = np.ones(self.time.shape, dtype=bool)
-
-
-@dataclass
-class Score:
-    """One Run against the reference (all on the common grid).
-
-    Attributes
-    ----------
-    end_tension_error : float
-        max over valid times and both ends of |T − T_ref| / |T_ref| (an end where the reference
-        carries no tension, the tank's free end, is left out).
-    tension_max, tension_rms : float
-        max and RMS of |T − T_ref| over valid times and all σ, N.
-    position_rms : float
-        RMS distance to the reference shape, m (NaN without a reference shape).
-    within : bool or None
-        ``end_tension_error <= tolerance`` for a closed form; None when no tolerance applies.
-    tolerance : float
-    """
-
-    end_tension_error: float
-    tension_max: float
-    tension_rms: float
-    position_rms: float
-    tolerance: float = float("nan")
-    within: bool | None = None
 
 
 @dataclass
@@ -195,17 +101,22 @@ class Comparison:
         label -> Score (successful runs, when there is a reference).
     pairwise : dict
         (label_a, label_b) -> max |T_a − T_b| over the common grid, N.
-    pairwise_rms : dict
-        (label_a, label_b) -> RMS of T_a − T_b over the common grid, N.
     table_times : list of float
         Times at which the end loads are tabulated, s.
+    pairwise_rms : dict
+        (label_a, label_b) -> RMS of T_a − T_b over the common grid, N.
     files : dict
         What was written: name -> Path.
     timings : dict
-        Wall times, s: ``total``, ``methods`` (pool until the last method finished),
-        ``logging`` (tables, figures, recording, npz), and each part.
+        Wall times, s: ``total``, ``methods``, ``postprocess``, ``logging`` and each part.
     reference_error : str or None
         Why the converged reference failed, if it did.
+    reference_source : str
+        ``"closed form"``, ``"cache"`` or ``"computed"`` (or ``""``).
+    declared : dict
+        label -> (dt, rule) the method declared before solving.
+    interrupted : int or None
+        The signal that stopped the runs (the tables are then marked incomplete).
     """
 
     scenario: Scenario
@@ -218,6 +129,9 @@ class Comparison:
     files: dict[str, Path] = field(default_factory=dict)
     timings: dict[str, float] = field(default_factory=dict)
     reference_error: str | None = None
+    reference_source: str = ""
+    declared: dict[str, tuple[float, str]] = field(default_factory=dict)
+    interrupted: int | None = None
 
     @property
     def results(self) -> list[Result]:
@@ -233,7 +147,10 @@ class Comparison:
 
     @property
     def exit_status(self) -> int:
-        """0 when at least one method finished, 1 when every method failed."""
+        """128 + signal when interrupted (130 SIGINT, 143 SIGTERM); else 0 when at least one
+        method finished, 1 when every method failed."""
+        if self.interrupted:
+            return 128 + int(self.interrupted)
         return 0 if any(r.ok for r in self.runs) else 1
 
     def markdown(self) -> str:
@@ -242,7 +159,7 @@ class Comparison:
 
 
 # ---------------------------------------------------------------------------------------
-# running the methods
+# planning and checking the request
 # ---------------------------------------------------------------------------------------
 
 
@@ -252,8 +169,8 @@ def plan_runs(methods: Sequence[str] | None = None, variants: Sequence[str] | No
     Parameters
     ----------
     methods : sequence of str, optional
-        Default: :func:`tetherlab.solvers.available_methods`. An unknown or non-importable
-        method is still planned (its run then fails and is reported).
+        Default: :func:`tetherlab.solvers.available_methods`. A registered method that does
+        not import is still planned (its run then fails and is reported).
     variants : sequence of str, optional
         Restrict methods that offer several variants to these (methods with one variant
         always run it).
@@ -262,15 +179,23 @@ def plan_runs(methods: Sequence[str] | None = None, variants: Sequence[str] | No
     -------
     list of (method, variant)
         ``variant`` None for a method's single variant.
+
+    Raises
+    ------
+    ScenarioError
+        For a method name that is not registered.
     """
     from tetherlab import solvers
 
     names = list(methods) if methods else solvers.available_methods()
+    unknown = [n for n in names if n not in solvers.METHODS]
+    if unknown:
+        raise ScenarioError("command line", "--methods", ",".join(unknown), f"registered methods among {sorted(solvers.METHODS)}")
     out: list[tuple[str, str | None]] = []
     for name in names:
         try:
             offered = solvers.variants(name)
-        except (ImportError, KeyError):
+        except (ImportError, KeyError, AttributeError):
             out.append((name, None))
             continue
         if len(offered) == 1:
@@ -281,380 +206,50 @@ def plan_runs(methods: Sequence[str] | None = None, variants: Sequence[str] | No
     return out
 
 
-def _scenario_payload(scenario: Scenario) -> tuple[dict[str, Any], str | None]:
-    return scenario.raw, str(scenario.source) if scenario.source is not None else None
+def _label(method: str, variant: str | None) -> str:
+    return f"{method}[{variant}]" if variant else method
 
 
-def _execute(
-    payload: tuple[dict[str, Any], str | None],
-    method: str,
-    variant: str | None,
-    options: dict[str, Any] | None,
-    overrides: dict[str, Any] | None,
-    progress: bool = False,
-) -> dict[str, Any]:
-    """Run one method (in a worker process or in-process); never raises.
+def reference_mode(reference: str | None, plan: Sequence[tuple[str, str | None]]) -> str:
+    """The reference mode (one of :data:`REFERENCE_MODES`) or a planned run's label.
 
-    Returns
-    -------
-    dict
-        ``{"result": Result | None, "error": str | None, "wall_time": float}``.
+    Raises
+    ------
+    ScenarioError
+        For anything else, before any solving.
     """
-    from tetherlab import solvers
+    mode = reference or "auto"
+    if mode.lower() in REFERENCE_MODES:
+        return mode.lower()
+    labels = [_label(m, v) for m, v in plan]
+    if mode in labels:
+        return mode
+    raise ScenarioError("command line", "--reference", mode, f"one of {', '.join(REFERENCE_MODES)} or a planned run among {labels}")
 
-    start = _time.perf_counter()
+
+def prepare_out_dir(out_dir: str | Path) -> Path:
+    """Create the output folder and check that it can be written, before any solving.
+
+    Raises
+    ------
+    ScenarioError
+        When it names a file, cannot be created or is not writable.
+    """
+    path = Path(out_dir)
     try:
-        scenario = Scenario.from_dict(payload[0], payload[1])
-        if overrides:
-            scenario = scenario.override(overrides)
-        result = solvers.run(scenario, method, variant=variant, options=options, progress=progress)
-        return {"result": result, "error": None, "wall_time": _time.perf_counter() - start}
-    except solvers.SolverError as exc:
-        msg = str(exc)
-    except Exception as exc:  # noqa: BLE001 -- reported in the table, the other methods still run
-        msg = f"{type(exc).__name__}: {exc}"
-        log.debug("method %s failed:\n%s", method, traceback.format_exc())
-    return {"result": None, "error": msg, "wall_time": _time.perf_counter() - start}
-
-
-@dataclass(frozen=True)
-class Job:
-    """One unit of work for :func:`run_methods`.
-
-    Attributes
-    ----------
-    method, variant : str
-    options : dict, optional
-        Method options (merged over the scenario's ``[methods.<name>]``).
-    overrides : dict, optional
-        Scenario overrides for this job (e.g. a finer Δt for the converged reference).
-    """
-
-    method: str
-    variant: str | None = None
-    options: dict[str, Any] | None = None
-    overrides: dict[str, Any] | None = None
-
-
-def run_methods(
-    scenario: Scenario,
-    jobs: Sequence[Job | tuple[str, str | None]],
-    *,
-    parallel: bool = True,
-    max_workers: int | None = None,
-    progress: bool = False,
-) -> list[Run]:
-    """Run jobs, each in its own spawned process when ``parallel`` and there is more than one core.
-
-    Each worker process runs a single job (``max_tasks_per_child=1``): MuJoCo's passive-force
-    callback (``mjcb_passive``) is process-global, so no two simulations share a process.
-
-    Parameters
-    ----------
-    scenario : Scenario
-    jobs : sequence of Job or (method, variant)
-    parallel : bool
-        False runs the jobs in this process, one after another.
-    max_workers : int, optional
-        Default: min(cores, jobs).
-    progress : bool
-        A progress bar over finished jobs (tqdm; silent when output is not a terminal); when
-        serial, also each method's own progress bar.
-
-    Returns
-    -------
-    list of Run
-        In the order of ``jobs``; failed jobs carry their error.
-    """
-    from tqdm.auto import tqdm
-
-    jobs = [j if isinstance(j, Job) else Job(j[0], j[1]) for j in jobs]
-    payload = _scenario_payload(scenario)
-    cores = os.cpu_count() or 1
-    workers = max_workers or min(cores, len(jobs))
-    outcomes: list[dict[str, Any] | None] = [None] * len(jobs)
-    bar = tqdm(total=len(jobs), desc=f"compare {scenario.name}", unit="run", disable=None if progress else True)
-    if parallel and workers > 1 and len(jobs) > 1:
-        ctx = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, max_tasks_per_child=1) as pool:
-            futures = {
-                pool.submit(_execute, payload, j.method, j.variant, j.options, j.overrides): k for k, j in enumerate(jobs)
-            }
-            for fut in as_completed(futures):
-                k = futures[fut]
-                try:
-                    outcomes[k] = fut.result()
-                except Exception as exc:  # noqa: BLE001 -- a worker that died (segfault, OOM) is a failed run
-                    outcomes[k] = {"result": None, "error": f"worker process failed: {type(exc).__name__}: {exc}", "wall_time": float("nan")}
-                bar.set_postfix_str(jobs[k].method)
-                bar.update()
-        # a worker that crashed breaks the whole pool: rerun each affected job alone so that
-        # only the job that crashes is reported as failed
-        for k, out in enumerate(outcomes):
-            if out is not None and out["result"] is None and "BrokenProcessPool" in str(out["error"]):
-                j = jobs[k]
-                with ProcessPoolExecutor(max_workers=1, mp_context=ctx, max_tasks_per_child=1) as solo:
-                    try:
-                        outcomes[k] = solo.submit(_execute, payload, j.method, j.variant, j.options, j.overrides).result()
-                    except Exception as exc:  # noqa: BLE001 -- the job itself kills its process
-                        outcomes[k]["error"] = f"worker process died: {type(exc).__name__}: {exc}"
-    else:
-        for k, j in enumerate(jobs):  # in process: each method may show its own progress bar
-            outcomes[k] = _execute(payload, j.method, j.variant, j.options, j.overrides, progress)
-            bar.update()
-    bar.close()
-    runs = []
-    for j, out in zip(jobs, outcomes):
-        assert out is not None
-        runs.append(Run(j.method, j.variant, out["result"], out["error"], out["wall_time"]))
-    return runs
+        path.mkdir(parents=True, exist_ok=True)
+    except (FileExistsError, NotADirectoryError):
+        raise ScenarioError("command line", "--out", str(path), "a folder (it names a file)") from None
+    except OSError as exc:
+        raise ScenarioError("command line", "--out", str(path), f"a folder that can be created ({exc.strerror})") from None
+    if not os.access(path, os.W_OK | os.X_OK):
+        raise ScenarioError("command line", "--out", str(path), "a writable folder")
+    return path
 
 
 # ---------------------------------------------------------------------------------------
-# common grid and references
+# Fig. 9 tables
 # ---------------------------------------------------------------------------------------
-
-
-def _interp_time(t_new: FloatArray, t: FloatArray, data: FloatArray) -> FloatArray:
-    """Linear interpolation along axis 0 (time) of an array of any trailing shape."""
-    if t.shape == t_new.shape and np.allclose(t, t_new, rtol=0, atol=1e-12):
-        return data.copy()
-    flat = data.reshape(t.size, -1)
-    out = np.empty((t_new.size, flat.shape[1]))
-    for j in range(flat.shape[1]):
-        out[:, j] = np.interp(t_new, t, flat[:, j])
-    return out.reshape((t_new.size,) + data.shape[1:])
-
-
-def _interp_sigma(s_new: FloatArray, s: FloatArray, data: FloatArray) -> FloatArray:
-    """Linear interpolation along axis 1 (σ) of a (nt, ns, ...) array."""
-    if s.shape == s_new.shape and np.allclose(s, s_new, rtol=0, atol=1e-12):
-        return data.copy()
-    moved = np.moveaxis(data, 1, -1)
-    flat = moved.reshape(-1, s.size)
-    out = np.array([np.interp(s_new, s, row) for row in flat])
-    return np.moveaxis(out.reshape(moved.shape[:-1] + (s_new.size,)), -1, 1)
-
-
-def resample(result: Result, time: FloatArray, sigma: FloatArray) -> Result:
-    """A Result on another (time, σ) grid, by linear interpolation in σ, then in time.
-
-    Parameters
-    ----------
-    result : Result
-    time : ndarray, shape (nt,)
-        Must lie inside the Result's time span (no extrapolation).
-    sigma : ndarray, shape (ns,)
-
-    Raises
-    ------
-    ValueError
-        If ``time`` reaches outside the Result's output times.
-    """
-    time = np.asarray(time, dtype=float)
-    sigma = np.asarray(sigma, dtype=float)
-    tol = 1e-9 * max(1.0, float(np.max(np.abs(result.time))))
-    if time.min() < result.time[0] - tol or time.max() > result.time[-1] + tol:
-        raise ValueError(
-            f"{result.method}: output times {result.time[0]:g}…{result.time[-1]:g} s do not cover {time.min():g}…{time.max():g} s"
-        )
-    kw: dict[str, Any] = {}
-    for name in ("length", "wet_length", "entry_angle"):
-        kw[name] = _interp_time(time, result.time, getattr(result, name))
-    kw["position"] = _interp_time(time, result.time, _interp_sigma(sigma, result.sigma, result.position))
-    for name in LOAD_FIELDS + ("twist",):
-        kw[name] = _interp_time(time, result.time, _interp_sigma(sigma, result.sigma, getattr(result, name)))
-    return Result(time=time, sigma=sigma, meta=dict(result.meta), **kw)
-
-
-def common_grid(scenario: Scenario, results: Sequence[Result]) -> tuple[FloatArray, FloatArray]:
-    """The common (time, σ) grid: the scenario's output times inside every Result's span, its σ grid."""
-    t = scenario.output_times()
-    if results:
-        lo = max(float(r.time[0]) for r in results)
-        hi = min(float(r.time[-1]) for r in results)
-        t = t[(t >= lo - 1e-9) & (t <= hi + 1e-9)]
-    return t, scenario.sigma()
-
-
-def reference_from_result(result: Result, time: FloatArray, sigma: FloatArray, name: str) -> Reference:
-    """A converged Result as the Reference (every modelled load, |F| and the shape)."""
-    r = resample(result, time, sigma)
-    fields = {n: getattr(r, n) for n in LOAD_FIELDS if n not in r.not_modelled}
-    fields["force_magnitude"] = r.force_magnitude()
-    return Reference(name=name, time=r.time, sigma=r.sigma, fields=fields, position=r.position, closed_form=False,
-                     scalars={"dt": float(result.meta.get("settings", {}).get("dt", float("nan")))})
-
-
-#: reference field names → Result field names (where they differ)
-_REFERENCE_FIELD_NAMES: dict[str, str] = {"resultant_force": "force_magnitude"}
-
-
-def closed_form_reference(scenario: Scenario, time: FloatArray, sigma: FloatArray, ref: Any = None) -> Reference | None:
-    """The closed form of :func:`tetherlab.reference.reference_for` on the common grid, or None.
-
-    Every field the reference defines as a callable of s (``tension`` always; ``position``,
-    ``resultant_force`` → ``force_magnitude``, … where defined) is evaluated at s = σ ℓ(t).
-    The reference holds over its ``window`` (the whole run for static cases, the final 10 s
-    of the tank test after the current ramp): ``Reference.valid``.
-
-    Parameters
-    ----------
-    scenario : Scenario
-    time, sigma : ndarray
-        The common grid.
-    ref : tetherlab.reference.Reference, optional
-        Default: ``reference_for(scenario)``.
-    """
-    if ref is None:
-        ref = reference_for(scenario)
-        if ref is None:
-            return None
-    ell = scenario.motion.length(time)
-    s = np.outer(ell, sigma)
-    fields: dict[str, FloatArray] = {}
-    position = None
-    for key, fn in ref.fields.items():
-        vals = np.array([np.asarray(fn(row), dtype=float) for row in s])
-        if key == "position":
-            position = vals
-        else:
-            fields[_REFERENCE_FIELD_NAMES.get(key, key)] = vals
-    lo, hi = ref.window
-    valid = (time >= lo - 1e-9) & (time <= hi + 1e-9)
-    scalars = {k: float(v) for k, v in ref.scalars.items()}
-    return Reference(name=f"closed form: {ref.description}", time=time, sigma=sigma, fields=fields, position=position,
-                     valid=valid, closed_form=True, scalars=scalars)
-
-
-def converged_job(scenario: Scenario, refine: int = REFERENCE_REFINEMENT, method: str = "shooting") -> Job:
-    """The converged-reference run of physics.md §8.1: M1 with Δt / ``refine``."""
-    return Job(method, None, None, {"simulation": {"dt": scenario.simulation.dt / refine}})
-
-
-def converged_reference(scenario: Scenario, refine: int = REFERENCE_REFINEMENT, *, method: str = "shooting") -> Result:
-    """The converged reference of physics.md §8.1: M1 (shooting) with Δt / ``refine``.
-
-    Parameters
-    ----------
-    scenario : Scenario
-    refine : int
-        Δt refinement factor over the scenario's Δt.
-    method : str
-        The method that provides it (M1 by the decision of §8.1).
-
-    Raises
-    ------
-    SolverError
-        If the refined run fails.
-    """
-    from tetherlab import solvers
-
-    fine = scenario.override(converged_job(scenario, refine, method).overrides or {})
-    result = solvers.run(fine, method)
-    result.meta["reference_refinement"] = refine
-    return result
-
-
-# ---------------------------------------------------------------------------------------
-# scores
-# ---------------------------------------------------------------------------------------
-
-
-def tolerance_for(label: str, method: str) -> float:
-    """Documented closed-form tolerance of a run (``TOLERANCES[label]``, else ``[method]``, else NaN)."""
-    return float(TOLERANCES.get(label, TOLERANCES.get(method, float("nan"))))
-
-
-def score(result: Result, reference: Reference, tolerance: float = float("nan")) -> Score:
-    """A Result (on the reference's grid) against the reference.
-
-    Parameters
-    ----------
-    result : Result
-        Already on ``reference.time`` × ``reference.sigma`` (see :func:`resample`).
-    reference : Reference
-    tolerance : float
-        Allowed ``end_tension_error`` (NaN: none; only closed forms get a verdict).
-    """
-    v = np.asarray(reference.valid, dtype=bool)
-    T, Tr = result.tension[v], reference.fields["tension"][v]
-    d = T - Tr
-    # a free end carries no tension (tank test): relative errors only where the reference is loaded
-    floor = _FREE_END_FRACTION * float(np.max(np.abs(Tr))) if Tr.size else 0.0
-    ends = [np.abs(d[:, j]) / np.abs(Tr[:, j]) for j in (0, -1) if np.all(np.abs(Tr[:, j]) > floor)]
-    end_err = float(np.max(np.concatenate(ends))) if ends and d.size else float("nan")
-    pos_rms = float("nan")
-    if reference.position is not None:
-        dp = np.linalg.norm(result.position[v] - reference.position[v], axis=-1)
-        pos_rms = float(np.sqrt(np.mean(dp**2)))
-    within = None
-    if reference.closed_form and math.isfinite(tolerance):
-        within = bool(end_err <= tolerance)
-    return Score(
-        end_tension_error=end_err,
-        tension_max=float(np.max(np.abs(d))) if d.size else float("nan"),
-        tension_rms=float(np.sqrt(np.mean(d**2))) if d.size else float("nan"),
-        position_rms=pos_rms,
-        tolerance=tolerance,
-        within=within,
-    )
-
-
-def pairwise_differences(results: Mapping[str, Result], rms: bool = False) -> dict[tuple[str, str], float]:
-    """max |T_a − T_b| (or, with ``rms``, the RMS of T_a − T_b) over the common grid for every
-    ordered pair of labels (a ≠ b), N."""
-    out: dict[tuple[str, str], float] = {}
-    for a, ra in results.items():
-        for b, rb in results.items():
-            if a != b:
-                d = ra.tension - rb.tension
-                out[(a, b)] = float(np.sqrt(np.mean(d**2)) if rms else np.max(np.abs(d)))
-    return out
-
-
-# ---------------------------------------------------------------------------------------
-# Fig. 9 metric
-# ---------------------------------------------------------------------------------------
-
-
-def observation_values(result: Result, points: Sequence[float], quantity: str = "tension") -> FloatArray:
-    """A quantity over time at distances ``points`` (m) from the lower end; shape (nt, npoints)."""
-    return np.stack([result.at_arc_length(quantity, float(s), "lower") for s in points], axis=1)
-
-
-def observation_errors(
-    result: Result,
-    points: Sequence[float],
-    reference_values: Sequence[float],
-    *,
-    quantity: str = "tension",
-    window: float = STEADY_WINDOW,
-) -> FloatArray:
-    """The paper's tank-test error per point: |mean_last_window(T_k) − T_ref(s_k)| / T_ref(s_k).
-
-    Parameters
-    ----------
-    result : Result
-    points : sequence of float
-        Distances from the free (lower) end, m.
-    reference_values : sequence of float
-        Closed-form value at each point, N.
-    quantity : str
-        ``tension`` or ``force_magnitude`` (the clamped rig's gauges read |F|).
-    window : float
-        Averaging window at the end of the run, s (physics.md §7.2 C: 10 s).
-
-    Returns
-    -------
-    ndarray, shape (npoints,)
-        Relative errors (fractions).
-    """
-    vals = observation_values(result, points, quantity)
-    sel = result.time >= result.time[-1] - window - 1e-9
-    mean = vals[sel].mean(axis=0)
-    ref = np.asarray(reference_values, dtype=float)
-    return np.abs(mean - ref) / np.abs(ref)
 
 
 #: the Fig. 9 quantities: Result field -> reference field (the clamped rig's gauges read |F|)
@@ -708,8 +303,8 @@ class ObservationTable:
         out.write("| point | s from free end (m) | reference (N) | " + " | ".join(labels) + " |\n")
         out.write("|---:|---:|---:|" + "---:|" * len(labels) + "\n")
         for j, s in enumerate(self.points):
-            cells = [(_fmt(100 * self.errors[lab][j], 3) + " %") if math.isfinite(self.errors[lab][j]) else "—" for lab in labels]
-            out.write(f"| {j + 1} | {s:.2f} | {_fmt(self.reference_values[j])} | " + " | ".join(cells) + " |\n")
+            cells = [(fmt(100 * self.errors[lab][j], 3) + " %") if math.isfinite(self.errors[lab][j]) else "—" for lab in labels]
+            out.write(f"| {j + 1} | {s:.2f} | {fmt(self.reference_values[j])} | " + " | ".join(cells) + " |\n")
         for lab, err in self.failures.items():
             out.write(f"\n{lab}: FAILED: {err}\n")
         if len(labels) > 1:
@@ -717,7 +312,7 @@ class ObservationTable:
             out.write("| methods | " + " | ".join(f"point {j + 1}" for j in range(len(self.points))) + " |\n")
             out.write("|---|" + "---:|" * len(self.points) + "\n")
             for (a, b), v in self.rms_between.items():
-                out.write(f"| {a} vs {b} | " + " | ".join(_fmt(x) for x in v) + " |\n")
+                out.write(f"| {a} vs {b} | " + " | ".join(fmt(x) for x in v) + " |\n")
         return out.getvalue()
 
     def rows(self) -> list[dict[str, Any]]:
@@ -828,13 +423,27 @@ def fig9(
             title=f"{scenario.name}: {tab.quantity.replace('_', ' ')} at the observation points",
         )
     files["markdown"] = atomic_write_text(out / f"fig9_{scenario.name}.md", "\n".join(t.markdown() for t in tables))
-    files["csv"] = atomic_write_text(out / f"fig9_{scenario.name}.csv", _csv_text([row for t in tables for row in t.rows()]))
+    files["csv"] = atomic_write_text(out / f"fig9_{scenario.name}.csv", csv_text([row for t in tables for row in t.rows()]))
     return tables, files
 
 
 # ---------------------------------------------------------------------------------------
 # the whole comparison
 # ---------------------------------------------------------------------------------------
+
+
+def _jobs(scenario: Scenario, plan: Sequence[tuple[str, str | None]], options: Mapping[str, dict[str, Any]] | None) -> list[Job]:
+    return [Job(m, v, dict((options or {}).get(m, {})) or None) for m, v in plan]
+
+
+def _score_all(cmp: Comparison, good: Sequence[Run]) -> None:
+    if cmp.reference is None:
+        return
+    for r in good:
+        try:
+            cmp.scores[r.label] = score(r.result, cmp.reference, method_tolerance(r.method)[0])  # type: ignore[arg-type]
+        except ValueError as exc:
+            log.warning("%s not scored: %s", r.label, exc)
 
 
 def compare(
@@ -861,78 +470,82 @@ def compare(
         Restrict multi-variant methods to these variants (default: all).
     reference : str, optional
         ``None`` / ``"auto"``: the closed form if the scenario has one, else the converged M1;
-        ``"closed"``: the closed form only (none if there is none); ``"converged"``: the
-        converged M1 (physics.md §8.1); ``"none"``; or a method label among the runs
-        (e.g. ``"shooting"``) to score the others against it.
+        ``"closed"``: the closed form only; ``"converged"``: the converged M1 (physics.md §8.1);
+        ``"none"``; or a planned run's label (e.g. ``"shooting"``) to score the others against it.
     out_dir : path, optional
-        Default ``logs/<scenario name>/``.
+        Default ``logs/<scenario name>/`` under the current directory.
     parallel : bool
         Separate processes (spawn) when there is more than one core.
     table_times : sequence of float, optional
-        Times of the end-load table (default: the first and last common output time).
+        Times of the end-load table (default: the first and last common output time), s.
     options : dict, optional
         Per-method options, ``{"lumped": {...}}``.
     progress : bool
         Progress bar over the runs.
     write : bool
-        False skips every file (tables, figures, recording) — the Comparison is still returned.
+        False skips every file (the Comparison is still returned).
 
-    Returns
-    -------
-    Comparison
+    Raises
+    ------
+    ScenarioError
+        Before any solving: an unknown method, an unknown reference, an unwritable ``out_dir``.
     """
     t_all = _time.perf_counter()
     if not isinstance(scenario, Scenario):
         scenario = load_scenario(scenario)
     plan = plan_runs(methods, variants)
-    jobs = [Job(m, v, dict((options or {}).get(m, {})) or None) for m, v in plan]
-    mode = (reference or "auto").lower()
-    ref_obj = reference_for(scenario) if mode in ("auto", "closed") else None
-    want_converged = mode == "converged" or (mode == "auto" and ref_obj is None)
-    if want_converged:
-        jobs.append(converged_job(scenario))
+    mode = reference_mode(reference, plan)
+    out = Path(out_dir) if out_dir is not None else Path("logs") / scenario.name
+    if write:
+        prepare_out_dir(out)
+    jobs = _jobs(scenario, plan, options)
+    closed = closed_form_reference(scenario) if mode in ("auto", "closed") else None
+    want_converged = mode == "converged" or (mode == "auto" and closed is None)
+    ref_result = cached_reference(scenario) if want_converged else None
+    if want_converged and ref_result is None:
+        jobs.append(Job("shooting", None, None, converged_overrides(scenario), reference=True))
+    declared = {j.label: d for j in jobs if not j.reference and (d := declared_time_step(scenario, j.method, j.variant, j.options))}
     t0 = _time.perf_counter()
     runs = run_methods(scenario, jobs, parallel=parallel, progress=progress)
     t_methods = _time.perf_counter() - t0
-    ref_run = runs.pop() if want_converged else None
+    ref_run = runs.pop() if jobs[-1].reference else None
+    if ref_run is not None and ref_run.result is not None:
+        ref_result = ref_run.result
+        store_reference(scenario, ref_result)
 
     t_post = _time.perf_counter()
     good = [r for r in runs if r.ok]
-    time, sigma = common_grid(scenario, [r.result for r in good] + ([ref_run.result] if ref_run and ref_run.ok else []))  # type: ignore[misc]
+    time, sigma = common_grid(scenario, [r.result for r in good] + ([ref_result] if ref_result is not None else []))  # type: ignore[misc]
     for r in good:
         r.result = resample(r.result, time, sigma)  # type: ignore[arg-type]
     ref: Reference | None = None
-    if ref_obj is not None:
-        ref = closed_form_reference(scenario, time, sigma, ref_obj)
-    elif want_converged and ref_run is not None:
-        if ref_run.ok:
-            dt = scenario.simulation.dt / REFERENCE_REFINEMENT
-            ref = reference_from_result(ref_run.result, time, sigma, f"converged shooting (dt = {dt:g} s)")  # type: ignore[arg-type]
-        else:
-            log.warning("converged reference failed: %s", ref_run.error)
-    elif mode not in ("auto", "closed", "converged", "none"):
-        match = [r for r in good if r.label == reference]
-        if not match:
-            raise KeyError(f"reference {reference!r} is neither a mode (auto, closed, converged, none) nor a run among {[r.label for r in runs]}")
-        ref = reference_from_result(match[0].result, time, sigma, f"method {reference}")  # type: ignore[arg-type]
-
-    scores: dict[str, Score] = {}
-    if ref is not None:
-        for r in good:
-            scores[r.label] = score(r.result, ref, tolerance_for(r.label, r.method))  # type: ignore[arg-type]
-    pairwise = pairwise_differences({r.label: r.result for r in good})  # type: ignore[misc]
+    source = ""
+    if closed is not None:
+        ref, source = closed_form_reference(scenario, time, sigma), "closed form"
+    elif want_converged and ref_result is not None:
+        ref = result_reference(ref_result, time, sigma, name=converged_name(scenario), kind="converged")
+        source = "computed" if ref_run is not None else "cache"
+    elif mode not in REFERENCE_MODES:
+        match = [r for r in good if r.label == mode]
+        if match:
+            ref, source = result_reference(match[0].result, time, sigma, name=f"method {mode}"), "run"  # type: ignore[arg-type]
     if table_times is None:
         table_times = [float(time[0]), float(time[-1])] if time.size else []
-    pairwise_rms = pairwise_differences({r.label: r.result for r in good}, rms=True)  # type: ignore[misc]
-    cmp = Comparison(scenario, runs, ref, scores, pairwise, [float(t) for t in table_times], pairwise_rms=pairwise_rms)
+    results = {r.label: r.result for r in good}
+    cmp = Comparison(scenario, list(runs), ref, {}, pairwise_differences(results), [float(t) for t in table_times],  # type: ignore[arg-type]
+                     pairwise_rms=pairwise_differences(results, rms=True), reference_source=source,  # type: ignore[arg-type]
+                     declared=declared, interrupted=runs.interrupted)
+    _score_all(cmp, good)
     if ref_run is not None:
         cmp.timings["reference_run"] = ref_run.wall_time
         cmp.reference_error = ref_run.error
+    elif mode not in REFERENCE_MODES and ref is None:
+        cmp.reference_error = f"the reference run {mode} did not finish"
     t_post = _time.perf_counter() - t_post
     t_log = 0.0
     if write:
         t1 = _time.perf_counter()
-        write_outputs(cmp, Path(out_dir) if out_dir is not None else Path("logs") / scenario.name)
+        write_outputs(cmp, out)
         t_log = _time.perf_counter() - t1
     cmp.timings.update({"methods": t_methods, "postprocess": t_post, "logging": t_log, "total": _time.perf_counter() - t_all})
     return cmp
@@ -943,42 +556,34 @@ def compare(
 # ---------------------------------------------------------------------------------------
 
 
-def _fmt(x: Any, digits: int = 4) -> str:
-    if x is None:
-        return "—"
-    if isinstance(x, bool):
-        return "yes" if x else "NO"
-    if isinstance(x, (int, np.integer)):
-        return str(int(x))
-    try:
-        xf = float(x)
-    except (TypeError, ValueError):
-        return str(x)
-    if not math.isfinite(xf):
-        return "—"
-    return f"{xf:.{digits}g}"
-
-
 def _time_index(time: FloatArray, t: float) -> int:
     return int(np.argmin(np.abs(time - t)))
 
 
+def _status(r: Run) -> str:
+    if r.ok:
+        return "ok"
+    return "interrupted" if r.interrupted else "failed"
+
+
 def summary_rows(cmp: Comparison) -> list[dict[str, Any]]:
-    """One flat row per run: status, costs, scores, end loads at the table times (the CSV)."""
+    """One flat row per run: status, the run statistics, scores, end loads at the table times (the CSV)."""
     rows = []
     for r in cmp.runs:
-        row: dict[str, Any] = {"method": r.label, "status": "ok" if r.ok else "failed", "error": r.error or ""}
         res = r.result
-        steps, iters = solver_counts(res.meta) if res is not None else (None, None)
+        row: dict[str, Any] = {"method": r.label, "status": _status(r), "error": r.error or ""}
         row["wall_time_s"] = res.meta.get("wall_time_s") if res is not None else r.wall_time
-        row["steps"] = steps
-        row["iterations"] = iters
+        decl = cmp.declared.get(r.label)
+        row["dt_declared_s"] = decl[0] if decl else None
+        st = stats_cells(res)
+        row.update({k: v for k, v in st.items() if k != "warnings"})
+        row["warnings"] = "; ".join(st["warnings"])
         sc = cmp.scores.get(r.label)
-        row["end_tension_rel_error"] = sc.end_tension_error if sc else None
+        row["end_tension_rel_error"] = sc.tension_error if sc else None
         row["tension_max_diff_N"] = sc.tension_max if sc else None
         row["tension_rms_diff_N"] = sc.tension_rms if sc else None
-        row["position_rms_m"] = sc.position_rms if sc else None
-        row["tolerance"] = sc.tolerance if sc else tolerance_for(r.label, r.method)
+        row["position_rms_m"] = sc.shape_error if sc else None
+        row["tolerance"] = sc.tolerance if sc else method_tolerance(r.method)[0]
         row["within_tolerance"] = sc.within if sc else None
         for t in cmp.table_times:
             for q, _unit in END_QUANTITIES:
@@ -992,71 +597,84 @@ def summary_rows(cmp: Comparison) -> list[dict[str, Any]]:
     return rows
 
 
-def comparison_markdown(cmp: Comparison) -> str:
-    """The comparison tables (summary, end loads, pairwise) as Markdown."""
-    sc = cmp.scenario
-    out = io.StringIO()
-    out.write(f"# Comparison on `{sc.name}`\n\n{sc.description}\n\n")
-    if cmp.reference is not None:
-        out.write(f"Reference: **{cmp.reference.name}**")
-        if not bool(np.all(cmp.reference.valid)):
-            t = cmp.reference.time[cmp.reference.valid]
-            out.write(f" (steady; scored over t = {t[0]:g} … {t[-1]:g} s)")
-        out.write("\n\n")
-    else:
+def _incomplete_note(cmp: Comparison) -> str:
+    name = signal.Signals(cmp.interrupted).name if cmp.interrupted else ""
+    done = [r.label for r in cmp.runs if r.ok]
+    left = [r.label for r in cmp.runs if r.interrupted]
+    return (f"**INCOMPLETE: interrupted by {name}.** Finished: {', '.join(done) or 'none'}; "
+            f"not finished: {', '.join(left) or 'none'}.\n\n")
+
+
+def _reference_line(cmp: Comparison) -> str:
+    if cmp.reference is None:
         err = cmp.reference_error
-        out.write("Reference: none" + (f" (converged reference failed: {err})" if err else "") + "\n\n")
-    if "reference_run" in cmp.timings:
-        out.write(f"Converged-reference run (M1, Δt/{REFERENCE_REFINEMENT}): wall time {cmp.timings['reference_run']:.3g} s"
-                  + (f", FAILED: {cmp.reference_error}" if cmp.reference_error else "") + "\n\n")
-    rows = summary_rows(cmp)
-    out.write("| method | status | wall time (s) | steps | iterations | end-T rel. error | tolerance | within | max ΔT (N) | RMS ΔT (N) | RMS Δr (m) |\n")
-    out.write("|---|---|---:|---:|---:|---:|---:|---|---:|---:|---:|\n")
+        return "Reference: none" + (f" (the reference failed: {err})" if err else "") + "\n\n"
+    ref = cmp.reference
+    out = f"Reference: **{ref.name}**"
+    if cmp.reference_source in ("cache", "computed"):
+        out += " (read from the cache)" if cmp.reference_source == "cache" else f" (computed, wall time {fmt(cmp.timings.get('reference_run'), 3)} s; cached)"
+    if not bool(np.all(ref.valid)) and ref.scored_times.size:
+        t = ref.scored_times
+        out += f" (steady; scored over t = {t[0]:g} … {t[-1]:g} s)"
+    if ref.average:
+        out += "; compared with each method's mean over the window"
+    return out + "\n\n"
+
+
+def _summary_table(cmp: Comparison, rows: Sequence[dict[str, Any]]) -> str:
+    closed = cmp.reference is not None and cmp.reference.closed_form
+    body = []
     for row in rows:
-        status = "ok" if row["status"] == "ok" else f"FAILED: {row['error']}".replace("|", "/").replace("\n", " ")
-        rel = row["end_tension_rel_error"]
-        out.write(
-            f"| {row['method']} | {status} | {_fmt(row['wall_time_s'], 3)} | {_fmt(row['steps'])} | {_fmt(row['iterations'])} | "
-            f"{(_fmt(100 * rel, 3) + ' %') if rel is not None and math.isfinite(rel) else '—'} | "
-            f"{(_fmt(100 * row['tolerance'], 3) + ' %') if row['tolerance'] is not None and math.isfinite(row['tolerance']) and cmp.reference is not None and cmp.reference.closed_form else '—'} | "
-            f"{_fmt(row['within_tolerance'])} | {_fmt(row['tension_max_diff_N'])} | {_fmt(row['tension_rms_diff_N'])} | {_fmt(row['position_rms_m'])} |\n"
-        )
+        status = "ok" if row["status"] == "ok" else f"{row['status'].upper()}: {row['error']}"
+        tol = percent(row["tolerance"]) if closed else "—"
+        body.append([row["method"], status, fmt(row["wall_time_s"], 3), fmt(row["dt_used_s"]), fmt(row["time_steps"]),
+                     fmt(row["nonlinear_iterations"]), percent(row["end_tension_rel_error"]), tol, fmt(row["within_tolerance"]),
+                     fmt(row["tension_max_diff_N"]), fmt(row["tension_rms_diff_N"]), fmt(row["position_rms_m"]), row["warnings"] or "—"])
+    head = ["method", "status", "wall time (s)", "Δt used (s)", "time steps", "iterations", "end-T rel. error", "tolerance",
+            "within", "max ΔT (N)", "RMS ΔT (N)", "RMS Δr (m)", "warnings"]
+    return markdown_table(head, body, "llrrrrrrlrrrl")
+
+
+def _end_load_tables(cmp: Comparison, rows: Sequence[dict[str, Any]]) -> str:
+    out = io.StringIO()
     for t in cmp.table_times:
         out.write(f"\nEnd loads at t = {t:g} s (lower end / upper end; — = not modelled)\n\n")
-        out.write("| method | " + " | ".join(f"{q} ({u})" for q, u in END_QUANTITIES) + " |\n")
-        out.write("|---|" + "---:|" * len(END_QUANTITIES) + "\n")
-        for row in rows:
-            if row["status"] != "ok":
-                continue
-            cells = [f"{_fmt(row[f'{q}_lower_t{t:g}'])} / {_fmt(row[f'{q}_upper_t{t:g}'])}" for q, _ in END_QUANTITIES]
-            out.write(f"| {row['method']} | " + " | ".join(cells) + " |\n")
+        body = [[row["method"]] + [f"{fmt(row[f'{q}_lower_t{t:g}'])} / {fmt(row[f'{q}_upper_t{t:g}'])}" for q, _ in END_QUANTITIES]
+                for row in rows if row["status"] == "ok"]
         if cmp.reference is not None:
             k = _time_index(cmp.reference.time, t)
             cells = []
             for q, _ in END_QUANTITIES:
                 f = cmp.reference.fields.get(q)
-                cells.append("— / —" if f is None else f"{_fmt(f[k, 0])} / {_fmt(f[k, -1])}")
-            out.write("| reference | " + " | ".join(cells) + " |\n")
-    labels = [r.label for r in cmp.runs if r.ok]
-    if len(labels) > 1:
-        out.write("\nPairwise tension differences over all times and σ, max |ΔT| / RMS ΔT (N)\n\n")
-        out.write("| | " + " | ".join(labels) + " |\n|---|" + "---:|" * len(labels) + "\n")
-        for a in labels:
-            cells = ["0" if a == b else f"{_fmt(cmp.pairwise[(a, b)])} / {_fmt(cmp.pairwise_rms.get((a, b)))}" for b in labels]
-            out.write(f"| {a} | " + " | ".join(cells) + " |\n")
+                cells.append("— / —" if f is None else f"{fmt(f[k, 0])} / {fmt(f[k, -1])}")
+            body.append(["reference"] + cells)
+        out.write(markdown_table(["method"] + [f"{q} ({u})" for q, u in END_QUANTITIES], body))
     return out.getvalue()
 
 
-
-
-def _csv_text(rows: list[dict[str, Any]]) -> str:
-    buf = io.StringIO()
-    if rows:
-        w = csv.DictWriter(buf, fieldnames=list(rows[0].keys()))
-        w.writeheader()
-        for row in rows:
-            w.writerow({k: ("" if v is None else v) for k, v in row.items()})
-    return buf.getvalue()
+def comparison_markdown(cmp: Comparison) -> str:
+    """The comparison tables (summary, run statistics, end loads, pairwise) as Markdown."""
+    sc = cmp.scenario
+    out = io.StringIO()
+    out.write(f"# Comparison on `{sc.name}`\n\n{sc.description}\n\n")
+    if cmp.interrupted:
+        out.write(_incomplete_note(cmp))
+    out.write(_reference_line(cmp))
+    rows = summary_rows(cmp)
+    out.write(_summary_table(cmp, rows))
+    if cmp.declared:
+        out.write("\nTime step each method declared before solving: "
+                  + "; ".join(f"{lab} {fmt(dt)} s ({rule})" for lab, (dt, rule) in cmp.declared.items()) + "\n")
+    out.write("\nRun statistics (from each Result's RunStats)\n\n")
+    out.write(stats_table([r.label for r in cmp.runs], [r.result for r in cmp.runs]))
+    out.write(_end_load_tables(cmp, rows))
+    labels = [r.label for r in cmp.runs if r.ok]
+    if len(labels) > 1:
+        out.write("\nPairwise tension differences over all times and σ, max |ΔT| / RMS ΔT (N)\n\n")
+        body = [[a] + ["0" if a == b else f"{fmt(cmp.pairwise[(a, b)])} / {fmt(cmp.pairwise_rms.get((a, b)))}" for b in labels]
+                for a in labels]
+        out.write(markdown_table([""] + labels, body))
+    return out.getvalue()
 
 
 def reference_curves(cmp: Comparison) -> dict[str, tuple[FloatArray, FloatArray]]:
@@ -1067,63 +685,68 @@ def reference_curves(cmp: Comparison) -> dict[str, tuple[FloatArray, FloatArray]
         return curves
     idx = np.flatnonzero(ref.valid)
     for r in cmp.runs:
-        if r.result is None:
+        if r.result is None or idx.size == 0:
             continue
         d = r.result.tension[idx] - ref.fields["tension"][idx]
         k = int(np.argmax(np.max(np.abs(d), axis=1)))
-        s = ref.sigma * r.result.length[idx[k]]
-        curves[f"{r.label} (t = {ref.time[idx[k]]:g} s)"] = (s, d[k])
+        curves[f"{r.label} (t = {ref.time[idx[k]]:g} s)"] = (ref.sigma * r.result.length[idx[k]], d[k])
     return curves
 
 
+def _write_figures(cmp: Comparison, out_dir: Path, files: dict[str, Path]) -> None:
+    from tetherlab import figures
+
+    results = cmp.results
+    if not results:
+        return
+    ref_ends = None
+    if cmp.reference is not None:
+        ref = cmp.reference
+        ref_ends = {q: (ref.time[ref.valid], f[ref.valid, 0], f[ref.valid, -1]) for q, f in ref.fields.items()}
+    name = cmp.scenario.name
+    files["end_loads"] = figures.end_loads_comparison(results, out_dir / "end_loads.png", reference=ref_ends, title=f"{name}: end loads, all methods")
+    files["shapes"] = figures.shape_snapshots(results, out_dir / "shapes.png", title=f"{name}: shape snapshots")
+    if cmp.reference is not None:
+        files["reference_difference"] = figures.reference_difference(
+            reference_curves(cmp), out_dir / "reference_difference.png", title=f"{name}: tension minus {cmp.reference.name}")
+
+
 def write_outputs(cmp: Comparison, out_dir: Path) -> dict[str, Path]:
-    """Write the tables, figures, Results and the rerun recording of a Comparison.
+    """Write the tables, Results, figures and the rerun recording of a Comparison (interrupted:
+    tables and Results only).
 
     Returns
     -------
     dict
         name -> path; also stored in ``cmp.files``. Part timings go to ``cmp.timings``.
     """
-    from tetherlab import figures
-    from tetherlab.rerun_log import write_recording
+    from tetherlab.figures import file_label
 
     out_dir.mkdir(parents=True, exist_ok=True)
     files: dict[str, Path] = {}
     t = _time.perf_counter()
     files["markdown"] = atomic_write_text(out_dir / "comparison.md", cmp.markdown())
-    files["csv"] = atomic_write_text(out_dir / "comparison.csv", _csv_text(summary_rows(cmp)))
+    files["csv"] = atomic_write_text(out_dir / "comparison.csv", csv_text(summary_rows(cmp)))
     labels = [r.label for r in cmp.runs if r.ok]
     pw = [{"method": a, "statistic": stat, **{b: (0.0 if a == b else table.get((a, b))) for b in labels}}
           for stat, table in (("max_abs_dT_N", cmp.pairwise), ("rms_dT_N", cmp.pairwise_rms)) for a in labels]
-    files["pairwise"] = atomic_write_text(out_dir / "pairwise.csv", _csv_text(pw))
+    files["pairwise"] = atomic_write_text(out_dir / "pairwise.csv", csv_text(pw))
     cmp.timings["log_tables"] = _time.perf_counter() - t
-    results = cmp.results
     t = _time.perf_counter()
     for r in cmp.runs:
         if r.result is not None:
-            files[f"result:{r.label}"] = r.result.save(out_dir / "results" / f"{figures.file_label(r.label)}.npz")
+            files[f"result:{r.label}"] = r.result.save(out_dir / "results" / f"{file_label(r.label)}.npz")
     cmp.timings["log_results"] = _time.perf_counter() - t
-    t = _time.perf_counter()
-    if results:
-        ref_ends = None
-        if cmp.reference is not None:
-            ref = cmp.reference
-            ref_ends = {}
-            for q, f in ref.fields.items():
-                tt = ref.time[ref.valid]
-                ref_ends[q] = (tt, f[ref.valid, 0], f[ref.valid, -1])
-        title = f"{cmp.scenario.name}: end loads, all methods"
-        files["end_loads"] = figures.end_loads_comparison(results, out_dir / "end_loads.png", reference=ref_ends, title=title)
-        files["shapes"] = figures.shape_snapshots(results, out_dir / "shapes.png", title=f"{cmp.scenario.name}: shape snapshots")
-        if cmp.reference is not None:
-            files["reference_difference"] = figures.reference_difference(
-                reference_curves(cmp), out_dir / "reference_difference.png",
-                title=f"{cmp.scenario.name}: tension minus {cmp.reference.name}")
-    cmp.timings["log_figures"] = _time.perf_counter() - t
-    t = _time.perf_counter()
-    if results:
-        files["rrd"] = write_recording(results, cmp.scenario, out_dir / "comparison.rrd")
-    cmp.timings["log_rerun"] = _time.perf_counter() - t
+    if not cmp.interrupted:
+        t = _time.perf_counter()
+        _write_figures(cmp, out_dir, files)
+        cmp.timings["log_figures"] = _time.perf_counter() - t
+        t = _time.perf_counter()
+        if cmp.results:
+            from tetherlab.rerun_log import write_recording
+
+            files["rrd"] = write_recording(cmp.results, cmp.scenario, out_dir / "comparison.rrd")
+        cmp.timings["log_rerun"] = _time.perf_counter() - t
     cmp.files = files
     return files
 
@@ -1140,7 +763,8 @@ def compare_cli(args: Any) -> int:
     Returns
     -------
     int
-        0 when at least one method finished (failures are in the table), 1 when all failed.
+        0 when at least one method finished (failures are in the table), 1 when all failed,
+        130 / 143 when interrupted by SIGINT / SIGTERM.
     """
     methods = [m.strip() for m in args.methods.split(",") if m.strip()] if getattr(args, "methods", None) else None
     variants = [v.strip() for v in args.variants.split(",") if v.strip()] if getattr(args, "variants", None) else None
@@ -1162,4 +786,8 @@ def compare_cli(args: Any) -> int:
     share = 100.0 * tm["logging"] / tm["total"] if tm["total"] > 0 else float("nan")
     print(f"wall time {tm['total']:.2f} s: methods {tm['methods']:.2f} s, writing outputs {tm['logging']:.2f} s "
           f"({share:.1f} %: {parts})")
+    if cmp.interrupted:
+        done = [r.label for r in cmp.runs if r.ok]
+        print(f"interrupted by {signal.Signals(cmp.interrupted).name}: finished {', '.join(done) or 'nothing'}; "
+              f"the tables of what finished are in {cmp.files.get('markdown', 'no file')} (marked INCOMPLETE)", flush=True)
     return cmp.exit_status

@@ -5,6 +5,8 @@
 * :func:`end_loads_comparison`, :func:`shape_snapshots`, :func:`reference_difference`,
   :func:`observation_series` — the side-by-side figures written by :mod:`tetherlab.compare`
   and ``comparisons/fig9.py``.
+* :func:`bench_plots` (:func:`pareto_plot`, :func:`convergence_plot`, :func:`scaling_plot`) —
+  the plots of a ``tetherlab bench`` report.
 
 Every figure is built on a :class:`matplotlib.figure.Figure` (no pyplot, no global backend
 state) and written atomically (temporary file in the same folder, then rename).
@@ -14,6 +16,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from matplotlib.figure import Figure
@@ -320,3 +323,118 @@ def observation_series(
     if title:
         fig.suptitle(title)
     return save_figure(fig, path)
+
+
+# ---------------------------------------------------------------------------------------
+# bench plots (tetherlab.bench)
+# ---------------------------------------------------------------------------------------
+
+
+def _metric_label(metric: str) -> str:
+    return "max rel. end-tension error" if metric == "tension_error" else "RMS shape error (m)"
+
+
+def pareto_plot(points: Sequence[Any], title: str, path: str | Path) -> Path:
+    """Error against wall time per method (both metrics), with the Pareto front dashed.
+
+    Parameters
+    ----------
+    points : sequence of tetherlab.bench.Point
+        Successful points of one scenario.
+    """
+    from tetherlab.bench import pareto_front
+    from tetherlab.evaluate import METRICS
+
+    labels = list(dict.fromkeys(p.label for p in points))
+    fig = Figure(figsize=(11, 4.5), layout="constrained")
+    for k, metric in enumerate(METRICS):
+        ax = fig.add_subplot(1, 2, k + 1)
+        for lab in labels:
+            q = [p for p in points if p.label == lab and np.isfinite(getattr(p, metric)) and getattr(p, metric) > 0]
+            if q:
+                ax.loglog([p.wall_time_s for p in q], [getattr(p, metric) for p in q], "o", label=lab)
+        front = [p for p in pareto_front(points, metric) if getattr(p, metric) > 0]
+        if front:
+            ax.loglog([p.wall_time_s for p in front], [getattr(p, metric) for p in front], "k--", lw=0.8, label="Pareto front")
+        ax.set_xlabel("wall time (s, median of repeats)")
+        ax.set_ylabel(_metric_label(metric))
+        ax.grid(True, which="both", alpha=0.3)
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=7)
+    fig.suptitle(title)
+    return save_figure(fig, path)
+
+
+def convergence_plot(points: Sequence[Any], title: str, path: str | Path) -> Path | None:
+    """Error against h for the space and time sweeps, with slope-1 and slope-2 guides and the
+    observed orders in the legend; None when there is no sweep."""
+    from tetherlab.bench import observed_order
+    from tetherlab.evaluate import METRICS, fmt
+
+    kinds = [k for k in ("space", "time") if any(p.sweep == k for p in points)]
+    if not kinds:
+        return None
+    labels = list(dict.fromkeys(p.label for p in points))
+    fig = Figure(figsize=(11, 4.5 * len(kinds)), layout="constrained")
+    for r, kind in enumerate(kinds):
+        for k, metric in enumerate(METRICS):
+            ax = fig.add_subplot(len(kinds), 2, 2 * r + k + 1)
+            hs: list[float] = []
+            e_ref = h_ref = 1.0
+            for lab in labels:
+                q = [p for p in points if p.label == lab and p.sweep == kind and np.isfinite(getattr(p, metric)) and getattr(p, metric) > 0]
+                if not q:
+                    continue
+                order = observed_order(q, metric, kind)
+                ax.loglog([p.h for p in q], [getattr(p, metric) for p in q], "o-", label=f"{lab} (order {fmt(order, 3)})")
+                hs += [p.h for p in q]
+                e_ref, h_ref = getattr(q[-1], metric), q[-1].h
+            if hs:
+                hh = np.array([min(hs), max(hs)])
+                for slope, style in ((1, ":"), (2, "-.")):
+                    ax.loglog(hh, e_ref * (hh / h_ref) ** slope, "k" + style, lw=0.8, label=f"slope {slope}")
+                ax.legend(fontsize=7)
+            ax.set_xlabel("Δs = ℓ/N (m)" if kind == "space" else "Δt used (s)")
+            ax.set_ylabel(_metric_label(metric))
+            ax.grid(True, which="both", alpha=0.3)
+    fig.suptitle(title)
+    return save_figure(fig, path)
+
+
+def scaling_plot(rows: Sequence[Mapping[str, Any]], exponents: Mapping[str, float], path: str | Path) -> Path:
+    """Stepping cost per simulated second against N, one line per method, exponent in the legend."""
+    from tetherlab.evaluate import fmt
+
+    fig = Figure(figsize=(6, 4.5), layout="constrained")
+    ax = fig.add_subplot(1, 1, 1)
+    for method, variant in dict.fromkeys((r["method"], r["variant"]) for r in rows):
+        lab = f"{method}[{variant}]" if variant else method
+        q = [r for r in rows if r["method"] == method and r["variant"] == variant and r["status"] == "ok" and r["cost_per_sim_s"]]
+        if q:
+            ax.loglog([r["segments"] for r in q], [r["cost_per_sim_s"] for r in q], "o-", label=f"{lab} (p = {fmt(exponents.get(lab), 3)})")
+    ax.set_xlabel("segments N")
+    ax.set_ylabel("stepping wall time per simulated second (s/s)")
+    ax.grid(True, which="both", alpha=0.3)
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(fontsize=7)
+    ax.set_title("cost against resolution")
+    return save_figure(fig, path)
+
+
+def bench_plots(report: Mapping[str, Any], out_dir: str | Path) -> list[Path]:
+    """Every plot of a bench report: ``pareto_<scenario>.png``, ``convergence_<scenario>.png``
+    and ``scaling.png``, written atomically into ``out_dir``."""
+    from tetherlab.bench_report import report_points
+
+    out = Path(out_dir)
+    paths: list[Path] = []
+    pts = report_points(dict(report))
+    for name in dict.fromkeys(p.scenario for p in pts):
+        mine = [p for p in pts if p.scenario == name and p.status == "ok"]
+        paths.append(pareto_plot(mine, f"{name}: error against cost", out / f"pareto_{name}.png"))
+        conv = convergence_plot(mine, f"{name}: convergence", out / f"convergence_{name}.png")
+        if conv is not None:
+            paths.append(conv)
+    if report["scaling"]["rows"]:
+        paths.append(scaling_plot(report["scaling"]["rows"], report["scaling"]["exponents"], out / "scaling.png"))
+    return paths

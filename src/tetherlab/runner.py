@@ -1,0 +1,407 @@
+"""Running method jobs side by side: one spawned process per job, longest first, interruptible.
+
+:func:`run_methods` is the one place that starts solver processes for ``compare`` (and for
+``comparisons/fig9.py``):
+
+* **Static state once.** The shared static state (:func:`tetherlab.statics.static_state`) is
+  solved in the parent and handed to every worker, which then does not solve it again.
+* **Longest first.** Jobs start in decreasing order of their expected wall time: the wall time
+  of the same job on the same scenario last time (kept in ``<cache>/wall_times.json``), jobs
+  never timed before first, the converged-reference run first among those.
+* **One job per process.** MuJoCo's passive-force callback is process-global, so no two
+  simulations share a process; a worker that crashes fails its own job only, and is never
+  retried.
+* **Interruption.** SIGINT (Ctrl-C, to the process group or to the parent alone) or SIGTERM
+  stops every worker (SIGTERM, then SIGKILL after :data:`STOP_GRACE` s): workers ignore SIGINT
+  and leave the decision to the parent, and die with it if the parent is killed (Linux
+  ``PR_SET_PDEATHSIG``). Finished jobs keep their Results; unfinished ones are marked
+  ``interrupted``; :attr:`RunList.interrupted` holds the signal number. Nothing is retried.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import json
+import logging
+import multiprocessing
+import multiprocessing.connection
+import os
+import signal
+import threading
+import time as _time
+import traceback
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+from tetherlab.result import Result
+from tetherlab.scenario import Scenario
+
+log = logging.getLogger(__name__)
+
+#: seconds between SIGTERM and SIGKILL when workers are stopped
+STOP_GRACE: float = 2.0
+#: polling interval of the parent while workers run, s
+POLL: float = 0.2
+
+
+class Interrupted(KeyboardInterrupt):
+    """Raised in-process when SIGINT or SIGTERM arrives during a serial run (a KeyboardInterrupt,
+    so code that cleans up on Ctrl-C cleans up on SIGTERM too).
+
+    Parameters
+    ----------
+    signum : int
+    """
+
+    def __init__(self, signum: int) -> None:
+        self.signum = signum
+        super().__init__(f"interrupted by {signal.Signals(signum).name}")
+
+
+@dataclass(frozen=True)
+class Job:
+    """One unit of work for :func:`run_methods`.
+
+    Attributes
+    ----------
+    method, variant : str
+    options : dict, optional
+        Method options (merged over the scenario's ``[methods.<name>]``).
+    overrides : dict, optional
+        Scenario overrides for this job (e.g. the converged reference's finer Δt).
+    reference : bool
+        True for the converged-reference run (scheduled first when untimed).
+    """
+
+    method: str
+    variant: str | None = None
+    options: dict[str, Any] | None = None
+    overrides: dict[str, Any] | None = None
+    reference: bool = False
+
+    @property
+    def label(self) -> str:
+        base = f"{self.method}[{self.variant}]" if self.variant else self.method
+        return base + (" (reference)" if self.reference else "")
+
+
+@dataclass
+class Run:
+    """One method × variant on one scenario: its Result, or why it has none.
+
+    Attributes
+    ----------
+    method, variant : str
+        ``variant`` is None for the method's only variant.
+    result : Result or None
+    error : str or None
+        The failure message (``SolverError`` text, or the exception type and message).
+    wall_time : float
+        Wall time including process start-up, s.
+    interrupted : bool
+        True when the run was stopped by an interrupt before it finished.
+    """
+
+    method: str
+    variant: str | None
+    result: Result | None = None
+    error: str | None = None
+    wall_time: float = float("nan")
+    interrupted: bool = False
+
+    @property
+    def label(self) -> str:
+        """``method`` or ``method[variant]``."""
+        return f"{self.method}[{self.variant}]" if self.variant else self.method
+
+    @property
+    def ok(self) -> bool:
+        return self.result is not None
+
+
+class RunList(list):  # type: ignore[type-arg]
+    """The Runs in job order; ``interrupted`` is the signal number that stopped them, or None."""
+
+    interrupted: int | None = None
+
+
+# ---------------------------------------------------------------------------------------
+# one job
+# ---------------------------------------------------------------------------------------
+
+
+def execute(payload: tuple[dict[str, Any], str | None], job: Job, progress: bool = False) -> dict[str, Any]:
+    """Run one job (in a worker process or in-process); never raises an Exception.
+
+    Returns
+    -------
+    dict
+        ``{"result": Result | None, "error": str | None, "wall_time": float}``.
+    """
+    from tetherlab import solvers
+
+    start = _time.perf_counter()
+    try:
+        scenario = Scenario.from_dict(payload[0], payload[1])
+        if job.overrides:
+            scenario = scenario.override(job.overrides)
+        result = solvers.run(scenario, job.method, variant=job.variant, options=job.options, progress=progress)
+        return {"result": result, "error": None, "wall_time": _time.perf_counter() - start}
+    except solvers.SolverError as exc:
+        msg = str(exc)
+    except Exception as exc:  # noqa: BLE001 -- reported in the table, the other methods still run
+        msg = f"{type(exc).__name__}: {exc}"
+        log.debug("method %s failed:\n%s", job.method, traceback.format_exc())
+    return {"result": None, "error": msg, "wall_time": _time.perf_counter() - start}
+
+
+def _die_with_parent() -> None:
+    """Linux: this process gets SIGTERM when its parent dies (best effort elsewhere)."""
+    with contextlib.suppress(Exception):
+        import ctypes
+
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+
+
+def _worker(conn: Any, payload: tuple[dict[str, Any], str | None], job: Job, statics_cache: dict[str, Any]) -> None:
+    """Worker process entry: seed the static state, run the job, send the outcome."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the group: the parent decides
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    _die_with_parent()
+    if statics_cache:
+        from tetherlab import statics
+
+        getattr(statics, "_CACHE", {}).update(statics_cache)
+    out = execute(payload, job)
+    try:
+        conn.send(out)
+    except Exception as exc:  # noqa: BLE001 -- e.g. an unpicklable Result: report it, do not hang
+        conn.send({"result": None, "error": f"could not return the Result: {type(exc).__name__}: {exc}", "wall_time": out["wall_time"]})
+    conn.close()
+
+
+# ---------------------------------------------------------------------------------------
+# scheduling
+# ---------------------------------------------------------------------------------------
+
+
+def _scenario_id(scenario: Scenario) -> str:
+    return hashlib.sha256(json.dumps(scenario.raw, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
+def _wall_times_path() -> Any:
+    from tetherlab.evaluate import cache_dir
+
+    return cache_dir() / "wall_times.json"
+
+
+def _load_wall_times() -> dict[str, float]:
+    try:
+        data = json.loads(_wall_times_path().read_text())
+        return {str(k): float(v) for k, v in data.items()}
+    except (OSError, ValueError, TypeError, AttributeError):
+        return {}
+
+
+def _save_wall_times(scenario: Scenario, jobs: Sequence[Job], runs: Sequence[Run]) -> None:
+    from tetherlab.atomic import atomic_write_text
+
+    known = _load_wall_times()
+    sid = _scenario_id(scenario)
+    for j, r in zip(jobs, runs):
+        if r.ok and r.wall_time == r.wall_time:
+            known[f"{sid}|{j.label}"] = float(r.wall_time)
+    with contextlib.suppress(OSError):
+        atomic_write_text(_wall_times_path(), json.dumps(known, indent=0, sort_keys=True) + "\n")
+
+
+def schedule(scenario: Scenario, jobs: Sequence[Job]) -> list[int]:
+    """Job indices, longest expected first (see the module docstring)."""
+    known = _load_wall_times()
+    sid = _scenario_id(scenario)
+
+    def key(k: int) -> tuple[int, float, int]:
+        w = known.get(f"{sid}|{jobs[k].label}")
+        if w is None:
+            return (0, 0.0 if jobs[k].reference else 1.0, k)
+        return (1, -w, k)
+
+    return sorted(range(len(jobs)), key=key)
+
+
+def _static_cache(scenario: Scenario) -> dict[str, Any]:
+    """Solve the shared static state here, once; the statics cache entries to hand to workers."""
+    try:
+        from tetherlab import statics
+
+        statics.static_state(scenario)
+        return dict(getattr(statics, "_CACHE", {}))
+    except Exception as exc:  # noqa: BLE001 -- each method then reports the failure itself
+        log.info("static state not solved in the parent: %s", exc)
+        return {}
+
+
+# ---------------------------------------------------------------------------------------
+# signals
+# ---------------------------------------------------------------------------------------
+
+
+class _Caught:
+    signum: int | None = None
+
+
+@contextlib.contextmanager
+def catch_signals(raise_in_main: bool) -> Iterator[_Caught]:
+    """Catch SIGINT and SIGTERM while the block runs: record the signal, or (``raise_in_main``)
+    raise :class:`Interrupted` in the main thread. Outside the main thread: no handlers."""
+    caught = _Caught()
+    if threading.current_thread() is not threading.main_thread():
+        yield caught
+        return
+
+    def handler(signum: int, _frame: Any) -> None:
+        first = caught.signum is None
+        caught.signum = caught.signum or signum
+        if raise_in_main and first:
+            raise Interrupted(signum)
+
+    old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield caught
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+
+
+def _stop(procs: Sequence[Any]) -> None:
+    """SIGTERM every live worker, SIGKILL what is still alive after :data:`STOP_GRACE` s."""
+    for p in procs:
+        if p.is_alive():
+            with contextlib.suppress(Exception):
+                p.terminate()
+    deadline = _time.monotonic() + STOP_GRACE
+    for p in procs:
+        p.join(max(0.0, deadline - _time.monotonic()))
+    for p in procs:
+        if p.is_alive():
+            with contextlib.suppress(Exception):
+                p.kill()
+            p.join(1.0)
+
+
+# ---------------------------------------------------------------------------------------
+# running many jobs
+# ---------------------------------------------------------------------------------------
+
+
+def _run_parallel(scenario: Scenario, jobs: list[Job], workers: int, bar: Any) -> tuple[list[dict[str, Any] | None], int | None]:
+    payload = (scenario.raw, str(scenario.source) if scenario.source is not None else None)
+    statics_cache = _static_cache(scenario)
+    ctx = multiprocessing.get_context("spawn")
+    order = schedule(scenario, jobs)
+    outcomes: list[dict[str, Any] | None] = [None] * len(jobs)
+    active: dict[int, tuple[Any, Any, float]] = {}
+    with catch_signals(raise_in_main=False) as caught:
+        try:
+            while (order or active) and caught.signum is None:
+                while order and len(active) < workers and caught.signum is None:
+                    k = order.pop(0)
+                    recv, send = ctx.Pipe(duplex=False)
+                    proc = ctx.Process(target=_worker, args=(send, payload, jobs[k], statics_cache), daemon=True,
+                                       name=f"tetherlab-{jobs[k].label}")
+                    proc.start()
+                    send.close()
+                    active[k] = (proc, recv, _time.perf_counter())
+                multiprocessing.connection.wait([c for _, c, _ in active.values()] + [p.sentinel for p, _, _ in active.values()], timeout=POLL)
+                for k in list(active):
+                    out = _collect(*active[k], caught)
+                    if out is not None:
+                        outcomes[k] = out
+                        active.pop(k)[0].join(1.0)
+                        bar.set_postfix_str(jobs[k].method)
+                        bar.update()
+        finally:
+            _stop([p for p, _, _ in active.values()])
+            for _, c, _ in active.values():
+                c.close()
+    return outcomes, caught.signum
+
+
+def _collect(proc: Any, conn: Any, t0: float, caught: _Caught) -> dict[str, Any] | None:
+    """The outcome of a worker if it has one (or has died), else None."""
+    if conn.poll():
+        try:
+            return conn.recv()  # type: ignore[no-any-return]
+        except (EOFError, OSError):
+            pass
+    elif proc.is_alive():
+        return None
+    proc.join(1.0)
+    if caught.signum is None:
+        _time.sleep(0.05)  # a signal to the whole group reaches the parent too: let it land first
+    if caught.signum is not None:
+        return None
+    code = proc.exitcode
+    why = f"killed by {signal.Signals(-code).name}" if code is not None and code < 0 else f"exit code {code}"
+    return {"result": None, "error": f"worker process died ({why}) before returning a Result", "wall_time": _time.perf_counter() - t0}
+
+
+def run_methods(
+    scenario: Scenario,
+    jobs: Sequence[Job | tuple[str, str | None]],
+    *,
+    parallel: bool = True,
+    max_workers: int | None = None,
+    progress: bool = False,
+) -> RunList:
+    """Run jobs, each in its own spawned process when ``parallel`` and there is more than one core.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    jobs : sequence of Job or (method, variant)
+    parallel : bool
+        False runs the jobs in this process, one after another (SIGINT/SIGTERM then stop the
+        current job at its next Python instruction).
+    max_workers : int, optional
+        Default: min(cores, jobs).
+    progress : bool
+        A progress bar over finished jobs (tqdm; silent when output is not a terminal); when
+        serial, also each method's own progress bar.
+
+    Returns
+    -------
+    RunList
+        The Runs in the order of ``jobs``; ``interrupted`` is the signal that stopped them.
+    """
+    from tqdm.auto import tqdm
+
+    jobs = [j if isinstance(j, Job) else Job(j[0], j[1]) for j in jobs]
+    workers = max_workers or min(os.cpu_count() or 1, len(jobs))
+    bar = tqdm(total=len(jobs), desc=f"compare {scenario.name}", unit="run", disable=None if progress else True)
+    signum: int | None = None
+    if parallel and workers > 1 and len(jobs) > 1:
+        outcomes, signum = _run_parallel(scenario, jobs, workers, bar)
+    else:
+        payload = (scenario.raw, str(scenario.source) if scenario.source is not None else None)
+        outcomes = [None] * len(jobs)
+        with catch_signals(raise_in_main=True):
+            try:
+                for k in schedule(scenario, jobs):
+                    outcomes[k] = execute(payload, jobs[k], progress)
+                    bar.update()
+            except Interrupted as exc:
+                signum = exc.signum
+    bar.close()
+    runs = RunList()
+    runs.interrupted = signum
+    name = signal.Signals(signum).name if signum else ""
+    for j, out in zip(jobs, outcomes):
+        if out is None:
+            runs.append(Run(j.method, j.variant, None, f"interrupted ({name}) before it finished", interrupted=True))
+        else:
+            runs.append(Run(j.method, j.variant, out["result"], out["error"], out["wall_time"]))
+    _save_wall_times(scenario, jobs, runs)
+    return runs
