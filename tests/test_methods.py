@@ -29,22 +29,16 @@ from tetherlab.solvers import (
 SCENARIOS = Path(__file__).resolve().parents[1] / "comparisons" / "scenarios"
 
 
-def _declared() -> list[str]:
-    """Registered methods that define METHOD today (the others are still migrating)."""
-    return [n for n in METHODS if isinstance(getattr(load_method(n), "METHOD", None), MethodSpec)]
-
-
 # ---------------------------------------------------------------------------------------
 # every registered method
 # ---------------------------------------------------------------------------------------
 
 
 @pytest.mark.parametrize("name", sorted(METHODS))
-def test_method_imports_and_offers_solve(name: str) -> None:
+def test_method_declares_itself(name: str) -> None:
     module = load_method(name)  # an ImportError fails here, it is not skipped
-    spec = getattr(module, "METHOD", None)
-    solve = spec.solve if isinstance(spec, MethodSpec) else module.solve
-    params = inspect.signature(solve).parameters
+    assert isinstance(getattr(module, "METHOD", None), MethodSpec), f"{module.__name__} defines no METHOD"
+    params = inspect.signature(module.METHOD.solve).parameters
     assert list(params)[0] == "scenario"
     for kw in ("variant", "options", "progress"):
         assert params[kw].kind is inspect.Parameter.KEYWORD_ONLY, (name, kw)
@@ -52,11 +46,6 @@ def test_method_imports_and_offers_solve(name: str) -> None:
 
 @pytest.mark.parametrize("name", sorted(METHODS))
 def test_declared_method_provides_the_contract(name: str) -> None:
-    if name not in _declared():
-        # still on the old contract (VARIANTS + solve); the lead makes METHOD mandatory at integration
-        variants = getattr(load_method(name), "VARIANTS")
-        assert isinstance(variants, tuple) and variants and all(isinstance(v, str) for v in variants)
-        return
     spec = method_spec(name)
     assert spec.name == name and spec.title
     assert spec.tolerance > 0 and spec.tolerance_note
@@ -69,8 +58,6 @@ def test_declared_method_provides_the_contract(name: str) -> None:
         assert isinstance(dt, float) and dt > 0 and isinstance(rule, str) and rule
         modelled = spec.models(sc, variant)
         assert isinstance(modelled, frozenset) and modelled <= MODELLABLE_FIELDS and "tension" in modelled
-    params = inspect.signature(spec.solve).parameters
-    assert [p for p in ("variant", "options", "progress") if params[p].kind is inspect.Parameter.KEYWORD_ONLY]
 
 
 def test_available_methods_are_all_registered_methods() -> None:
@@ -234,3 +221,12 @@ def test_method_spec_of_an_undeclared_module(monkeypatch) -> None:
     monkeypatch.setitem(solvers.METHODS, "old", module.__name__)
     with pytest.raises(AttributeError, match="defines no METHOD"):
         method_spec("old")
+
+
+def test_run_of_a_real_method_takes_counts_from_its_stats() -> None:
+    sc = load_scenario(SCENARIOS / "catenary_two_media.toml")
+    res = solvers.run(sc, "boxfd", variant="published")
+    n_steps = round((sc.simulation.duration - sc.t_start) / sc.simulation.dt)
+    assert res.stats is not None and res.stats.dt == sc.simulation.dt
+    assert res.stats.time_steps == n_steps and res.meta["steps"] == n_steps
+    assert res.stats.nonlinear_iterations >= n_steps  # at least one Newton iteration per step
