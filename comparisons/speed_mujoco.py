@@ -5,8 +5,8 @@ Usage::
     python comparisons/speed_mujoco.py [--vertices 20 40 80] [--duration 50] [--dt 0.005]
                                        [--m1] [--dts 0.002 0.005 0.01 0.02] [--out logs/speed_mujoco.json]
 
-``--dt`` and ``--dts`` are the method option ``max_dt``: the scenario's dt (0.1 s) is split
-into equal substeps no longer than it, and the step actually used is reported
+``--dt`` and ``--dts`` are the method option ``dt``, the largest MuJoCo step: the scenario's
+dt (0.1 s) is split into equal substeps no longer than it, and the step actually used is reported
 (``result.stats.dt``). ``--m1`` also runs M1 (tetherlab.solvers.shooting) once and reports,
 for each MuJoCo Δt in ``--dts``, the largest relative difference of the two end tensions over
 the whole run (the cross-check holds where it is below 5 %). Timings come from the Result's
@@ -48,7 +48,7 @@ def main() -> int:
     sc = load_scenario(SCENARIO).override({"simulation": {"duration": args.duration}})
     rows = []
     for n in args.vertices:
-        r = run(sc, "mujoco", options={"vertices": n, "max_dt": args.dt, "max_strain": 1.0})
+        r = run(sc, "mujoco", options={"vertices": n, "dt": args.dt, "max_strain": 1.0})
         m, st = r.meta, r.stats
         row = {k: m[k] for k in ("vertices", "steps_per_second", "real_time_factor",
                                  "callback_share", "callback_us_per_call", "max_edge_strain")}
@@ -63,7 +63,7 @@ def main() -> int:
         checks = []
         for dt in args.dts:
             try:
-                r = run(sc, "mujoco", options={"max_dt": dt, "max_strain": 1.0, "max_path_error": 1.0})
+                r = run(sc, "mujoco", options={"dt": dt, "max_strain": 1.0, "max_path_error": 1.0})
             except SolverError as exc:
                 checks.append({"dt": dt, "error": str(exc)})
                 continue

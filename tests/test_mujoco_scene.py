@@ -132,7 +132,7 @@ def _cantilever_tip(n_vertices: int, length: float, cable: dict, env: dict) -> f
     zero = np.zeros_like(pos)
     static = StaticState(s=s, position=pos, tangent=t, force=zero, moment=zero, wet_length=0.0,
                          entry_angle=float("nan"), length=length)
-    scene = ms.TetherScene(sc, {"vertex_damping": 2.0, "max_dt": 0.002}, static=static)
+    scene = ms.TetherScene(sc, {"vertex_damping": 2.0, "dt": 0.002}, static=static)
     with ms.passive_callback(scene.callback):
         for _ in range(2500):
             scene.step(sc.t_start, hold=True)

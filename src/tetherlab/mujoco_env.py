@@ -197,7 +197,7 @@ def make_env(scenario: Scenario | str | Path, *, time_limit: float = 60.0, payou
     payout_rate : float
         Winch speed, m/s.
     options : dict, optional
-        TetherScene options (``vertices``, ``max_dt``, …; ``mujoco_scene.METHOD.options``).
+        TetherScene options (``vertices``, ``dt`` (the largest MuJoCo step), …; ``mujoco_scene.METHOD.options``).
     """
     sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
     task = TetheredROVTask(sc, payout_rate=payout_rate, options=options, random=random, **task_kw)

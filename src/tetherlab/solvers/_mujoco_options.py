@@ -3,10 +3,11 @@
 Time step. MuJoCo's ``integrator="discrete"`` (Newton) is stable at any step here, but its
 accuracy is that of backward Euler: mujoco.md §1 measured ROV position errors of 0.04–0.05 m
 after 5 s at dt = 0.005 s, 0.2 m at 0.02 s and ≈ 1 m at 0.1 s, and the edge strain grows with
-dt. So M4 never steps coarser than ``max_dt`` (0.005 s by default, where the end tensions
-agree with M1 within 1.2–1.6 % on paper_acceleration): the scenario's ``[simulation] dt``
-is split into n = ⌈dt / max_dt⌉ equal substeps of dt / n. A scenario dt at or below
-``max_dt`` is honoured as it is.
+dt. So M4 never steps coarser than its option ``dt`` (0.005 s by default, where the end
+tensions agree with M1 within 1.2–1.6 % on paper_acceleration): the scenario's
+``[simulation] dt`` is split into n = ⌈dt_scenario / dt_option⌉ equal substeps of
+dt_scenario / n. A scenario dt at or below the option is honoured as it is. (The option is
+called ``dt``, like lumped's own step, so that a time-step study scales it.)
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ from tetherlab.solvers import Option
 #: the options schema (``[methods.mujoco]`` or ``--options``), checked by solvers.validate_options
 OPTIONS: tuple[Option, ...] = (
     Option("vertices", int, None, "-", "rod vertices N (default: [simulation] segments + 1)", low=3, high=2001),
-    Option("max_dt", float, 0.005, "s",
+    Option("dt", float, 0.005, "s",
            "largest MuJoCo step: [simulation] dt is split into equal substeps no longer than this "
            "(backward-Euler accuracy; 0.005 s keeps end tensions within 1.6 % of M1)", low=1e-5, high=0.05),
     Option("edge_solref", float, 1e-4, "s",
@@ -78,12 +79,12 @@ def time_step(scenario: Scenario, variant: str, options: dict[str, Any]) -> tupl
     variant : str
         ``"default"`` (the only one).
     options : dict
-        Validated options (``max_dt`` is read).
+        Validated options (``dt``, the largest MuJoCo step, is read).
     """
     dt_sc = float(scenario.simulation.dt)
-    max_dt = float(options["max_dt"])
+    max_dt = float(options["dt"])
     dt, n = substeps(dt_sc, max_dt)
     if n == 1:
-        return dt, f"scenario [simulation] dt = {dt_sc:g} s (≤ max_dt = {max_dt:g} s)"
+        return dt, f"scenario [simulation] dt = {dt_sc:g} s (≤ option dt = {max_dt:g} s)"
     return dt, (f"scenario dt {dt_sc:g} s in {n} substeps of {dt:g} s "
-                f"(max_dt = {max_dt:g} s: backward-Euler accuracy of MuJoCo's discrete integrator)")
+                f"(option dt = {max_dt:g} s: backward-Euler accuracy of MuJoCo's discrete integrator)")

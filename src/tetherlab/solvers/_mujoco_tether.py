@@ -100,8 +100,8 @@ class TetherScene:
         opts = validate_options(METHOD, options, scenario.source)
         self.opts = opts
         self.sc = scenario
-        #: the MuJoCo time step, s (the scenario dt split into substeps no longer than max_dt)
-        self.dt, self.substeps = substeps(float(scenario.simulation.dt), float(opts["max_dt"]))
+        #: the MuJoCo time step used, s: the scenario dt split into substeps no longer than the option dt
+        self.dt, self.substeps = substeps(float(scenario.simulation.dt), float(opts["dt"]))
         #: the scenario's cable and medium record (the only source of cable numbers here)
         self.params: LoadParams = load_params(scenario)
         if self.params.anisotropic:
@@ -362,16 +362,11 @@ class TetherScene:
         share[:-1] += 0.5 * rest
         share[1:] += 0.5 * rest
         mass = self.params.mass_per_length * share
-        self._added = np.zeros(share.size)
+        added = np.zeros(share.size)
         if self.opts["added_mass"]:
             z = np.ascontiguousarray(self.vertex_positions()[:, 2]) if d.xpos.any() else np.zeros(share.size)
-            self._added = vertex_added_mass(self.params, z, 0.5 * self.params.diameter, share)
-        m.body_mass[self.free_body] = (mass + self._added)[self.free]
-
-    def physical_mass(self) -> float:
-        """Physical cable mass the model holds in its free vertex bodies (body masses minus the
-        lumped added mass they were given), kg."""
-        return float(np.sum(self.model.body_mass[self.free_body]) - np.sum(self._added[self.free]))
+            added = vertex_added_mass(self.params, z, 0.5 * self.params.diameter, share)
+        m.body_mass[self.free_body] = (mass + added)[self.free]
 
     def _initial_filtered_tension(self) -> FloatArray:
         """Start of the rest-length feedback: the settling tension where the layout is unchanged."""

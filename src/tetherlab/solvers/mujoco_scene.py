@@ -7,7 +7,7 @@ Newton solver. This module declares the method (:data:`METHOD`) and drives the s
 follows the common ground:
 
 * **Time step**: ``[simulation] dt`` split into equal substeps no longer than the option
-  ``max_dt`` (0.005 s; :mod:`tetherlab.solvers._mujoco_options` says why), a smaller
+  ``dt`` (0.005 s; :mod:`tetherlab.solvers._mujoco_options` says why), a smaller
   scenario dt honoured as it is; ``result.stats`` says which step was used and why.
 
 * **Initial state**: :func:`tetherlab.statics.static_state` sampled at the vertices, put into
@@ -149,7 +149,7 @@ def _check_step(scene: TetherScene, t: float, k: int) -> float:
         raise SolverError(NAME, "non-finite state", time=t, step=k)
     if strain > float(opts["max_strain"]):
         raise SolverError(NAME, f"edge strain {strain:.3e} exceeds max_strain = {opts['max_strain']:.1e} "
-                                f"(reduce max_dt or edge_solref)", time=t, step=k)
+                                f"(reduce the option dt or edge_solref)", time=t, step=k)
     return strain
 
 
