@@ -1,7 +1,8 @@
 <!-- Reactor pool: floor, four walls and a visual water surface at z = 0. The sizes here are
-     placeholders; tetherlab.solvers.mujoco_scene sets the floor depth (-water_depth) and the
+     placeholders; tetherlab.solvers._mujoco_build sets the floor depth (-water_depth) and the
      wall positions from the scenario. The water surface is visual only (no contact, no mass):
-     water and air loads come from tetherlab.loads through the passive-force callback. -->
+     water and air loads come from tetherlab.loads through the passive-force callback
+     (tetherlab.solvers._mujoco_loads). -->
 <mujoco model="pool">
   <asset>
     <texture name="tiles_tex" type="2d" builtin="checker" rgb1="0.85 0.85 0.8" rgb2="0.7 0.75 0.75" width="256" height="256"/>

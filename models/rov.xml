@@ -7,7 +7,8 @@
      * displaced volume 0.0600 m^3 (neutrally buoyant in 1000 kg/m^3 water, slightly light in 1006);
        the buoyancy centre is 0.10 m above the mass centre (righting moment);
      * drag: C_d = 1.0 on the projected areas 0.20 (x), 0.24 (y), 0.30 (z) m^2 (tetherlab.loads.rigid_body_hydro).
-     These numbers are read by tetherlab.solvers.mujoco_scene from the <custom> block below (attached with the prefix "rov_").
+     These numbers are read by tetherlab.mujoco_env (the free-ROV environment) from the <custom> block below
+     (attached with the prefix "rov_"); under prescribed motion (tetherlab.solvers.mujoco_scene) the ROV is welded to its path.
 
      The body frame origin is the tether attachment point (site "tether_attach"): the cable's
      lower end s = 0 sits there, so the prescribed vehicle path is the path of that point. -->

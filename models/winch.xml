@@ -1,7 +1,7 @@
 <!-- Shore winch: a drum on a base with a fairlead. The body frame origin is the fairlead
      exit point, the cable's upper end s = l(t); the drum sits 0.6 m behind and 0.4 m below it.
      The winch is static (welded to the world); pay-out is modelled in the cable (a variable
-     top segment next to the fairlead, tetherlab.solvers.mujoco_scene). Visual only: no mass,
+     top segment next to the fairlead, tetherlab.solvers._mujoco_tether). Visual only: no mass,
      no contact. -->
 <mujoco model="winch">
   <worldbody>
