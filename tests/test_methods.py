@@ -181,7 +181,8 @@ def test_run_validates_and_uses_the_declared_solve(fake_method) -> None:
     sc = load_scenario(SCENARIOS / "catenary_two_media.toml")
     res = solvers.run(sc, "fake", options={"tol": 1e-6})
     assert fake_method[-1] == {"variant": "default", "options": {**_spec().defaults(), "tol": 1e-6}}
-    assert res.stats.time_steps == 7 and res.meta["steps"] == 7 and res.meta["iterations"] == 9
+    assert res.stats.time_steps == 7 and res.stats.nonlinear_iterations == 9
+    assert "steps" not in res.meta and "iterations" not in res.meta  # nothing guessed beside the stats
     assert res.meta["settings"]["dt"] == 0.01  # the step used, not the scenario's
     res = solvers.run(sc, "fake", variant="other")
     assert "twist" in res.not_modelled
@@ -217,10 +218,14 @@ def test_run_refuses_values_in_a_field_declared_not_modelled(fake_method, monkey
 
 def test_method_spec_of_an_undeclared_module(monkeypatch) -> None:
     module = types.ModuleType("tetherlab_test_old_method")
+    module.VARIANTS = ("default",)  # the old contract is not enough any more
+    module.solve = lambda scenario, *, variant, options, progress: None
     monkeypatch.setitem(sys.modules, module.__name__, module)
     monkeypatch.setitem(solvers.METHODS, "old", module.__name__)
     with pytest.raises(AttributeError, match="defines no METHOD"):
         method_spec("old")
+    with pytest.raises(AttributeError, match="defines no METHOD"):
+        solvers.run(load_scenario(SCENARIOS / "catenary_two_media.toml"), "old")
 
 
 def test_run_of_a_real_method_takes_counts_from_its_stats() -> None:
@@ -228,5 +233,5 @@ def test_run_of_a_real_method_takes_counts_from_its_stats() -> None:
     res = solvers.run(sc, "boxfd", variant="published")
     n_steps = round((sc.simulation.duration - sc.t_start) / sc.simulation.dt)
     assert res.stats is not None and res.stats.dt == sc.simulation.dt
-    assert res.stats.time_steps == n_steps and res.meta["steps"] == n_steps
+    assert res.stats.time_steps == n_steps
     assert res.stats.nonlinear_iterations >= n_steps  # at least one Newton iteration per step

@@ -13,12 +13,8 @@ Each method is a module ``tetherlab.solvers.<name>`` that declares itself with a
 
 A method that fails raises :class:`SolverError` naming the step, the time and the reason; it
 never returns a Result holding garbage. :func:`run` wraps every call with the common
-bookkeeping (validation, wall time, the scenario's identity, the finiteness check).
-
-Until every method module defines ``METHOD``, :func:`run` falls back to the old contract
-(``VARIANTS`` and ``solve``, options unchecked here) and fills the deprecated
-``meta["steps"]``/``meta["iterations"]`` from ``result.stats`` when present, else from
-:func:`solver_counts`.
+bookkeeping (validation, wall time, the scenario's identity, the finiteness check); the
+counts (steps, iterations, the step used) are the method's own ``Result.stats``, never guessed.
 """
 
 from __future__ import annotations
@@ -26,7 +22,7 @@ from __future__ import annotations
 import importlib
 import math
 import time as _time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from types import ModuleType
@@ -301,11 +297,6 @@ def method_spec(name: str) -> MethodSpec:
     return spec
 
 
-def _spec_or_none(module: ModuleType) -> MethodSpec | None:
-    spec = getattr(module, "METHOD", None)
-    return spec if isinstance(spec, MethodSpec) else None
-
-
 def available_methods() -> list[str]:
     """Methods whose module imports in this installation, in registry order."""
     out = []
@@ -320,11 +311,7 @@ def available_methods() -> list[str]:
 
 def variants(name: str) -> tuple[str, ...]:
     """The variants a method offers (first = default)."""
-    module = load_method(name)
-    spec = _spec_or_none(module)
-    if spec is not None:
-        return spec.variants
-    return tuple(getattr(module, "VARIANTS", ("default",)))
+    return method_spec(name).variants
 
 
 def resolve(
@@ -391,26 +378,12 @@ def run(
         If the method fails, returns no run statistics, or returns non-finite values in a
         modelled field.
     """
-    module = load_method(method)
-    spec = _spec_or_none(module)
-    if spec is not None:
-        spec, variant, opts = resolve(scenario, method, variant, options)
-        solve = spec.solve
-    else:  # the old contract, until every method declares METHOD
-        known = tuple(getattr(module, "VARIANTS", ("default",)))
-        if variant is None:
-            variant = known[0]
-        if variant not in known:
-            raise KeyError(f"method {method!r} has no variant {variant!r}; it offers {list(known)}")
-        opts = scenario.method_options(method)
-        opts.update(options or {})
-        solve = module.solve
+    spec, variant, opts = resolve(scenario, method, variant, options)
     start = _time.perf_counter()
-    result: Result = solve(scenario, variant=variant, options=opts, progress=progress)
+    result: Result = spec.solve(scenario, variant=variant, options=opts, progress=progress)
     wall = _time.perf_counter() - start
+    _check_declared(result, spec, scenario, variant)
     _fill_meta(result, scenario, method, variant, opts, wall)
-    if spec is not None:
-        _check_declared(result, spec, scenario, variant)
     try:
         result.check_finite()
     except ValueError as exc:
@@ -428,21 +401,16 @@ def _fill_meta(result: Result, scenario: Scenario, method: str, variant: str, op
     meta.setdefault("options", opts)
     meta["wall_time_s"] = wall
     stats = result.stats
+    assert stats is not None  # _check_declared
     meta.setdefault(
         "settings",
         {
-            "dt": stats.dt if stats is not None else scenario.simulation.dt,
+            "dt": stats.dt,
             "segments": scenario.simulation.segments,
             "duration": scenario.simulation.duration,
             "prerun": scenario.simulation.prerun,
         },
     )
-    # deprecated: kept until compare and bench read result.stats
-    if stats is not None:
-        meta["steps"] = stats.time_steps
-        meta["iterations"] = stats.nonlinear_iterations
-    else:
-        meta["steps"], meta["iterations"] = solver_counts(meta)
 
 
 def _check_declared(result: Result, spec: MethodSpec, scenario: Scenario, variant: str) -> None:
@@ -459,66 +427,3 @@ def _check_declared(result: Result, spec: MethodSpec, scenario: Scenario, varian
             raise SolverError(spec.name, f"declares {name} not modelled for variant {variant!r} but returned values")
         nm.add(name)
     result.meta["not_modelled"] = sorted(nm)
-
-
-# ---------------------------------------------------------------------------------------
-# steps and iterations, whatever layout a method records them in
-# ---------------------------------------------------------------------------------------
-
-_STEP_KEYS = ("steps", "n_steps", "time_steps", "num_steps")
-#: step counts used only when no per-step statistics exist (an explicit scheme's RK4 steps)
-_FALLBACK_STEP_KEYS = ("rk4_steps",)
-_ITER_TOTAL_KEYS = ("iterations", "newton_iterations", "total_iterations", "iterations_total", "newton_iterations_total")
-_ITER_LIST_KEYS = ("iterations", "newton_iterations", "iters", "newton")
-_ITER_MEAN_KEYS = ("newton_iterations_mean", "iterations_mean")
-
-
-def solver_counts(meta: Mapping[str, Any]) -> tuple[int | None, int | None]:
-    """(time steps, solver iterations) from a Result's meta, whatever the method's layout.
-
-    Looks in ``meta`` and in ``meta["step_stats"]`` for step counts (``steps``, ``n_steps`` …,
-    else the length of the per-step lists, else ``rk4_steps``), iteration totals (``iterations``, ``newton_iterations`` …), per-step
-    lists (``step_stats`` as a dict of lists or a list of dicts) and per-step means times the
-    step count. None where the method reports nothing (e.g. no iterations in an explicit scheme).
-    """
-    stats = meta.get("step_stats")
-    places: list[Mapping[str, Any]] = [meta] + ([stats] if isinstance(stats, Mapping) else [])
-    steps = next((v for p in places if (v := _first_int(p, _STEP_KEYS)) is not None), None)
-    iters = next((v for p in places if (v := _first_int(p, _ITER_TOTAL_KEYS)) is not None), None)
-    per_step: list[float] | None = None
-    if isinstance(stats, Mapping):
-        for key in _ITER_LIST_KEYS:
-            vals = stats.get(key)
-            if isinstance(vals, (list, tuple)) and vals:
-                per_step = [float(v) for v in vals if v is not None]
-                break
-        if per_step is None and steps is None:
-            lens = [len(v) for v in stats.values() if isinstance(v, (list, tuple))]
-            steps = max(lens) if lens else None
-    elif isinstance(stats, (list, tuple)) and stats:
-        if isinstance(stats[0], Mapping):
-            key = next((k for k in _ITER_LIST_KEYS if k in stats[0]), None)
-            if key is not None:
-                per_step = [float(st.get(key) or 0) for st in stats]
-        if steps is None:
-            steps = len(stats)
-    if per_step is not None:
-        steps = steps if steps is not None else len(per_step)
-        iters = iters if iters is not None else round(sum(per_step))
-    if steps is None:
-        steps = _first_int(meta, _FALLBACK_STEP_KEYS)
-    if iters is None and steps is not None:
-        for p in places:
-            mean = p.get(next((k for k in _ITER_MEAN_KEYS if k in p), ""), None)
-            if isinstance(mean, (int, float)) and math.isfinite(float(mean)):
-                iters = round(float(mean) * steps)
-                break
-    return steps, iters
-
-
-def _first_int(meta: Mapping[str, Any], keys: Sequence[str]) -> int | None:
-    for k in keys:
-        v = meta.get(k)
-        if isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool) and math.isfinite(float(v)):
-            return int(v)
-    return None
