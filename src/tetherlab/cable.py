@@ -101,12 +101,19 @@ class CableProperties:
         return math.pi * self.diameter if self.tangential_drag_reference == "pi_d" else self.diameter
 
     def net_weight(self, density: float, gravity: float) -> float:
-        """Net weight per unit length W = (m − ρA) g in a medium of density ρ, N/m."""
-        return (self.mass_per_length - density * self.area) * gravity
+        """Net weight per unit length W = (m − ρA) g in a medium of density ρ, N/m.
+
+        The one rule of :mod:`tetherlab.loads` (``net_weight_per_length``).
+        """
+        from tetherlab.loads import net_weight_per_length
+
+        return float(net_weight_per_length(self.mass_per_length, self.area, gravity, density))
 
     def normal_inertia(self, density: float) -> float:
-        """Normal inertia per unit length μ_n = m + C_a ρ A, kg/m."""
-        return self.mass_per_length + self.added_mass * density * self.area
+        """Normal inertia per unit length μ_n = m + C_a ρ A, kg/m (``added_mass_per_length``)."""
+        from tetherlab.loads import added_mass_per_length
+
+        return self.mass_per_length + float(added_mass_per_length(self.added_mass, self.area, density))
 
     def flexible(self) -> "CableProperties":
         """The same cable in the flexible limit (EI = GJ = 0), for the published-variant baselines."""
