@@ -21,6 +21,8 @@ SCENARIOS = Path(__file__).resolve().parents[1] / "comparisons" / "scenarios"
 PIXEL_CONTRAST = 40
 #: background samples are taken this far from the path, px, on both sides
 SIDE_OFFSET = 14
+#: the cable must show this far (px) to both sides of its projected centre line
+CABLE_HALF_WIDTH = 2.0
 #: share of path samples that must show the cable (the ends may sit on the winch or the ROV)
 PATH_SHARE = 0.8
 
@@ -40,21 +42,21 @@ def _path_samples(frame: presentation.Frame, per_segment: int = 3) -> tuple[np.n
     return np.array(pts), np.array(nrm)
 
 
-def _share_on_cable(image: np.ndarray, frame: presentation.Frame) -> float:
+def _share_on_cable(image: np.ndarray, frame: presentation.Frame, across: float = 0.0) -> float:
+    """Share of path samples whose pixels (on the path, and ``across`` px to both sides of it)
+    all differ from both background samples beside the path."""
     h, w = image.shape[:2]
     pts, nrm = _path_samples(frame)
     img = image.astype(int)
     hits = total = 0
     for p, n in zip(pts, nrm):
-        c = np.round(p).astype(int)
         s1 = np.round(p + SIDE_OFFSET * n).astype(int)
         s2 = np.round(p - SIDE_OFFSET * n).astype(int)
-        if not all(0 <= q[0] < w and 0 <= q[1] < h for q in (c, s1, s2)):
+        ons = [np.round(p + a * n).astype(int) for a in ((0.0,) if across == 0 else (-across, 0.0, across))]
+        if not all(0 <= q[0] < w and 0 <= q[1] < h for q in (*ons, s1, s2)):
             continue
         total += 1
-        on = img[c[1], c[0]]
-        hits += int(np.max(np.abs(on - img[s1[1], s1[0]])) > PIXEL_CONTRAST
-                    and np.max(np.abs(on - img[s2[1], s2[0]])) > PIXEL_CONTRAST)
+        hits += int(all(np.max(np.abs(img[c[1], c[0]] - img[s[1], s[0]])) > PIXEL_CONTRAST for c in ons for s in (s1, s2)))
     assert total > 50, f"only {total} path samples inside the image: the camera does not frame the cable"
     return hits / total
 
@@ -86,6 +88,9 @@ def test_render_cli_writes_an_mp4_showing_the_cable(tmp_path: Path, monkeypatch:
         assert img.shape == (presentation.HEIGHT, presentation.WIDTH, 3) == (720, 1280, 3)
         share = _share_on_cable(np.asarray(img), f)
         assert share >= PATH_SHARE, f"t = {f.time:.2f} s: only {share:.0%} of the cable's path differs from the background"
+        # and the cable is a few pixels wide, not MuJoCo's sub-pixel 28 mm flex alone
+        wide = _share_on_cable(np.asarray(img), f, across=CABLE_HALF_WIDTH)
+        assert wide >= PATH_SHARE, f"t = {f.time:.2f} s: the cable is thinner than {2 * CABLE_HALF_WIDTH + 1:.0f} px ({wide:.0%})"
     # the camera frames the cable: its projected extent fills most of the frame's width or height
     uv = frames[-1].project(frames[-1].vertices)
     span = np.nanmax(uv, axis=0) - np.nanmin(uv, axis=0)

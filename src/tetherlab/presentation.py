@@ -40,8 +40,8 @@ log = logging.getLogger(__name__)
 WIDTH, HEIGHT = 1280, 720
 #: colour of the visual cable tube (RGBA, 0–1): a saturated orange, distinct from water and floor
 CABLE_RGBA = (1.0, 0.45, 0.05, 1.0)
-#: visual tube radius as a share of the framed extent (≈ 4 px across at 1280 px)
-_TUBE_SHARE = 0.0028
+#: visual tube radius as a share of the framed extent (≈ 6 px across at 1280 px)
+_TUBE_SHARE = 0.0035
 #: camera elevation, degrees (negative: looking down onto the water surface)
 _ELEVATION = -12.0
 #: margin around the cable's bounding box in the frame
