@@ -122,3 +122,34 @@ def test_run_from_anywhere_writes_only_under_cwd(venv, tmp_path, method):
     assert _tree(venv["root"], skip_caches=True) == before_venv  # numba/pyc caches only
     assert _tree(venv["source"]) == before_src
     assert _tree(home) == set()
+
+
+def test_every_shipped_scenario_loads_from_the_wheel(venv, tmp_path):
+    code = ("from tetherlab.resources import scenario_path, shipped_scenarios; from tetherlab.scenario import load_scenario; "
+            "names = shipped_scenarios(); [load_scenario(scenario_path(n)) for n in names]; print(len(names))")
+    out = subprocess.run([str(venv["bin"] / "python"), "-c", code], cwd=tmp_path, env=_clean_env(tmp_path),
+                         check=True, capture_output=True, text=True).stdout
+    assert int(out) == len(shipped_scenarios()) >= 9
+    assert _tree(tmp_path) == set()
+
+
+def test_info_from_anywhere(venv, tmp_path):
+    proc = subprocess.run([str(venv["bin"] / "tetherlab"), "info", "catenary_two_media"], cwd=tmp_path,
+                          env=_clean_env(tmp_path), capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert str(venv["root"].resolve()) in proc.stdout  # the scenario file read is the installed one
+    assert _tree(tmp_path) == set()
+
+
+@pytest.mark.slow
+def test_compare_from_anywhere_writes_only_under_cwd(venv, tmp_path):
+    work, home = tmp_path / "work", tmp_path / "home"
+    work.mkdir()
+    home.mkdir()
+    before_venv = _tree(venv["root"], skip_caches=True)
+    proc = subprocess.run([str(venv["bin"] / "tetherlab"), "compare", "catenary_two_media", "--methods", "lumped,mujoco",
+                           "--serial", "-q"], cwd=work, env=_clean_env(home), capture_output=True, text=True, timeout=900)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert _tree(work) and all(p.startswith("logs/") for p in _tree(work))
+    assert _tree(venv["root"], skip_caches=True) == before_venv
+    assert _tree(home) == set()
