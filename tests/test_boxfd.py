@@ -202,7 +202,7 @@ def test_run_statistics(load_named: Callable[[str], Scenario]) -> None:
     assert st.nodes_inserted == math.floor((ell[1] - ell[0]) / (ell[0] / 20) + 0.5) >= 1
     assert st.nodes_removed == 0
     assert st.setup_wall_time > 0.0 and st.stepping_wall_time > 0.0
-    assert st.warnings == []
+    assert st.warnings == []  # the ends stay on their supports (boxfd._boundary_check)
 
 
 def test_two_point_cable_in_current(load_named: Callable[[str], Scenario]) -> None:
@@ -357,6 +357,20 @@ def test_one_stiffness_zero_is_refused_up_front(load_named: Callable[[str], Scen
     assert info.value.step is None  # before any solving
     res = boxfd.solve(sc.override({"simulation": {"duration": 1.0, "output_interval": 0.5}}), variant="published")
     assert res.meta["equations"] == "flexible"
+
+
+def test_an_end_off_its_support_is_flagged(load_named: Callable[[str], Scenario]) -> None:
+    """#11: a drift of the integrated positions beyond 1e-3 ℓ is a warning, beyond the tolerance an error."""
+    sc = load_named("catenary_two_media")
+    pb, st = boxfd._setup(sc, "like-for-like", validate_options(boxfd.METHOD, {}, None))
+    X, r, ds, _ = boxfd._initial_state(pb, st)
+    march = boxfd._March(X1=X, r=r, ds=ds, rec=ResultRecorder(sc.sigma()))
+    assert boxfd._boundary_check(pb, march) == []
+    march.vehicle_drift = 2e-3 * sc.cable.length
+    assert any("vehicle end" in w for w in boxfd._boundary_check(pb, march))
+    march.drift = 2.0 * boxfd.TOLERANCE * sc.cable.length
+    with pytest.raises(SolverError, match="winch end misses its support"):
+        boxfd._boundary_check(pb, march)
 
 
 def test_payout_inserts_nodes_and_keeps_winch_closed(load_named: Callable[[str], Scenario]) -> None:

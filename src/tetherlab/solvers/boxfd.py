@@ -133,6 +133,9 @@ _COLLAPSE_FACTOR = 0.05
 _MIN_SPEED_SCALE = 0.1
 #: two step times closer than this fraction of dt are merged (output times off the dt grid)
 _MERGE_TIMES = 1e-6
+#: an end that drifts from its support (or a shape that does not close) by more than this
+#: fraction of ℓ is a warning in ``result.stats``; beyond TOLERANCE·ℓ the run is an error
+_BOUNDARY_WARN = 1e-3
 
 
 def flexible_equations(scenario: Scenario, variant: str) -> bool:
@@ -484,7 +487,8 @@ class _March:
     iters: list[int] = field(default_factory=list)
     inserted: int = 0
     removed: int = 0
-    drift: float = 0.0
+    drift: float = 0.0  # largest |r_N − r_winch|, m
+    vehicle_drift: float = 0.0  # largest |r_0 − r_vehicle(t)|, m (0 for a free end)
     closure: float = 0.0
     compat: float = 0.0
 
@@ -495,6 +499,9 @@ class _March:
         twist = gam if gam is not None else np.full(self.X1.shape[0], np.nan)
         self.rec.record(t, float(s_nodes[-1]), s_nodes, pos, loads, twist=twist)
         self.drift = max(self.drift, float(np.linalg.norm(pos[-1] - np.asarray(pb.sc.winch.position))))
+        if not pb.sc.lower_end_free:
+            rv = np.asarray(pb.sc.motion.vehicle_position(t), dtype=float)
+            self.vehicle_drift = max(self.vehicle_drift, float(np.linalg.norm(pos[0] - rv)))
         c, k = _closure(pb, self.X1, self.r, self.ds)
         self.closure = max(self.closure, c)
         self.compat = max(self.compat, k)
@@ -646,6 +653,7 @@ def solve(
     _march(pb, m, times, progress=progress, label=f"{NAME}[{variant}]")
     t2 = _time.perf_counter()
     stats = _run_stats(pb, m, scenario, variant, t1 - t0, t2 - t1)
+    stats.warnings.extend(_boundary_check(pb, m))
     meta = _meta(pb, m, variant, opts, info)
     log.info("%s[%s] %s: %d steps, %d Newton iterations, %d Jacobians, %d nodes inserted, %d removed",
              NAME, variant, scenario.name, stats.time_steps, stats.nonlinear_iterations, pb.counts["jacobians"],
@@ -672,6 +680,20 @@ def _run_stats(
     )
 
 
+def _boundary_check(pb: _Problem, m: _March) -> list[str]:
+    """Warnings for ends off their supports or a shape that does not close (positions are
+    integrated from the velocities, so they may drift); SolverError beyond the tolerance."""
+    ell = float(np.max(pb.sc.motion.length(pb.sc.output_times())))
+    out = []
+    for what, miss in (("winch end", m.drift), ("vehicle end", m.vehicle_drift), ("shape closure", m.closure)):
+        if miss > TOLERANCE * ell:
+            raise SolverError(NAME, f"the {what} misses its support by {miss:.3g} m, more than {TOLERANCE:g} ℓ "
+                              f"(ℓ = {ell:.4g} m)", residual=miss)
+        if miss > _BOUNDARY_WARN * ell:
+            out.append(f"the {what} misses its support by {miss:.3g} m (> {_BOUNDARY_WARN:g} ℓ)")
+    return out
+
+
 def _meta(pb: _Problem, m: _March, variant: str, opts: dict[str, Any], info: dict[str, Any]) -> dict[str, Any]:
     """Method-specific diagnostics of the run (the counts are in ``result.stats``)."""
     meta: dict[str, Any] = {
@@ -688,6 +710,7 @@ def _meta(pb: _Problem, m: _March, variant: str, opts: dict[str, Any], info: dic
         "nodes_removed": m.removed,
         "nominal_ds_m": pb.l0,
         "winch_drift_m": m.drift,
+        "vehicle_drift_m": m.vehicle_drift,
         "shape_closure_m": m.closure,
         "cell_compatibility_max": m.compat,
         "newton_iterations_max": int(np.max(m.iters)) if m.iters else 0,
