@@ -4,8 +4,9 @@ Layout of the recording (timeline ``sim_time``, a duration in seconds; z up, met
 
 * ``/cable/<method>`` — the cable at each output time, one 2-point strip per segment coloured
   by its tension (one colour scale for every method), line width :data:`LINE_WIDTH` points;
-  ``/cable/<method>/lower_end`` — a point at the lower end labelled with the method's title,
-  in the method's own colour;
+  ``/cable/<method>/lower_end`` — a marker at the lower end, ``/cable/<method>/label`` — the
+  method's title below it (one row per method, :data:`LABEL_ROW`, so that the labels of cables
+  within millimetres of each other do not overlap) with a ``leader`` line, in the method's colour;
 * ``/winch`` (box), ``/rov`` (transform on the prescribed lower-end path, box at ``/rov/body``)
   for a vehicle;
 * ``/environment/water_surface`` — a line grid at z = 0 and ``/environment/pool_floor`` — an
@@ -459,7 +460,7 @@ def _log_colour_bar(rec, scene: Scene) -> None:  # type: ignore[no-untyped-def]
                                                      radii=rr.Radius.ui_points(6.0)), static=True)
     ticks = np.array([tmin, tmax])
     zt = base[2] + (ticks - tmin) / (tmax - tmin) * height
-    pos = [[base[0], base[1], z] for z in zt] + [[base[0], base[1], zs[-1] + 0.12 * height]]
+    pos = [[base[0], base[1], z] for z in zt] + [[base[0], base[1], zs[-1] + 0.3 * height]]
     labels = [f"{v:.4g} N" for v in ticks] + ["T [N]"]
     rec.log("/legend/tension_scale/labels", rr.Points3D(pos, labels=labels, radii=rr.Radius.ui_points(2.0),
                                                         colors=[[220, 220, 220]]), static=True)
