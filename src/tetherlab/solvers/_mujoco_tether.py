@@ -304,8 +304,14 @@ class TetherScene:
         X[:] = d.xpos[vb] + np.einsum("nij,nj->ni", d.xmat[vb].reshape(-1, 3, 3), vloc)
         return X
 
-    def vertex_velocities(self) -> FloatArray:
-        """Vertex velocities (world), m/s; shape (N, 3)."""
+    def vertex_velocities(self, X: FloatArray | None = None) -> FloatArray:
+        """Vertex velocities (world), m/s; shape (N, 3).
+
+        Parameters
+        ----------
+        X : ndarray, shape (N, 3), optional
+            :meth:`vertex_positions` if already at hand (the ROV-held vertices need them).
+        """
         d = self.data
         n = self.layout.n_vertices
         V = np.zeros((n, 3))
@@ -313,8 +319,8 @@ class TetherScene:
         if self.rov_vertices.size:
             res = np.zeros(6)
             mujoco.mj_objectVelocity(self.model, d, mujoco.mjtObj.mjOBJ_BODY, self.rov_id, res, 0)
-            X = self.vertex_positions()[self.rov_vertices]
-            V[self.rov_vertices] = res[3:] + np.cross(res[:3], X - d.xpos[self.rov_id])
+            Xr = (self.vertex_positions() if X is None else X)[self.rov_vertices]
+            V[self.rov_vertices] = res[3:] + np.cross(res[:3], Xr - d.xpos[self.rov_id])
         return V
 
     # -- loads (the passive callback) --------------------------------------------------
@@ -328,7 +334,7 @@ class TetherScene:
         """
         t0 = _time.perf_counter()
         X = self.vertex_positions()
-        V = self.vertex_velocities()
+        V = self.vertex_velocities(X)
         c = self.spec_numbers.vertex_damping
         if self.settling:
             # settling towards the shared static state only: the hanging cable's slow swing is
