@@ -342,3 +342,29 @@ def test_a_defect_keeps_its_traceback(capsys, monkeypatch):
     monkeypatch.setattr(statics, "static_state", lambda *a, **k: 1 / 0)
     with pytest.raises(ZeroDivisionError):
         cli.main(["info", str(SHIPPED)])
+
+
+@pytest.mark.parametrize(
+    "argv, needles",
+    [
+        (["compare", str(SHIPPED), "--methods", "shooting,nosuch"], ["--methods", "'nosuch'"]),
+        (["compare", str(SHIPPED), "--variants", "nosuch"], ["--variants", "'nosuch'", "published"]),
+        (["bench", "--methods", "nosuch"], ["--methods", "'nosuch'"]),
+        (["bench", "--scenarios", "paper_acceleration,nosuch"], ["--scenarios", "'nosuch'"]),
+        (["compare", "nosuch_scenario"], ["nosuch_scenario", "an existing TOML file"]),
+    ],
+)
+def test_compare_and_bench_inputs_checked_before_running(in_tmp, capsys, argv, needles):
+    code, _, err = run_cli(argv, capsys)
+    assert_one_line_error(code, err, *needles)
+    assert _files(in_tmp) == set()
+
+
+@pytest.mark.parametrize("command", ["compare", "bench", "render"])
+def test_compare_bench_render_out_checked_before_running(in_tmp, capsys, command):
+    (in_tmp.parent / "a_file").write_text("x")
+    target = str(in_tmp.parent / "a_file" / "sub")
+    argv = {"compare": ["compare", str(SHIPPED)], "bench": ["bench", "--quick"], "render": ["render", str(SHIPPED)]}[command]
+    code, _, err = run_cli([*argv, "--out", target], capsys)
+    assert_one_line_error(code, err, "--out", target, "is a file")
+    assert _files(in_tmp) == set()

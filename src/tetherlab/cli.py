@@ -132,18 +132,82 @@ def check_output_path(value: str | Path, option: str, suffix: str | None = None)
         path = path.with_suffix(suffix)
     if path.is_dir():
         raise ScenarioError(CLI_SOURCE, option, str(value), f"a file path; {path} is an existing directory")
-    folder = path.parent
-    while not folder.exists():
-        folder = folder.parent
-    if not folder.is_dir():
-        raise ScenarioError(CLI_SOURCE, option, str(value), f"a path whose folders can be created; {folder} is a file")
+    _check_creatable(path.parent, option, value)
+    return path
+
+
+def check_output_folder(value: str | Path, option: str) -> Path:
+    """Check that files can be written in the folder ``value`` (created if missing), without
+    writing anything.
+
+    Raises
+    ------
+    ScenarioError
+        For an existing file, a folder that cannot be created or is not writable.
+    """
+    path = Path(value)
+    if path.exists() and not path.is_dir():
+        raise ScenarioError(CLI_SOURCE, option, str(value), "a folder; this is an existing file")
+    _check_creatable(path, option, value)
+    return path
+
+
+def _check_creatable(folder: Path, option: str, value: str | Path) -> None:
+    """``folder`` exists and is writable, or can be created inside a writable ancestor."""
+    existing = folder
+    while not existing.exists():
+        existing = existing.parent
+    if not existing.is_dir():
+        raise ScenarioError(CLI_SOURCE, option, str(value), f"a path whose folders can be created; {existing} is a file")
     try:  # the only sure test of writability (root ignores mode bits; read-only mounts)
-        fd, probe = tempfile.mkstemp(prefix=".tetherlab-probe-", dir=folder)
+        fd, probe = tempfile.mkstemp(prefix=".tetherlab-probe-", dir=existing)
         os.close(fd)
         os.unlink(probe)
     except OSError as exc:
-        raise ScenarioError(CLI_SOURCE, option, str(value), f"a path in a writable folder; {folder}: {exc.strerror or exc}") from None
-    return path
+        raise ScenarioError(CLI_SOURCE, option, str(value), f"a path in a writable folder; {existing}: {exc.strerror or exc}") from None
+
+
+def check_method_list(text: str | None, option: str = "--methods") -> None:
+    """``--methods a,b``: every name a registered method (``tetherlab.solvers.METHODS``).
+
+    Raises
+    ------
+    ScenarioError
+        Naming the first unknown method.
+    """
+    from tetherlab.solvers import METHODS
+
+    for name in (m.strip() for m in (text or "").split(",")):
+        if name and name not in METHODS:
+            raise ScenarioError(CLI_SOURCE, option, name, f"comma-separated methods from {sorted(METHODS)}")
+
+
+def check_variant_list(text: str | None, methods: str | None) -> None:
+    """``--variants a,b``: every name a variant of at least one of the chosen methods."""
+    if not text:
+        return
+    from tetherlab import solvers
+
+    chosen = [m.strip() for m in (methods or "").split(",") if m.strip()] or list(solvers.METHODS)
+    offered: set[str] = set()
+    for m in chosen:
+        try:
+            offered.update(solvers.variants(m))
+        except ImportError:
+            continue
+    for name in (v.strip() for v in text.split(",")):
+        if name and name not in offered:
+            raise ScenarioError(CLI_SOURCE, "--variants", name, f"comma-separated variants of {', '.join(chosen)}: {sorted(offered)}")
+
+
+def check_scenario_list(text: str | None, option: str = "--scenarios") -> None:
+    """``--scenarios x,y``: every item an existing file or a shipped scenario name."""
+    from tetherlab.resources import shipped_scenarios
+
+    shipped = shipped_scenarios()
+    for item in (x.strip() for x in (text or "").split(",")):
+        if item and not Path(item).is_file() and item.removesuffix(".toml") not in shipped:
+            raise ScenarioError(CLI_SOURCE, option, item, f"scenario files or shipped scenario names from {shipped}")
 
 
 def parse_options(text: str | None) -> dict[str, Any]:
@@ -294,10 +358,19 @@ def cmd_info(args: argparse.Namespace) -> int:
 
 
 def _delegate(module: str, func: str, args: argparse.Namespace) -> int:
+    """Check what the command line can check, then hand over to ``module.func(args)``."""
     import importlib
 
     if getattr(args, "scenario", None) is not None:
         args.scenario = str(resolve_scenario(args.scenario))
+    check_method_list(getattr(args, "methods", None))
+    check_variant_list(getattr(args, "variants", None), getattr(args, "methods", None))
+    check_scenario_list(getattr(args, "scenarios", None))
+    if getattr(args, "out", None) is not None:
+        if args.command == "render":
+            _check_creatable(Path(args.out).parent, "--out", args.out)
+        else:
+            check_output_folder(args.out, "--out")
     mod = importlib.import_module(module)
     _progress.stage = f"running {args.command}"
     return int(getattr(mod, func)(args))
