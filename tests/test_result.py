@@ -8,7 +8,14 @@ import os
 import numpy as np
 import pytest
 
-from tetherlab.frames import euler_angles, geometric_frame, material_frame, project_loads, tangent_from_angles
+from tetherlab.frames import (
+    euler_angles,
+    geometric_frame,
+    material_frame,
+    project_loads,
+    tangent_from_angles,
+    to_geometric_frame,
+)
 from tetherlab.result import (
     LOAD_FIELDS,
     Result,
@@ -141,6 +148,9 @@ def test_projection_under_twist_exchanges_shears() -> None:
         assert loads["tension"] == pytest.approx(50.0)
         assert loads["shear_normal"] == pytest.approx(10.0 * np.cos(gamma))
         assert loads["shear_binormal"] == pytest.approx(-10.0 * np.sin(gamma))
+        # and back to the zero-twist frame (docs/results.md): the shear is S_n0 = 10 N again
+        sn0, sb0 = to_geometric_frame(loads["shear_normal"], loads["shear_binormal"], gamma)
+        assert sn0 == pytest.approx(10.0) and sb0 == pytest.approx(0.0, abs=1e-12)
 
 
 # ---------------------------------------------------------------------------------------
