@@ -28,6 +28,8 @@ EXACT = 1e-9
 PERTURBATION = 0.003
 #: a shape offset, m
 OFFSET = 0.02
+#: the tolerance the stand-in declares (above PERTURBATION)
+STANDIN_TOLERANCE = 0.005
 #: variants documented by their method as refusing a flexible cable (EI = GJ = 0): on the
 #: flexible catenary they may fail with a message naming EI; if they run they must meet the tolerance
 REFUSES_FLEXIBLE: dict[str, str] = {"boxfd[like-for-like]": "EI"}
@@ -54,7 +56,9 @@ def closed_form_result(scenario, factor=1.0, offset=0.0, label="standin", varian
     for t in times:
         f = factor * (1.0 + (time_factor or 0.0) * t)
         rec.record(float(t), ell, s, pos, {"tension": T * f})
-    return rec.build({"method": label, "variant": variant, "scenario": scenario.name, "step_stats": {"iterations": [2] * len(times)}})
+    stats = RunStats(dt=scenario.simulation.dt, dt_rule="scenario [simulation] dt", time_steps=len(times),
+                     nonlinear_iterations=2 * len(times))
+    return rec.build({"method": label, "variant": variant, "scenario": scenario.name}, stats=stats)
 
 
 @pytest.fixture(autouse=True)
@@ -68,7 +72,6 @@ def standin(monkeypatch):
     """Register an in-process method ``standin`` (variants exact / perturbed / broken) built
     from the closed form; ``broken`` raises SolverError at a named step and time."""
     mod = types.ModuleType("tetherlab_test_standin")
-    mod.VARIANTS = ("exact", "perturbed", "broken")
 
     def solve(scenario, *, variant=None, options=None, progress=False):
         if variant == "broken":
@@ -76,6 +79,11 @@ def standin(monkeypatch):
         return closed_form_result(scenario, 1.0 + (PERTURBATION if variant == "perturbed" else 0.0), variant=variant)
 
     mod.solve = solve
+    mod.METHOD = solvers.MethodSpec(
+        name="standin", title="the closed form, made exact, perturbed or broken", variants=("exact", "perturbed", "broken"),
+        options=(), time_step=lambda sc, v, o: (sc.simulation.dt, "scenario [simulation] dt"), tolerance=STANDIN_TOLERANCE,
+        tolerance_note="end tensions, closed forms", models=lambda sc, v: frozenset({"tension", "twist"}),
+        solve=lambda sc, **kw: mod.solve(sc, **kw))
     monkeypatch.setitem(sys.modules, "tetherlab_test_standin", mod)
     monkeypatch.setitem(solvers.METHODS, "standin", "tetherlab_test_standin")
     return mod

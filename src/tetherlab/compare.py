@@ -57,6 +57,7 @@ from tetherlab.evaluate import (  # noqa: F401  (re-exported: the comparison's v
     converged_reference,
     csv_text,
     declared_time_step,
+    file_label,
     fmt,
     markdown_table,
     method_tolerance,
@@ -720,8 +721,6 @@ def write_outputs(cmp: Comparison, out_dir: Path) -> dict[str, Path]:
     dict
         name -> path; also stored in ``cmp.files``. Part timings go to ``cmp.timings``.
     """
-    from tetherlab.figures import file_label
-
     out_dir.mkdir(parents=True, exist_ok=True)
     files: dict[str, Path] = {}
     t = _time.perf_counter()

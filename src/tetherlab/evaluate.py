@@ -573,6 +573,11 @@ def stats_cells(result: Result | None) -> dict[str, Any]:
 # ---------------------------------------------------------------------------------------
 
 
+def file_label(label: str) -> str:
+    """A method label (``lumped[published]``) as a file-name part (``lumped_published``)."""
+    return label.replace("[", "_").replace("]", "").replace("/", "_").replace(" ", "_")
+
+
 def fmt(x: Any, digits: int = 4) -> str:
     """One table cell: None/NaN → ``—``, bool → yes/NO, int as is, float with ``digits`` significant."""
     if x is None:

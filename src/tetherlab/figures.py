@@ -23,6 +23,7 @@ from matplotlib.figure import Figure
 from numpy.typing import NDArray
 
 from tetherlab.atomic import atomic_savefig
+from tetherlab.evaluate import file_label  # noqa: F401  (re-exported)
 from tetherlab.result import Result
 
 FloatArray = NDArray[np.float64]
@@ -39,11 +40,6 @@ PANELS: tuple[tuple[str, str, str], ...] = (
 #: endpoints as (label, column index in σ)
 ENDS: tuple[tuple[str, int], ...] = (("upper endpoint (winch, s = ℓ)", -1), ("lower endpoint (s = 0)", 0))
 _DPI = 120
-
-
-def file_label(label: str) -> str:
-    """A method label (``lumped[published]``) as a file-name part (``lumped_published``)."""
-    return label.replace("[", "_").replace("]", "").replace("/", "_").replace(" ", "_")
 
 
 def save_figure(fig: Figure, path: str | Path) -> Path:

@@ -275,6 +275,20 @@ def catch_signals(raise_in_main: bool) -> Iterator[_Caught]:
             signal.signal(s, h)
 
 
+def _start_ignoring_sigint(proc: Any) -> None:
+    """Start a worker with SIGINT ignored from its first instruction (a Ctrl-C to the group while
+    it imports would otherwise print a KeyboardInterrupt traceback): the disposition is inherited
+    across fork and exec, and Python keeps an inherited SIG_IGN. The parent's handler is back as
+    soon as the process exists."""
+    main = threading.current_thread() is threading.main_thread()
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
+    try:
+        proc.start()
+    finally:
+        if main:
+            signal.signal(signal.SIGINT, old)
+
+
 def _stop(procs: Sequence[Any]) -> None:
     """SIGTERM every live worker, SIGKILL what is still alive after :data:`STOP_GRACE` s."""
     for p in procs:
@@ -311,7 +325,7 @@ def _run_parallel(scenario: Scenario, jobs: list[Job], workers: int, bar: Any) -
                     recv, send = ctx.Pipe(duplex=False)
                     proc = ctx.Process(target=_worker, args=(send, payload, jobs[k], statics_cache), daemon=True,
                                        name=f"tetherlab-{jobs[k].label}")
-                    proc.start()
+                    _start_ignoring_sigint(proc)
                     send.close()
                     active[k] = (proc, recv, _time.perf_counter())
                 multiprocessing.connection.wait([c for _, c, _ in active.values()] + [p.sentinel for p, _, _ in active.values()], timeout=POLL)
