@@ -130,9 +130,18 @@ def test_rrd_vehicle_scenario_and_verify(tmp_path):
 
 def test_cli_run_writes_rrd_and_figures(tmp_path, monkeypatch, capsys):
     sc = load_scenario(SCENARIOS / "catenary_two_media.toml")
+    from tetherlab.result import RunStats
+
+    def solve(scenario, *, variant=None, options=None, progress=False):  # type: ignore[no-untyped-def]
+        res = _standin_result(scenario, "standin", 1.0)
+        res.stats = RunStats(dt=scenario.simulation.dt, dt_rule="stand-in")
+        return res
+
     mod = types.ModuleType("tetherlab_test_rrd_standin")
-    mod.VARIANTS = ("default",)
-    mod.solve = lambda scenario, *, variant=None, options=None, progress=False: _standin_result(scenario, "standin", 1.0)
+    mod.METHOD = solvers.MethodSpec(name="standin", title="stand-in: the closed form", variants=("default",), options=(),
+                                    time_step=lambda sc, v, o: (sc.simulation.dt, "stand-in"), tolerance=1e-12,
+                                    tolerance_note="the closed form itself", models=lambda sc, v: frozenset({"tension", "twist"}),
+                                    solve=solve)
     monkeypatch.setitem(sys.modules, "tetherlab_test_rrd_standin", mod)
     monkeypatch.setitem(solvers.METHODS, "standin", "tetherlab_test_rrd_standin")
     rrd = tmp_path / "run.rrd"
