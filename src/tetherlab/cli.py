@@ -525,7 +525,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         _error(f"{exc.filename + ': ' if getattr(exc, 'filename', None) else ''}{exc.strerror or exc}")
         return EXIT_INPUT
     except KeyboardInterrupt as exc:
-        signum = exc.signum if isinstance(exc, Interrupted) else int(signal.SIGINT)
+        signum = int(getattr(exc, "signum", None) or signal.SIGINT)  # ours, tetherlab.runner's, or Ctrl-C
         print(f"tetherlab: interrupted by {signal.Signals(signum).name} {_progress.summary()}", file=sys.stderr)
         return 128 + signum
     finally:
