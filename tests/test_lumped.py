@@ -23,7 +23,7 @@ FREQUENCY_TOL = 1e-2  # relative, first string frequency (§6.4)
 CURRENT_TOL = 1e-2  # relative, two-point cable in current (§6.5)
 TERMINAL_ANGLE_TOL_DEG = 0.5  # §6.6
 ENERGY_TOL = 1e-6  # |E(t) − E(0)| / kinetic energy at t = 0, over 10 s
-MASS_TOL = 1e-9  # relative, Σ m Λ_i against m ℓ(t)
+FREE_FALL_TOL = 1e-5  # relative, nodal acceleration against g (EA = 1 N: internal forces ≪ weight)
 ORDER_MIN = 1.5  # observed order in Δs where the scheme is second order
 CROSS_CHECK_TOL = 0.05  # end tensions against M1 on paper_acceleration
 
@@ -253,8 +253,8 @@ def test_energy_conserved_without_drag_and_damping(load_named, variant):
     assert drift / e0["kinetic"] < ENERGY_TOL
 
 
-def test_payout_and_retrieval_conserve_mass(load_named):
-    """Pay out 10 m and take it back: Σ m Λ = m ℓ(t) to 1e-9, node count back to its start."""
+def test_payout_and_retrieval_node_count(load_named):
+    """Pay out 10 m and take it back: ten insertions, ten merges, the node count back to its start."""
     sc = load_named("paper_acceleration").override(
         {"lower_end": {"motion": {"kind": "rest"}},
          "winch": {"payout": {"time": [0.0, 10.0, 20.0, 22.0], "length": [30.0, 40.0, 30.0, 30.0]}},
@@ -263,16 +263,56 @@ def test_payout_and_retrieval_conserve_mass(load_named):
     model = LumpedModel.from_scenario(sc, "published", {"segments": 30, "EA_numerical": 1e6})
     model.relax()
     n0 = model.n
-    m = sc.cable.mass_per_length
     counts = []
     for t in sc.output_times()[1:]:
         model.advance(float(t))
-        ell = float(sc.motion.length(t))
-        assert abs(model.total_mass() / (m * ell) - 1.0) < MASS_TOL
         counts.append(model.n)
     assert max(counts) == n0 + 10
     assert model.n == n0
     assert model.counters[0] == model.counters[1] == 10
+
+
+def test_free_fall_momentum_with_payout_is_the_impulse_of_gravity(load_named):
+    """The mass the dynamics carry through pay-out: free fall in vacuum (no water reached, no air,
+    no drag, no added mass) of a 10 m line held at the winch and paid out at 2 m/s.
+
+    From rest, the vertical momentum Σ M_i v_i of the nodes must equal the impulse of gravity on
+    the deployed mass, −m g ∫ℓ(t) dt with ℓ(t) from the pay-out law (not from the model), while
+    the line stays slack; and every free node, the inserted ones too, must fall at g (its inertia
+    is its weight / g). The discrete model holds the winch node still: the top half-segment it
+    carries (0.25–0.75 l0) is at rest while half of the paid-out material is lumped onto the
+    falling node below; the difference is bounded by half a segment's weight impulse, ½ m g l0 t
+    (measured: 0.61, 0.09, 0.20 of that bound at t = 0.1, 0.2, 0.3 s). A model that lost the
+    paid-out mass would be off by m g ℓ̇ t²/2 (1.6 and 2.4 bounds at 0.2 and 0.3 s). Measured
+    nodal acceleration: g within 8e-7.
+    """
+    L0, N, rate = 10.0, 40, 2.0
+    sc = load_named("tank_pinned").override({
+        "cable": {"length": L0, "drag_normal": 0.0, "drag_binormal": 0.0, "drag_tangential": 0.0, "added_mass": 0.0},
+        "environment": {"air_density": 0.0, "current": {"speed": 0.0, "direction": [1.0, 0.0, 0.0], "ramp_time": 0.0}},
+        "winch": {"position": [0.0, 0.0, 10.0], "payout": {"time": [0.0, 1.0], "length": [L0, L0 + rate]}},
+        "simulation": {"duration": 0.3, "output_interval": 0.1}})
+    # EA = 1 N: the internal forces stay far below the weight while the line falls
+    model = LumpedModel.from_scenario(sc, "published", {"segments": N, "EA_numerical": 1.0, "damping_ratio": 0.0},
+                                      static=False)
+    s = np.linspace(0.0, L0, N + 1)
+    r = np.zeros((N + 1, 3))
+    r[:, 0] = -(L0 - s)  # horizontal, at rest, unstretched: no internal force
+    r[:, 2] = 10.0
+    model.set_state(r, np.zeros((N + 1, 3)), np.full(N, L0 / N))
+    m, g, l0 = sc.cable.mass_per_length, model.lp.gravity, L0 / N
+    t_grid = np.linspace(0.0, 0.3, 301)
+    for t in (0.1, 0.2, 0.3):
+        model.advance(t)
+        ev = model.evaluate(np.zeros(3))
+        n = model.n
+        momentum = float(np.sum(ev["mass_axial"][:n] * model.v[:n, 2]))
+        tt = t_grid[t_grid <= t + 1e-12]
+        impulse = -m * g * float(np.trapezoid(sc.motion.length(tt), tt))
+        assert abs(momentum - impulse) < 0.5 * m * g * l0 * t, (t, momentum, impulse)
+        a_z = ev["force"][: n - 1, 2] / ev["mass_axial"][: n - 1]
+        assert np.max(np.abs(a_z / -g - 1.0)) < FREE_FALL_TOL, (t, a_z)
+    assert model.counters[0] == 2  # two nodes inserted during the fall
 
 
 def test_dt_above_stability_limit_is_refused(load_named):
@@ -336,3 +376,57 @@ def test_paper_acceleration_against_shooting_max(paper_pair):
     m1, m2 = paper_pair
     for k in (0, -1):
         assert float(np.max(_relative_deviation(m1, m2, k))) < CROSS_CHECK_TOL
+
+
+def test_run_statistics_and_declared_step(load_named):
+    """result.stats: the step of the declared rule (callable before solving), 4 RK4 stages per step."""
+    from tetherlab.solvers import method_spec
+
+    sc = load_named("catenary_air").override({"simulation": {"duration": 0.4, "output_interval": 0.2}})
+    opts = {"segments": 20, "EA_numerical": 1e4}
+    dt, rule = method_spec("lumped").time_step(sc, "published", opts)
+    assert "stability" in rule and "[simulation] dt not used" in rule
+    res = run(sc, "lumped", variant="published", options=opts)
+    st = res.stats
+    assert st is not None and st.dt == pytest.approx(dt, rel=1e-12) and st.dt_rule == rule
+    assert st.time_steps == round(0.4 / dt)
+    assert st.function_evaluations == 4 * st.time_steps
+    assert st.nonlinear_iterations == res.meta["relax_iterations"] > 0
+    assert st.setup_wall_time > 0.0 and st.stepping_wall_time > 0.0
+    assert st.warnings == []
+
+
+def test_static_state_in_compression_is_refused(load_named):
+    """A 1 m stiff rod (the paper's EI) arched between points 0.92 m apart carries about −150 kN:
+    the no-compression chain cannot represent it, so it is refused before any stepping (#11)."""
+    sc = load_named("paper_acceleration").override(
+        {"cable": {"length": 1.0}, "winch": {"payout": "fixed", "position": [0.0, 0.0, -1.0]},
+         "lower_end": {"position": [0.0, -0.9, -1.2], "motion": {"kind": "rest"}},
+         "simulation": {"duration": 0.2, "segments": 20, "output_interval": 0.1}})
+    with pytest.raises(SolverError, match="carries compression") as exc:
+        run(sc, "lumped")
+    assert "shooting or boxfd" in str(exc.value)
+
+
+def test_relaxation_stopped_at_its_cap_is_a_warning(load_named, monkeypatch):
+    """A static start that falls back to dynamic relaxation and stops at relax_time is reported in
+    result.stats.warnings and meta, never only a log line (#11 item 6)."""
+    from tetherlab.solvers import _lumped_relax
+
+    monkeypatch.setattr(_lumped_relax, "newton", lambda model, uc, max_iter=0: (False, 0))
+    sc = load_named("catenary_air").override({"simulation": {"duration": 0.2, "output_interval": 0.2}})
+    res = run(sc, "lumped", variant="published", options={"segments": 20, "EA_numerical": 1e4, "relax_time": 0.25})
+    assert res.meta["relax_capped"] and not res.meta["relax_converged"]
+    assert any("stopped at its cap" in w for w in res.stats.warnings), res.stats.warnings
+    assert res.meta["warnings"] == res.stats.warnings
+
+
+def test_published_static_start_converges_by_newton(load_named):
+    """The flexible variant on the paper's stiff cable (true EA) starts from the flexible static state
+    and its Newton solve converges (it used to stall and hit the 60-s relaxation cap, #10)."""
+    sc = load_named("paper_acceleration")
+    model = LumpedModel.from_scenario(sc, "published", {"segments": 30})
+    info = model.relax()
+    assert info["relax_method"] == "newton" and info["relax_converged"], info
+    assert info["relax_iterations"] <= 15
+    assert info["relax_residual"] <= 1e3 * model.settings.relax_tolerance

@@ -288,6 +288,65 @@ def accelerations(
 
 
 @numba.njit(cache=True, error_model="numpy")
+def static_jacobian(
+    r: FloatArray,
+    v: FloatArray,
+    n: int,
+    seg_len: FloatArray,
+    uc: FloatArray,
+    lp: LoadParams,
+    par: FloatArray,
+    ipar: IntArray,
+    t_top: FloatArray,
+    t_bot: FloatArray,
+    first: int,
+    h: float,
+    f_out: FloatArray,
+    J_out: FloatArray,
+    work: tuple,
+) -> None:
+    """Static force on the free nodes and its central-difference Jacobian (the Newton start).
+
+    Parameters
+    ----------
+    r, v, n, seg_len, uc, lp, par, ipar, t_top, t_bot, work : see :func:`nodal_forces`
+        (``r`` is perturbed and restored; the caller sets ``v`` to zero).
+    first : int
+        First free node (0 for a free lower end, else 1); the free nodes are first .. n−2.
+    h : float
+        Finite-difference step, m. Central differences: with a stiff EA the stretch of a
+        transverse perturbation (∝ h²) would swamp a one-sided difference.
+    f_out : ndarray, shape (m,), m = 3 (n − 1 − first)
+        Output: the force on the free nodes, node-major, N.
+    J_out : ndarray, shape (m, m)
+        Output: ∂f/∂r of the free nodes, N/m.
+    """
+    force = work[0]
+    nodal_forces(r, v, n, seg_len, 0.0, uc, lp, par, ipar, t_top, t_bot, work)
+    m = 3 * (n - 1 - first)
+    for i in range(first, n - 1):
+        for c in range(3):
+            f_out[3 * (i - first) + c] = force[i, c]
+    for col in range(m):
+        jn = first + col // 3
+        cc = col % 3
+        x0 = r[jn, cc]
+        r[jn, cc] = x0 + h
+        nodal_forces(r, v, n, seg_len, 0.0, uc, lp, par, ipar, t_top, t_bot, work)
+        for i in range(first, n - 1):
+            for c in range(3):
+                J_out[3 * (i - first) + c, col] = force[i, c]
+        r[jn, cc] = x0 - h
+        nodal_forces(r, v, n, seg_len, 0.0, uc, lp, par, ipar, t_top, t_bot, work)
+        for i in range(first, n - 1):
+            for c in range(3):
+                J_out[3 * (i - first) + c, col] = (J_out[3 * (i - first) + c, col] - force[i, c]) / (2.0 * h)
+        r[jn, cc] = x0
+    # leave the outputs of nodal_forces for the unperturbed state
+    nodal_forces(r, v, n, seg_len, 0.0, uc, lp, par, ipar, t_top, t_bot, work)
+
+
+@numba.njit(cache=True, error_model="numpy")
 def make_work(cap: int) -> tuple:
     """The seven output arrays of :func:`nodal_forces` for ``cap`` nodes (preallocated once)."""
     return (

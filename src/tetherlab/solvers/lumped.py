@@ -24,38 +24,19 @@ Torsion is not a degree of freedom: M_t = GJ (γ_v − γ_w)/ℓ is reported qua
 (flagged in ``meta["torsion"]``). Shears come from the moments, F⊥ = t × M'/(1+ε) (§2.7),
 except at the two ends, where the force is the discrete reaction of the end node.
 
-Options (``[methods.lumped]`` or ``options=``)
-----------------------------------------------
-dt : float
-    RK4 step, s (default: ``safety`` × the stability limit). A step above the limit raises
-    :class:`~tetherlab.solvers.SolverError` naming the limit.
-safety : float
-    Fraction of the stability limit used by default (0.8).
-EA_numerical : float
-    Axial stiffness used instead of the cable's EA (axial softening), N; recorded in meta.
-segments : int
-    Number of segments at the start (default: ``[simulation] segments``).
-damping_ratio : float
-    ζ of the internal axial damping (default 0.5; above 0.5 the slack-segment damping rate
-    2ζω sets the step limit).
-no_compression : bool
-    Segments carry no compression (default True).
-bending : bool
-    Override the variant's bending switch.
-relax : bool
-    Relax the interpolated static state before the run (default True).
-relax_time : float
-    Longest relaxation, s of pseudo-time (default 60).
-relax_tolerance : float
-    Largest nodal force residual relative to the nodal weight in air at which relaxation
-    stops (default 1e-7; with a very stiff EA the Newton iteration also stops when its
-    correction reaches the round-off floor).
+Options (``[methods.lumped]`` or ``options=``) are declared in :data:`OPTIONS` (name, unit,
+range, meaning) and checked by :func:`tetherlab.solvers.validate_options`. The time step is the
+method's own stability rule (:func:`time_step`); ``[simulation] dt`` only fixes the output grid.
+A static state that carries compression is refused with ``no_compression`` on (the chain cannot
+carry it); a relaxation that stops at its cap, and segments that go slack during the run, are
+warnings in ``result.stats.warnings`` and ``meta``.
 """
 
 from __future__ import annotations
 
 import logging
 import math
+import time as _time
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -65,32 +46,47 @@ from numpy.typing import NDArray
 
 from tetherlab.frames import project_loads
 from tetherlab.loads import LoadParams, load_params
-from tetherlab.result import Result, ResultRecorder
+from tetherlab.result import PROFILE_FIELDS, Result, ResultRecorder, RunStats
 from tetherlab.scenario import Scenario, ScenarioError
-from tetherlab.solvers import SolverError
+from tetherlab.solvers import MethodSpec, Option, SolverError, validate_options
 from tetherlab.solvers import _lumped_kernels as K
-from tetherlab.statics import static_state
+from tetherlab.solvers import _lumped_relax as relaxation
+from tetherlab.statics import StaticsError, static_state
 
 FloatArray = NDArray[np.float64]
 log = logging.getLogger(__name__)
 
-METHOD = "lumped"
+NAME = "lumped"
 VARIANTS: tuple[str, ...] = ("like-for-like", "published")
 
 #: RK4's stability bound on the imaginary axis is 2√2; physics.md §4 uses ω_max Δt < 2.8
 RK4_LIMIT = 2.8
 DEFAULT_SAFETY = 0.8
 DEFAULT_DAMPING_RATIO = 0.5
-RELAX_CHUNK = 0.25  # s of pseudo-time between residual checks
-#: a Newton correction below this fraction of a segment counts as converged (round-off floor of EA·ε)
-NEWTON_STEP_FLOOR = 1e-11
-#: largest node move of one Newton step, as a fraction of the cable length
-NEWTON_MAX_MOVE = 0.05
+#: documented relative tolerance against the closed forms (see METHOD.tolerance_note)
+TOLERANCE = 1e-2
+#: a static state whose smallest tension is below −COMPRESSION_TOL × (largest |T| or weight × ℓ)
+#: carries compression, which the no-compression chain cannot represent
+COMPRESSION_TOL = 1e-6
 
-_OPTIONS = {
-    "dt", "safety", "EA_numerical", "segments", "damping_ratio", "no_compression", "bending",
-    "relax", "relax_time", "relax_tolerance",
-}
+OPTIONS: tuple[Option, ...] = (
+    Option("dt", float, None, "s", "RK4 step (default: safety × the stability limit); above the limit is refused",
+           low=1e-9, high=10.0),
+    Option("safety", float, DEFAULT_SAFETY, "-", "fraction of the RK4 stability limit used by default", low=0.01, high=1.0),
+    Option("EA_numerical", float, None, "N", "axial stiffness used instead of the cable's EA (axial softening)",
+           low=1.0, high=1e13),
+    Option("segments", int, None, "-", "segments at the start (default: [simulation] segments)", low=2, high=5000),
+    Option("damping_ratio", float, DEFAULT_DAMPING_RATIO, "-",
+           "ζ of the internal axial damping B_A = ζ l √(EA m) (above 0.5 the slack-segment rate 2ζω sets the step)",
+           low=0.0, high=5.0),
+    Option("no_compression", bool, True, "-", "segments carry no compression (a static state in compression is refused)"),
+    Option("relax", bool, True, "-", "relax the interpolated static state to the discrete equilibrium before the run"),
+    Option("relax_time", float, 60.0, "s", "longest dynamic relaxation (fallback of the Newton solve), pseudo-time",
+           low=0.01, high=1e4),
+    Option("relax_tolerance", float, 1e-7, "-",
+           "largest static nodal force over the nodal weight in air at which the relaxation has converged",
+           low=1e-14, high=1e-3),
+)
 
 #: tables at stage times: lower-end position (k, 3), velocity (k, 3), ℓ (k,), dℓ/dt (k,), current (k, 3)
 Tables = tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]
@@ -118,22 +114,7 @@ class LumpedSettings:
     relax: bool
     relax_time: float
     relax_tolerance: float
-
-
-def _bool(options: dict[str, Any], key: str, default: bool) -> bool:
-    v = options.get(key, default)
-    if not isinstance(v, bool):
-        raise ScenarioError(None, f"[methods.lumped] {key}", v, "true or false")
-    return v
-
-
-def _positive(options: dict[str, Any], key: str, default: float | None) -> float | None:
-    v = options.get(key, default)
-    if v is None:
-        return None
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
-        raise ScenarioError(None, f"[methods.lumped] {key}", v, "a positive number")
-    return float(v)
+    variable_length: bool
 
 
 def stability_limit(
@@ -155,50 +136,39 @@ def stability_limit(
 
 
 def resolve_settings(scenario: Scenario, variant: str | None, options: dict[str, Any] | None) -> LumpedSettings:
-    """Check the options and fix every setting (the step from the stability limit).
+    """Check the options (the shared validator) and fix every setting (the step from the stability limit).
 
     Raises
     ------
     ScenarioError
-        For an unknown option or a bad value.
+        For an unknown variant or option, or a bad value.
     SolverError
         For a requested ``dt`` above the stability limit (the message gives the limit).
     """
     variant = VARIANTS[0] if variant is None else variant
     if variant not in VARIANTS:
-        raise ScenarioError(scenario.source, "variant", variant, f"one of {list(VARIANTS)}")
-    opts = dict(options or {})
-    unknown = set(opts) - _OPTIONS
-    if unknown:
-        k = min(unknown)
-        raise ScenarioError(scenario.source, f"[methods.lumped] {k}", opts[k], f"no such option; known: {sorted(_OPTIONS)}")
+        raise ScenarioError(scenario.source, f"{NAME} variant", variant, f"one of {list(VARIANTS)}")
+    opts = validate_options(METHOD, options, scenario.source)
     cable = scenario.cable
-    bending = _bool(opts, "bending", variant == "like-for-like") and cable.EI > 0
-    segments = opts.get("segments", scenario.simulation.segments)
-    if isinstance(segments, bool) or not isinstance(segments, int) or segments < 2:
-        raise ScenarioError(scenario.source, "[methods.lumped] segments", segments, "an integer ≥ 2")
-    ea_num = _positive(opts, "EA_numerical", None)
-    EA = ea_num if ea_num is not None else cable.EA
+    bending = variant == "like-for-like" and cable.EI > 0
+    segments = int(opts["segments"] if opts["segments"] is not None else scenario.simulation.segments)
+    if segments < 2:
+        raise ScenarioError(scenario.source, f"[methods.{NAME}] segments", segments, "an integer ≥ 2")
+    EA = float(opts["EA_numerical"]) if opts["EA_numerical"] is not None else cable.EA
     ell0 = float(scenario.motion.length(scenario.t_start))
     l0 = ell0 / segments
     t = np.linspace(scenario.t_start, scenario.simulation.duration, 2001)
     variable = bool(np.ptp(scenario.motion.length(t)) > 1e-12 * ell0)
     EI = cable.EI if bending else 0.0
-    zeta = opts.get("damping_ratio", DEFAULT_DAMPING_RATIO)
-    if isinstance(zeta, bool) or not isinstance(zeta, (int, float)) or not math.isfinite(zeta) or zeta < 0:
-        raise ScenarioError(scenario.source, "[methods.lumped] damping_ratio", zeta, "a non-negative number")
-    zeta = float(zeta)
+    zeta = float(opts["damping_ratio"])
     omega, limit = stability_limit(EA, EI, cable.mass_per_length, l0, variable, zeta)
-    safety = _positive(opts, "safety", DEFAULT_SAFETY)
-    assert safety is not None
-    if safety > 1.0:
-        raise ScenarioError(scenario.source, "[methods.lumped] safety", safety, "a fraction of the stability limit in (0, 1]")
-    dt = _positive(opts, "dt", None)
+    safety = float(opts["safety"])
+    dt = opts["dt"]
     if dt is None:
         dt = safety * limit
     elif dt > limit:
         raise SolverError(
-            METHOD,
+            NAME,
             f"requested dt = {dt:.6g} s is above the RK4 stability limit {limit:.6g} s "
             f"(ω_max = {omega:.6g} rad/s, ω_max Δt < {RK4_LIMIT}; EA = {EA:.6g} N, l0 = {l0:.6g} m); "
             f"use dt ≤ {limit:.6g} s or a smaller EA_numerical",
@@ -215,15 +185,56 @@ def resolve_settings(scenario: Scenario, variant: str | None, options: dict[str,
         segments=segments,
         l0=l0,
         damping_ratio=zeta,
-        no_compression=_bool(opts, "no_compression", True),
+        no_compression=bool(opts["no_compression"]),
         dt=float(dt),
         dt_limit=limit,
         omega_max=omega,
-        safety=float(safety),
-        relax=_bool(opts, "relax", True),
-        relax_time=float(_positive(opts, "relax_time", 60.0) or 60.0),
-        relax_tolerance=float(_positive(opts, "relax_tolerance", 1e-7) or 1e-7),
+        safety=float(dt) / limit,
+        relax=bool(opts["relax"]),
+        relax_time=float(opts["relax_time"]),
+        relax_tolerance=float(opts["relax_tolerance"]),
+        variable_length=variable,
     )
+
+
+def output_step(scenario: Scenario, dt: float) -> float:
+    """The RK4 step actually used, s: the largest ≤ ``dt`` that fits a whole number of times
+    into the output interval (each interval is one compiled call of equal steps)."""
+    interval = float(scenario.simulation.output_interval)
+    return interval / max(1, math.ceil(interval / dt - 1e-9))
+
+
+def time_step(scenario: Scenario, variant: str = "like-for-like", options: dict[str, Any] | None = None) -> tuple[float, str]:
+    """The RK4 step the run will use, s, and the rule that chose it (callable before solving).
+
+    The method's own stability rule (physics.md §4): Δt = safety × 2.8/ω_max with
+    ω_max = max((2/l)√(EA/m), 2ζ(2/l)√(EA/m), (4/l²)√(EI/m)) and l = l0 (l0/√2 with pay-out),
+    or the requested ``dt`` when it is below that limit; then shortened to fit the output
+    interval a whole number of times. ``[simulation] dt`` is not used.
+
+    Raises
+    ------
+    SolverError
+        For a requested ``dt`` above the stability limit.
+    """
+    st = resolve_settings(scenario, variant, options)
+    used = output_step(scenario, st.dt)
+    le = "l0/√2" if st.variable_length else "l0"
+    src = "requested dt" if options is not None and options.get("dt") is not None else f"{st.safety:g} × stability limit"
+    rule = (f"own RK4 stability rule: {src} {st.dt:.4g} s (limit 2.8/ω_max = {st.dt_limit:.4g} s, "
+            f"ω_max = {st.omega_max:.4g} rad/s from EA = {st.EA:.4g} N, ζ = {st.damping_ratio:g}, "
+            f"EI = {st.EI:.4g} N·m², l = {le}, l0 = {st.l0:.4g} m), fitted to the output interval: "
+            f"{used:.6g} s; [simulation] dt not used")
+    return used, rule
+
+
+def models(scenario: Scenario, variant: str) -> frozenset[str]:
+    """The profile fields this variant models: all of them with bending (like-for-like on a
+    cable with EI > 0; torsion quasi-static), else tension and twist only."""
+    every = frozenset(PROFILE_FIELDS)
+    if variant == "like-for-like" and scenario.cable.EI > 0:
+        return every
+    return frozenset({"tension", "twist"})
 
 
 def scenario_boundary(scenario: Scenario) -> Boundary:
@@ -259,6 +270,41 @@ def fixed_boundary(lower: FloatArray, length: float, current: FloatArray | None 
         )
 
     return tables
+
+
+def initial_static_state(scenario: Scenario, settings: LumpedSettings) -> Any:
+    """The shared static state the nodes start on, checked for what the chain can represent.
+
+    The flexible variant starts on the flexible static state (EI = GJ = 0): the bent one of a
+    stiff cable is metres away from the flexible equilibrium, too far for the Newton solve.
+
+    Raises
+    ------
+    SolverError
+        No static state, or one that carries compression while ``no_compression`` is on (the
+        message says what to use instead).
+    """
+    sc = scenario
+    if not settings.bending and scenario.cable.EI > 0:
+        sc = scenario.override({"cable": {"bending_stiffness": 0.0, "torsional_stiffness": 0.0}})
+    try:
+        st = static_state(sc)
+    except StaticsError as exc:
+        raise SolverError(NAME, f"no initial static state: {exc}", time=scenario.t_start + 0.0, step=0) from None
+    tension = np.asarray(st.tension, dtype=float)
+    weight = scenario.cable.mass_per_length * max(scenario.environment.gravity, 1e-3) * st.length
+    floor = COMPRESSION_TOL * max(float(np.max(np.abs(tension))), weight)
+    if settings.no_compression and float(np.min(tension)) < -floor:
+        k = int(np.argmin(tension))
+        raise SolverError(
+            NAME,
+            f"the static state carries compression (T_min = {tension[k]:.6g} N at s = {st.s[k]:.4g} m): the "
+            "lumped chain's segments carry no compression ([methods.lumped] no_compression = true), so it cannot "
+            "represent this state; use shooting or boxfd (rod models), or no_compression = false",
+            time=scenario.t_start + 0.0,  # no "-0"
+            step=0,
+        )
+    return st
 
 
 class LumpedModel:
@@ -312,6 +358,8 @@ class LumpedModel:
         self.n = 0
         self.t = scenario.t_start
         self.steps = 0
+        #: smallest RK4 step of the run (relaxation excluded), s
+        self.dt_min = math.inf
         self.counters = np.zeros(2, dtype=np.int64)
         self.boundary: Boundary = scenario_boundary(scenario)
         self.variable_length = True
@@ -345,7 +393,7 @@ class LumpedModel:
             model.set_state(r, np.zeros((n, 3)), np.full(n - 1, settings.l0))
             model.t_top = model.t_bot = (b - a) / np.linalg.norm(b - a)
             return model
-        st = static_state(scenario)
+        st = initial_static_state(scenario, settings)
         s = np.linspace(0.0, st.length, n)
         model.set_state(st.interpolate(s)["position"], np.zeros((n, 3)), np.full(n - 1, settings.l0))
         model.t_top = st.upper_tangent
@@ -391,132 +439,16 @@ class LumpedModel:
                 K.CAPACITY: "more nodes needed than allocated for the longest ℓ(t)",
                 K.TOO_SHORT: "the cable is down to two segments (retrieved too far)",
             }[int(status)]
-            raise SolverError(METHOD, f"{reason} (dt = {dt:.4g} s, {n} nodes)", time=t_fail, step=step)
+            raise SolverError(NAME, f"{reason} (dt = {dt:.4g} s, {n} nodes)", time=t_fail, step=step)
         self.n = int(n)
         self.steps += nsteps
+        self.dt_min = min(self.dt_min, dt)
         self.t = t_end
 
     def relax(self) -> dict[str, Any]:
-        """Relax to the static equilibrium of the discrete model with the ends held.
-
-        First a damped Newton iteration on the free-node positions (central-difference
-        Jacobian, the no-compression switch off so the residual is smooth; exact for a cable
-        whose segments all end in tension); if it fails, or leaves a segment in compression,
-        dynamic relaxation (kinetic damping: velocities zeroed at every kinetic-energy peak)
-        with the switch back on.
-
-        Returns
-        -------
-        dict
-            ``relax_method``, ``relax_iterations``, ``relax_time_s`` (pseudo-time of the
-            dynamic relaxation), ``relax_residual`` (largest nodal force over nodal weight in
-            air), ``relax_converged``.
-        """
-        sc = self.scenario
-        s = self.settings
-        uc = sc.environment.current.at(sc.t_start)
-        info: dict[str, Any] = {"relax_method": "newton", "relax_time_s": 0.0}
-        r_save = self.r[: self.n].copy()
-        ok, iters = self._newton(uc)
-        info["relax_iterations"] = iters
-        converged = ok
-        eps = self.evaluate(uc)["seg_stretch"] / self.seg_len[: self.n - 1] - 1.0
-        if not ok or (s.no_compression and np.any(eps < 0.0)):
-            if not ok:
-                self.r[: self.n] = r_save
-            info["relax_method"] = "newton + dynamic relaxation" if ok else "dynamic relaxation"
-            info["relax_time_s"] = self._dynamic_relax(uc)
-            converged = False
-        residual = self.residual(uc)
-        converged = converged or residual <= s.relax_tolerance
-        self.v[: self.n] = 0.0
-        if not np.isfinite(residual):
-            raise SolverError(METHOD, "relaxation produced a non-finite state", time=self.t, step=0)
-        if not converged:
-            log.warning("lumped: relaxation stopped with residual %.3e (tolerance %.1e)", residual, s.relax_tolerance)
-        info["relax_residual"] = residual
-        info["relax_converged"] = bool(converged)
-        return info
-
-    def _free_slice(self) -> slice:
-        return slice(0 if self.ipar[K.I_FREE_BOTTOM] else 1, self.n - 1)
-
-    def _static_force(self, uc: FloatArray) -> FloatArray:
-        w = self._work
-        K.nodal_forces(self.r, self.v, self.n, self.seg_len, 0.0, uc, self.lp, self.par, self.ipar, self.t_top, self.t_bot, w)
-        return w[0][self._free_slice()].ravel().copy()
-
-    def _newton(self, uc: FloatArray, max_iter: int = 60) -> tuple[bool, int]:
-        """Damped Newton on F(r_free) = 0 at rest; True when the residual meets the tolerance."""
-        fs = self._free_slice()
-        keep = int(self.ipar[K.I_NO_COMPRESSION])
-        self.ipar[K.I_NO_COMPRESSION] = 0
-        self.v[: self.n] = 0.0
-        scale = np.repeat(np.maximum(self.evaluate(uc)["mass_axial"][fs] * max(self.lp.gravity, 1e-3), 1e-12), 3)
-        h = 1e-6 * self.settings.l0
-        try:
-            for it in range(max_iter + 1):
-                f = self._static_force(uc)
-                res = float(np.max(np.abs(f) / scale)) if f.size else 0.0
-                if not np.isfinite(res):
-                    return False, it
-                if res <= 0.1 * self.settings.relax_tolerance:
-                    return True, it
-                if it == max_iter:
-                    return res <= self.settings.relax_tolerance, it
-                x0 = self.r[fs].copy()
-                m = f.size
-                J = np.empty((m, m))
-                for j in range(m):
-                    # central differences: with a stiff EA the stretch of a transverse
-                    # perturbation (∝ h²) would swamp a one-sided difference
-                    i, c = divmod(j, 3)
-                    self.r[fs.start + i, c] = x0[i, c] + h
-                    fp = self._static_force(uc)
-                    self.r[fs.start + i, c] = x0[i, c] - h
-                    J[:, j] = (fp - self._static_force(uc)) / (2.0 * h)
-                    self.r[fs.start + i, c] = x0[i, c]
-                try:
-                    dx = np.linalg.solve(J, -f).reshape(-1, 3)
-                except np.linalg.LinAlgError:
-                    return False, it
-                # limit the step to a fraction of the cable length, then backtrack on the residual norm
-                big = float(np.max(np.abs(dx)))
-                if big < NEWTON_STEP_FLOOR * self.settings.l0 and res <= 1e3 * self.settings.relax_tolerance:
-                    # converged in position: the force residual is at its round-off floor (stiff EA)
-                    self.r[fs] = x0 + dx
-                    return True, it + 1
-                lam = min(1.0, NEWTON_MAX_MOVE * float(np.sum(self.seg_len[: self.n - 1])) / big) if big > 0 else 1.0
-                norm0 = float(np.linalg.norm(f / scale))
-                while lam > 1e-4:
-                    self.r[fs] = x0 + lam * dx
-                    fn = self._static_force(uc)
-                    if np.all(np.isfinite(fn)) and float(np.linalg.norm(fn / scale)) < norm0:
-                        break
-                    lam *= 0.5
-                else:
-                    self.r[fs] = x0
-                    return False, it
-            return False, max_iter
-        finally:
-            self.ipar[K.I_NO_COMPRESSION] = keep
-
-    def _dynamic_relax(self, uc: FloatArray) -> float:
-        """Kinetic-damping relaxation with the ends held; returns the pseudo-time used, s."""
-        s = self.settings
-        t0, steps0 = self.t, self.steps
-        hold = fixed_boundary(self.r[0].copy(), float(np.sum(self.seg_len[: self.n - 1])), uc)
-        elapsed = 0.0
-        residual = self.residual(uc)
-        try:
-            while residual > s.relax_tolerance and elapsed < s.relax_time:
-                self.advance(self.t + RELAX_CHUNK, kinetic_damping=True, boundary=hold)
-                elapsed += RELAX_CHUNK
-                self.v[: self.n] = 0.0
-                residual = self.residual(uc)
-        finally:
-            self.t, self.steps = t0, steps0
-        return elapsed
+        """Relax to the static equilibrium of the discrete model with the ends held
+        (Newton, dynamic relaxation as the fallback: :func:`._lumped_relax.relax`)."""
+        return relaxation.relax(self)
 
     # -- diagnostics -------------------------------------------------------------------
     def evaluate(self, uc: FloatArray, top_rate: float = 0.0) -> dict[str, FloatArray]:
@@ -675,7 +607,8 @@ class LumpedModel:
         mt = 0.0 if swivel else self.settings.GJ * gamma_v / ell
         twist_nodes = np.full(n, gamma_v) if swivel else gamma_v * (1.0 - s_nodes / ell)
         twist_load = np.interp(s_load, s_nodes, twist_nodes)
-        out: dict[str, Any] = {"s_load": s_load, "twist_nodes": twist_nodes}
+        out: dict[str, Any] = {"s_load": s_load, "twist_nodes": twist_nodes, "min_strain": float(np.min(eps)),
+                               "slack_segments": int(np.sum(eps < 0.0))}
         if self.settings.bending:
             Mn = self.node_moments(q)
             shear = np.cross(q, (Mn[1:] - Mn[:-1]) / l[:, None]) / (1.0 + eps)[:, None]
@@ -705,7 +638,7 @@ def solve(
     variant : {"like-for-like", "published"}, optional
         With bending (the cable's EI) or flexible as Du (default: like-for-like).
     options : dict, optional
-        See the module docstring.
+        See :data:`OPTIONS` (validated here too, for direct calls).
     progress : bool
         Show a tqdm bar over the output times.
 
@@ -713,17 +646,24 @@ def solve(
     -------
     Result
         Moments and shears NaN (not modelled) in the published variant; torsion is quasi-static.
+        ``result.stats``: the RK4 step used and its rule, RK4 steps (4 evaluations each), Newton
+        iterations of the static start, nodes inserted and removed, set-up (static state and
+        relaxation) and stepping wall times, and the warnings (relaxation stopped at its cap,
+        slack segments), also in ``meta["warnings"]``.
 
     Raises
     ------
     SolverError
-        For a step above the stability limit, a blow-up or NaN (with time and step).
+        For a step above the stability limit, a static state in compression (with
+        ``no_compression``), a blow-up or NaN (with time and step).
     ScenarioError
         For unknown or bad options.
     """
+    t0 = _time.perf_counter()
     model = LumpedModel.from_scenario(scenario, variant, options)
     st = model.settings
     relax_info = model.relax() if st.relax else {"relax_time_s": 0.0, "relax_converged": False}
+    t1 = _time.perf_counter()
     times = scenario.output_times()
     interval = scenario.simulation.output_interval
     # pre-run as motion, in chunks of one output interval
@@ -733,6 +673,7 @@ def solve(
         model.advance(t)
     rec = ResultRecorder(scenario.sigma())
     nodes_hist: list[int] = []
+    slack = {"output_times": 0, "segments_max": 0, "min_strain": 0.0, "first_time_s": None}
     iterator: Any = times
     if progress:
         from tqdm import tqdm
@@ -748,8 +689,29 @@ def solve(
         rec.record(float(tk), float(s_nodes[-1]), s_nodes, model.r[: model.n].copy(), loads,
                    twist=ld["twist_nodes"], load_s=ld["s_load"])
         nodes_hist.append(model.n)
+        if st.no_compression and ld["slack_segments"]:
+            slack["output_times"] += 1
+            slack["segments_max"] = max(slack["segments_max"], ld["slack_segments"])
+            slack["min_strain"] = min(slack["min_strain"], ld["min_strain"])
+            if slack["first_time_s"] is None:
+                slack["first_time_s"] = float(tk)
+    t2 = _time.perf_counter()
+    warnings = _run_warnings(st, relax_info, slack, len(times))
+    dt_used, rule = time_step(scenario, st.variant, options)
+    stats = RunStats(
+        dt=model.dt_min if math.isfinite(model.dt_min) else dt_used,
+        dt_rule=rule,
+        time_steps=model.steps,
+        nonlinear_iterations=int(relax_info.get("relax_iterations", 0)),
+        function_evaluations=4 * model.steps,
+        nodes_inserted=int(model.counters[0]),
+        nodes_removed=int(model.counters[1]),
+        setup_wall_time=t1 - t0,
+        stepping_wall_time=t2 - t1,
+        warnings=warnings,
+    )
     meta: dict[str, Any] = {
-        "method": METHOD,
+        "method": NAME,
         "variant": st.variant,
         "bending": st.bending,
         "torsion": "quasi-static GJ·(γ_v − γ_w)/ℓ (no torsional degree of freedom)" if st.bending else "not modelled",
@@ -765,9 +727,8 @@ def solve(
         "segment_length_m": st.l0,
         "damping_ratio": st.damping_ratio,
         "no_compression": st.no_compression,
-        "rk4_steps": model.steps,
-        "node_insertions": int(model.counters[0]),
-        "node_merges": int(model.counters[1]),
+        "slack": slack,
+        "warnings": list(warnings),
         "nodes_initial": st.segments + 1,
         "nodes_final": model.n,
         "nodes_max": max(nodes_hist),
@@ -775,4 +736,40 @@ def solve(
     }
     if not st.bending:
         meta["not_modelled"] = ["shear_normal", "shear_binormal", "moment_torsion", "moment_normal", "moment_binormal"]
-    return rec.build(meta)
+    return rec.build(meta, stats)
+
+
+def _run_warnings(st: LumpedSettings, relax_info: dict[str, Any], slack: dict[str, Any], n_out: int) -> list[str]:
+    """The run's warnings: an unconverged static start, slack segments (no compression carried)."""
+    out: list[str] = []
+    if st.relax and not relax_info.get("relax_converged", False):
+        capped = " at its cap" if relax_info.get("relax_capped") else ""
+        out.append(
+            f"static relaxation ({relax_info.get('relax_method')}) stopped{capped} after "
+            f"{relax_info.get('relax_time_s', 0.0):g} s of pseudo-time with residual "
+            f"{relax_info.get('relax_residual', math.nan):.3g} > relax_tolerance {st.relax_tolerance:g}: "
+            "the run starts from an unconverged static state"
+        )
+    if slack["output_times"]:
+        out.append(
+            f"segments slack (strain < 0, no compression carried) at {slack['output_times']} of {n_out} output "
+            f"times from t = {slack['first_time_s']:g} s (up to {slack['segments_max']} segments, strain down to "
+            f"{slack['min_strain']:.3g}); where the true state needs compression (a stiff or short rod) "
+            "the lumped chain does not represent it"
+        )
+    return out
+
+
+METHOD = MethodSpec(
+    name=NAME,
+    title="M2: Du-style lumped mass (axial springs, discrete bending, RK4 at its own stability limit)",
+    variants=VARIANTS,
+    options=OPTIONS,
+    time_step=time_step,
+    tolerance=TOLERANCE,
+    tolerance_note="end tensions, H and shape against the closed forms of physics.md §6: 0.5 % for the "
+                   "catenaries in one and two media (N = 40, static); 1 % for the two-point cable in a current, "
+                   "the tank cases (terminal angle within 0.5°), the cantilever elastica and the first string frequency",
+    models=models,
+    solve=solve,
+)
