@@ -74,14 +74,3 @@ class Environment:
     air_density: float = 1.205
     gravity: float = 9.81
     current: Current = field(default_factory=Current)
-
-    def density(self, wet_fraction: float | FloatArray) -> FloatArray:
-        """Density of the medium for a given wet fraction, kg/m³ (ρ_a + F (ρ_w − ρ_a)).
-
-        Parameters
-        ----------
-        wet_fraction : float or ndarray, shape (n,)
-            Fraction in water, 0 (air) … 1 (water).
-        """
-        f = np.asarray(wet_fraction, dtype=float)
-        return self.air_density + f * (self.water_density - self.air_density)

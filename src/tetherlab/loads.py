@@ -572,11 +572,6 @@ class CableLoads:
         """The load record of this cable and environment."""
         return load_params(self.cable, self.environment)
 
-    # -- media -----------------------------------------------------------------------
-    def density(self, wet_fraction: FloatArray) -> FloatArray:
-        """Fluid density ρ(F) for wet fractions, kg/m³; shape (n,)."""
-        return self.environment.density(wet_fraction)
-
     # -- weight, buoyancy, inertia -----------------------------------------------------
     def _weight_and_added_mass(self, wet_fraction: FloatArray) -> tuple[FloatArray, FloatArray]:
         wet = np.ascontiguousarray(np.asarray(wet_fraction, dtype=float).reshape(-1))
