@@ -19,7 +19,7 @@ import mujoco
 
 from tetherlab import reference as ref
 from tetherlab.scenario import Scenario, load_scenario
-from tetherlab.solvers import SolverError, run
+from tetherlab.solvers import SolverError, run, validate_options
 from tetherlab.solvers import mujoco_scene as ms
 from tetherlab.statics import StaticState
 
@@ -269,6 +269,29 @@ def test_passive_callback_is_restored_after_success_and_failure() -> None:
     assert mujoco.get_mjcb_passive() is before
 
 
+def test_scenario_dt_is_substepped_or_honoured_and_stated_in_the_stats() -> None:
+    """dt 0.1 s runs as 20 substeps of 0.005 s; dt 0.001 s is honoured; 0.007 s becomes 2 × 0.0035 s.
+    The rule is known before solving and the Result's stats carry the step actually used."""
+    sc = load_scenario(SCENARIOS / "catenary_air.toml").override({"simulation": {"duration": 0.2}})
+    given = {"vertices": 11, "settle": 0.05}
+    opts = validate_options(ms.METHOD, given, "test")
+    for dt_scenario, dt_used, n_sub in ((0.1, 0.005, 20), (0.001, 0.001, 1), (0.007, 0.0035, 2)):
+        grid = {"dt": dt_scenario, "output_interval": dt_scenario}   # outputs on the scenario's grid
+        dt, rule = ms.METHOD.time_step(sc.override({"simulation": grid}), "default", opts)
+        assert abs(dt - dt_used) < 1e-15, (dt_scenario, dt)
+        assert (f"{n_sub} substeps" in rule) == (n_sub > 1), rule
+    fine = sc.override({"simulation": {"dt": 0.001}})
+    r = run(fine, "mujoco", options=given)
+    st = r.stats
+    assert st.dt == 0.001 and st.dt_rule == ms.METHOD.time_step(fine, "default", opts)[1]
+    assert st.time_steps == 200                               # 0.2 s at the honoured 0.001 s
+    assert st.nonlinear_iterations >= st.time_steps           # MuJoCo's Newton: at least one per step
+    assert st.function_evaluations >= st.time_steps           # one load evaluation per mj_step at least
+    assert st.setup_wall_time > 0.0 and st.stepping_wall_time > 0.0
+    assert st.rebuilds == st.nodes_inserted == st.nodes_removed == 0   # fixed pay-out
+    assert any("EI" in w for w in st.warnings) == (sc.cable.EI < 0.05)
+
+
 def test_rov_path_error_raises_with_time_and_value() -> None:
     sc = load_scenario(SCENARIOS / "paper_acceleration.toml").override({"simulation": {"duration": 1.0}})
     with pytest.raises(SolverError) as exc:
@@ -293,6 +316,7 @@ def test_end_tensions_agree_with_m1_on_paper_acceleration(paper_runs: tuple) -> 
     M1 output time (measured at dt = 0.005: 1.2 % at the vehicle, 1.6 % at the winch)."""
     m1, m4 = paper_runs
     assert m4.stats.rebuilds > 10                   # the pay-out really moved the end along the cable
+    assert m4.stats.rebuilds == m4.stats.nodes_inserted + m4.stats.nodes_removed
     for k in (0, -1):
         a = np.interp(m1.time, m4.time, m4.tension[:, k])
         err = np.max(np.abs(a / m1.tension[:, k] - 1.0))
