@@ -6,16 +6,12 @@ Every tolerance is a named constant; references come from :mod:`tetherlab.refere
 from __future__ import annotations
 
 import math
-import os
 from collections.abc import Callable
 from pathlib import Path
 
+import mujoco
 import numpy as np
 import pytest
-
-os.environ.setdefault("MUJOCO_GL", "egl")
-
-import mujoco
 
 from tetherlab import reference as ref
 from tetherlab.scenario import Scenario, load_scenario
