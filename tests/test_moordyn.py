@@ -12,6 +12,7 @@ pytest.importorskip("moordyn", reason="moordyn is not installed (pip install -e 
 
 from tetherlab import bench  # noqa: E402
 from tetherlab.peers.moordyn_peer import compare_with_lumped, not_representable, run_moordyn, write_deck  # noqa: E402
+from tetherlab.reference import reference_for  # noqa: E402
 from tetherlab.scenario import ScenarioError  # noqa: E402
 
 pytestmark = pytest.mark.peers
@@ -32,9 +33,9 @@ def submerged():
 
 @pytest.fixture(scope="module")
 def closed_form_ends(submerged):
-    tgt = bench.closed_form_target(submerged)
-    assert tgt is not None, "the submerged catenary must have its closed form in tetherlab.reference"
-    return tgt.tension(np.zeros(1), np.array([submerged.cable.length]), np.array([0.0, 1.0]))[0]
+    ref = reference_for(submerged)
+    assert ref is not None, "the submerged catenary must have its closed form in tetherlab.reference"
+    return np.asarray(ref.tension(np.array([0.0, submerged.cable.length])), dtype=float)
 
 
 def test_submerged_catenary_is_representable_and_others_are_refused(submerged) -> None:
@@ -63,7 +64,8 @@ def test_moordyn_end_tensions_match_the_closed_form(submerged, closed_form_ends)
     rel = np.abs(ends / closed_form_ends[None, :] - 1.0)
     assert np.all(rel < END_TENSION_TOL), f"MoorDyn {ends} vs closed form {closed_form_ends}: {rel}"
     assert set(res.not_modelled) == {"shear_normal", "shear_binormal", "moment_torsion", "moment_normal", "moment_binormal"}
-    assert res.meta["steps"] == round(submerged.simulation.duration / DT)
+    assert res.stats is not None and res.stats.time_steps == round(submerged.simulation.duration / DT)
+    assert res.stats.dt == DT and res.stats.function_evaluations == 4 * res.stats.time_steps
     np.testing.assert_allclose(res.position[:, 0], np.tile([0.0, -20.0, -6.0], (res.time.size, 1)), atol=PRESCRIBED_END_TOL)
     np.testing.assert_allclose(res.position[:, -1], np.tile([0.0, 0.0, -1.0], (res.time.size, 1)), atol=PRESCRIBED_END_TOL)
 
@@ -85,3 +87,4 @@ def test_lumped_beside_moordyn_same_n_and_dt(submerged, closed_form_ends) -> Non
     assert np.all(np.abs(lumped / closed_form_ends - 1.0) < END_TENSION_TOL), (lumped, closed_form_ends)
     # the speed ratio is reported by `tetherlab bench` and comparisons/bench_moordyn.py, never asserted
     assert row["segments"] == SEGMENTS and row["dt"] == DT and row["zeta"] > 0
+    assert row["stepping_lumped_s_per_s"] > 0

@@ -33,7 +33,7 @@ from typing import Any, Iterator
 import numpy as np
 from numpy.typing import NDArray
 
-from tetherlab.result import Result, ResultRecorder
+from tetherlab.result import Result, ResultRecorder, RunStats
 from tetherlab.scenario import Scenario, ScenarioError
 
 FloatArray = NDArray[np.float64]
@@ -238,6 +238,7 @@ def run_moordyn(
     n = int(segments if segments is not None else scenario.simulation.segments)
     ell = float(scenario.motion.length(scenario.t_start))
     c = scenario.cable
+    given_dt = dt is not None
     if dt is None:
         omega = (2.0 / (ell / n)) * math.sqrt(c.EA / c.mass_per_length)
         dt = 0.2 * 2.8 / omega
@@ -296,6 +297,14 @@ def run_moordyn(
             text = console.read_text(errors="replace") if console.exists() else ""
             log.debug("MoorDyn console output:\n%s", text)
         deck_text = deck.read_text()
+    stats = RunStats(
+        dt=float(dt),
+        dt_rule="MoorDyn dtM as given" if given_dt else "MoorDyn dtM = 0.2 × 2.8/ω_max (ω_max = (2/l)√(EA/m))",
+        time_steps=steps,
+        function_evaluations=4 * steps,  # RK4
+        setup_wall_time=init_done - start,
+        stepping_wall_time=step_time,
+    )
     return recorder.build(
         {
             "method": "moordyn",
@@ -313,7 +322,8 @@ def run_moordyn(
             "ic_time": ic_time,
             "deck": deck_text,
             "not_modelled": ["shear_normal", "shear_binormal", "moment_torsion", "moment_normal", "moment_binormal"],
-        }
+        },
+        stats,
     )
 
 
@@ -365,7 +375,9 @@ def compare_with_lumped(
     dict
         ``segments``, ``dt``, ``zeta``, ``duration``; ``wall_lumped_s``, ``wall_moordyn_s`` (totals over d,
         medians); ``marginal_lumped_s_per_s``, ``marginal_moordyn_s_per_s``; ``speed_ratio``
-        (M2 / MoorDyn marginal cost; > 1: MoorDyn is faster) and ``total_ratio``; end tensions of
+        (M2 / MoorDyn marginal cost; > 1: MoorDyn is faster), ``stepping_lumped_s_per_s`` and
+        ``stepping_ratio`` (M2's ``result.stats.stepping_wall_time`` per simulated second over
+        MoorDyn's) and ``total_ratio``; end tensions of
         both at the last output time (``tension_lower_*``, ``tension_upper_*``, N) and
         ``tension_rel_diff`` (max over the two ends of |T_M2 − T_MD| / |T_MD|).
     """
@@ -380,6 +392,7 @@ def compare_with_lumped(
     zeta = float(first.meta.get("damping_ratio", DEFAULT_ZETA))
     walls: dict[tuple[str, int], list[float]] = {}
     step_rates: list[float] = []
+    lumped_rates: list[float] = []
     res_l = res_m = None
     for _ in range(max(1, repeats)):
         for k, s_ in ((1, sc), (2, sc2)):
@@ -388,6 +401,8 @@ def compare_with_lumped(
             walls.setdefault(("l", k), []).append(float(rl.meta["wall_time_s"]))
             walls.setdefault(("m", k), []).append(float(rm.meta["wall_time_s"]))
             step_rates.append(float(rm.meta["wall_time_steps_s"]) / (k * d))
+            if rl.stats is not None:
+                lumped_rates.append(rl.stats.stepping_wall_time / (k * d))
             if k == 1:
                 res_l, res_m = rl, rm
     assert res_l is not None and res_m is not None
@@ -407,6 +422,9 @@ def compare_with_lumped(
         "marginal_moordyn_s_per_s": marg_m,
         "speed_ratio": marg_l / marg_m if marg_m > 0 and marg_l > 0 else float("nan"),
         "total_ratio": med[("l", 1)] / med[("m", 1)],
+        # stepping alone on both sides (M2's result.stats.stepping_wall_time, MoorDyn's Step calls)
+        "stepping_lumped_s_per_s": float(statistics.median(lumped_rates)) if lumped_rates else float("nan"),
+        "stepping_ratio": (float(statistics.median(lumped_rates)) / marg_m) if lumped_rates and marg_m > 0 else float("nan"),
         "tension_lower_lumped": tl[0],
         "tension_upper_lumped": tl[1],
         "tension_lower_moordyn": tm[0],
