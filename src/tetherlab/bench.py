@@ -27,7 +27,6 @@ Nothing here knows a method's internals. Timings are reported, never asserted.
 from __future__ import annotations
 
 import datetime as _dt
-import json
 import logging
 import math
 import signal
@@ -40,8 +39,8 @@ from typing import Any, Iterable, Sequence
 import numpy as np
 
 from tetherlab import evaluate
-from tetherlab.atomic import atomic_write_text, jsonable
-from tetherlab.evaluate import METRICS, Reference, Runner, fmt, markdown_table
+from tetherlab.atomic import jsonable
+from tetherlab.evaluate import METRICS, Reference, Runner
 from tetherlab.result import Result
 from tetherlab.scenario import Scenario, ScenarioError, load_scenario
 

@@ -64,7 +64,7 @@ CACHE_ENV: str = "TETHERLAB_CACHE"
 #: modules that do not change a solution (presentation and evaluation): left out of the code hash
 NOT_IN_CODE_HASH: frozenset[str] = frozenset(
     {"compare.py", "bench.py", "figures.py", "evaluate.py", "cli.py", "rerun_log.py", "mujoco_env.py",
-     "runner.py", "regression.py", "bench_report.py", "presentation.py", "resources.py"}
+     "runner.py", "regression.py", "bench_report.py", "observations.py", "presentation.py", "resources.py"}
 )
 #: the loads reported at the ends, with units
 END_QUANTITIES: tuple[tuple[str, str], ...] = (

@@ -4,7 +4,9 @@
 ``comparisons/fig9.py``):
 
 * **Static state once.** The shared static state (:func:`tetherlab.statics.static_state`) is
-  solved in the parent and handed to every worker, which then does not solve it again.
+  solved in the parent and handed to every worker, which then does not solve it again; only
+  the first (longest) job, started at once so that the second core is not idle meanwhile,
+  solves its own.
 * **Longest first.** Jobs start in decreasing order of their expected wall time: the wall time
   of the same job on the same scenario last time (kept in ``<cache>/wall_times.json``), jobs
   never timed before first, the converged-reference run first among those.
@@ -249,7 +251,10 @@ def _static_cache(scenario: Scenario) -> dict[str, Any]:
 
 
 class _Caught:
+    """The first signal caught (``signum``); ``raise_now`` makes the handler raise :class:`Interrupted`."""
+
     signum: int | None = None
+    raise_now: bool = False
 
 
 @contextlib.contextmanager
@@ -257,6 +262,7 @@ def catch_signals(raise_in_main: bool) -> Iterator[_Caught]:
     """Catch SIGINT and SIGTERM while the block runs: record the signal, or (``raise_in_main``)
     raise :class:`Interrupted` in the main thread. Outside the main thread: no handlers."""
     caught = _Caught()
+    caught.raise_now = raise_in_main
     if threading.current_thread() is not threading.main_thread():
         yield caught
         return
@@ -264,7 +270,7 @@ def catch_signals(raise_in_main: bool) -> Iterator[_Caught]:
     def handler(signum: int, _frame: Any) -> None:
         first = caught.signum is None
         caught.signum = caught.signum or signum
-        if raise_in_main and first:
+        if caught.raise_now and first:
             raise Interrupted(signum)
 
     old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
@@ -310,24 +316,32 @@ def _stop(procs: Sequence[Any]) -> None:
 # ---------------------------------------------------------------------------------------
 
 
+def _launch(ctx: Any, payload: tuple[dict[str, Any], str | None], job: Job, statics_cache: dict[str, Any]) -> tuple[Any, Any, float]:
+    recv, send = ctx.Pipe(duplex=False)
+    proc = ctx.Process(target=_worker, args=(send, payload, job, statics_cache), daemon=True, name=f"tetherlab-{job.label}")
+    _start_ignoring_sigint(proc)
+    send.close()
+    return proc, recv, _time.perf_counter()
+
+
 def _run_parallel(scenario: Scenario, jobs: list[Job], workers: int, bar: Any) -> tuple[list[dict[str, Any] | None], int | None]:
+    """The parallel loop: the longest job starts at once (solving its own static state) while the
+    parent solves the static state for all the others; then up to ``workers`` jobs run at a time."""
     payload = (scenario.raw, str(scenario.source) if scenario.source is not None else None)
-    statics_cache = _static_cache(scenario)
     ctx = multiprocessing.get_context("spawn")
     order = schedule(scenario, jobs)
     outcomes: list[dict[str, Any] | None] = [None] * len(jobs)
     active: dict[int, tuple[Any, Any, float]] = {}
-    with catch_signals(raise_in_main=False) as caught:
+    with catch_signals(raise_in_main=True) as caught:
         try:
+            k = order.pop(0)
+            active[k] = _launch(ctx, payload, jobs[k], {})
+            statics_cache = _static_cache(scenario)  # an interrupt here raises Interrupted
+            caught.raise_now = False  # from here on the loop polls the flag
             while (order or active) and caught.signum is None:
                 while order and len(active) < workers and caught.signum is None:
                     k = order.pop(0)
-                    recv, send = ctx.Pipe(duplex=False)
-                    proc = ctx.Process(target=_worker, args=(send, payload, jobs[k], statics_cache), daemon=True,
-                                       name=f"tetherlab-{jobs[k].label}")
-                    _start_ignoring_sigint(proc)
-                    send.close()
-                    active[k] = (proc, recv, _time.perf_counter())
+                    active[k] = _launch(ctx, payload, jobs[k], statics_cache)
                 multiprocessing.connection.wait([c for _, c, _ in active.values()] + [p.sentinel for p, _, _ in active.values()], timeout=POLL)
                 for k in list(active):
                     out = _collect(*active[k], caught)
@@ -336,7 +350,10 @@ def _run_parallel(scenario: Scenario, jobs: list[Job], workers: int, bar: Any) -
                         active.pop(k)[0].join(1.0)
                         bar.set_postfix_str(jobs[k].method)
                         bar.update()
+        except Interrupted:
+            pass
         finally:
+            caught.raise_now = False
             _stop([p for p, _, _ in active.values()])
             for _, c, _ in active.values():
                 c.close()
