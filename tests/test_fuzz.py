@@ -4,8 +4,9 @@ Malformed scenarios are made from the shipped ones (after ``base`` merging) by o
 each: an unknown key, a value of the wrong type, a non-physical or out-of-range value, an
 unsafe name, a time grid the methods cannot share, a broken structure (a table replaced, a
 section removed, an unknown ``[methods.*]`` table), a broken encoding (UTF-16, latin-1, stray
-bytes, NUL); malformed ``--options`` are bad JSON, JSON that is not an object, unknown
-options and wrong-typed values of declared options. Each must give exit status 2, exactly
+bytes, NUL); malformed command lines are ``--options`` with bad JSON, JSON that is not an
+object, unknown options or wrong-typed values of declared options, and unknown ``--method``
+or ``--variant`` names. Each must give exit status 2, exactly
 one line on stderr naming the offending key, no traceback, and no file written.
 
 The run is seeded (``derandomize``) so it is reproducible, keeps no example database, and
@@ -192,10 +193,22 @@ def malformed_scenario(draw: st.DrawFn) -> tuple[bytes, str]:
 
 
 @st.composite
-def malformed_options(draw: st.DrawFn) -> tuple[str, str, str]:
-    """(method, the --options string, the key the message must name)."""
+def malformed_options(draw: st.DrawFn) -> tuple[list[str], str]:
+    """(the command-line arguments after the scenario, the key the message must name)."""
     method = draw(st.sampled_from(sorted(solvers.METHODS)))
-    kind = draw(st.sampled_from(["bad_json", "not_object", "unknown", "wrong_type"]))
+    kind = draw(st.sampled_from(["bad_json", "not_object", "unknown", "wrong_type", "method", "variant"]))
+    if kind == "method":
+        name = draw(st.one_of(identifiers, st.text(min_size=1, max_size=10)).filter(lambda m: m.strip() not in solvers.METHODS))
+        return [f"--method={name}"], "--method"
+    if kind == "variant":
+        name = draw(st.text(min_size=1, max_size=12).filter(lambda v: v not in solvers.variants(method)))
+        return ["--method", method, f"--variant={name}"], "--variant"
+    text, key = _bad_options(draw, method, kind)
+    return ["--method", method, f"--options={text}"], key
+
+
+def _bad_options(draw: st.DrawFn, method: str, kind: str) -> tuple[str, str]:
+    """(an --options string, the key the message must name)."""
     if kind == "bad_json":
         text = draw(st.one_of(st.text(min_size=1, max_size=20), st.just("{bad json"), st.just("{'a': 1}"),
                               st.just('{"a": }'), st.just("{,}")))
@@ -204,11 +217,11 @@ def malformed_options(draw: st.DrawFn) -> tuple[str, str, str]:
             text = "{" + text  # valid JSON by chance: break it
         except ValueError:
             pass
-        return method, text, "--options"
+        return text, "--options"
     if kind == "not_object":
         value = draw(st.one_of(st.lists(st.integers(), max_size=3), st.integers(), st.text(max_size=5), st.none(),
                                st.booleans(), st.floats(allow_nan=False, allow_infinity=False)))
-        return method, json.dumps(value), "--options"
+        return json.dumps(value), "--options"
     spec = getattr(solvers.load_method(method), "METHOD", None)
     declared = spec.options if isinstance(spec, solvers.MethodSpec) else ()
     if kind == "wrong_type" and declared:
@@ -216,10 +229,10 @@ def malformed_options(draw: st.DrawFn) -> tuple[str, str, str]:
         wrong = {bool: st.one_of(st.integers(), st.text(max_size=4)), int: st.one_of(st.text(max_size=4), st.lists(st.integers())),
                  float: st.one_of(st.text(max_size=4), st.booleans(), st.lists(st.integers())),
                  str: st.one_of(st.integers(), st.booleans(), st.lists(st.integers()))}[opt.type]
-        return method, json.dumps({opt.name: draw(wrong)}), opt.name
+        return json.dumps({opt.name: draw(wrong)}), opt.name
     names = {o.name for o in declared}
     key = draw(identifiers.filter(lambda k: k not in names)) + "_nosuch"
-    return method, json.dumps({key: draw(st.one_of(st.integers(), st.text(max_size=4)))}), key
+    return json.dumps({key: draw(st.one_of(st.integers(), st.text(max_size=4)))}), key
 
 
 # ---------------------------------------------------------------------------------------
@@ -278,17 +291,17 @@ def test_fuzz_malformed_options(capsys):
 
     @settings(FUZZ, max_examples=N_OPTION_CASES)
     @given(malformed_options())
-    def check(case: tuple[str, str, str]) -> None:
-        method, text, key = case
+    def check(case: tuple[list[str], str]) -> None:
+        args, key = case
         with tempfile.TemporaryDirectory() as tmp:
             path = Path(tmp) / "case.toml"
             path.write_bytes(valid)
-            refused(["run", str(path), "--method", method, f"--options={text}", "-q"], key, Path(tmp))
+            refused(["run", str(path), *args, "-q"], key, Path(tmp))
         seen.append(key)
 
     check()
     with capsys.disabled():
-        print(f"\nfuzz: {len(seen)} malformed --options strings refused")
+        print(f"\nfuzz: {len(seen)} malformed --options, --method and --variant values refused")
     assert len(seen) >= N_OPTION_CASES
 
 
