@@ -252,6 +252,18 @@ def test_compare_all_failed_exit_status(standin, tmp_path):
         compare.compare(sc, methods=["standin", "no_such_method"], out_dir=tmp_path, parallel=False)
 
 
+def test_cli_refuses_a_bogus_reference_before_solving(standin, tmp_path, capsys):
+    calls = []
+    solve = standin.solve
+    standin.solve = lambda *a, **k: calls.append(1) or solve(*a, **k)
+    out = tmp_path / "out"
+    status = cli.main(["compare", str(SCENARIOS / "catenary_two_media.toml"), "--methods", "standin", "--reference", "bogus",
+                       "--out", str(out), "--serial", "-q"])
+    err = capsys.readouterr().err
+    assert status == 2 and "--reference" in err and "bogus" in err and len(err.strip().splitlines()) == 1
+    assert not calls and not out.exists(), "refused before any solving or writing"
+
+
 def test_serial_interrupt_keeps_finished_runs(standin, tmp_path):
     """SIGINT during the second run: the first Result is kept, nothing after it runs, the tables
     say INCOMPLETE, the exit status is 130 and no figure or temporary file is written."""

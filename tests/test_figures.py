@@ -76,3 +76,22 @@ def test_horizontal_axis_vertical_cable_falls_back():
     res = _static_result(sc)  # hangs straight down: no chord direction
     ax = figures.horizontal_axis(res)
     assert np.linalg.norm(ax) == pytest.approx(1.0) and ax[2] == 0.0
+
+
+def test_bench_plots_written(tmp_path):
+    """The bench plots from a synthetic report: errors falling as h and h², a scaling row per N."""
+    from tetherlab.bench import Point
+
+    pts = []
+    for m, order in (("a", 1.0), ("b", 2.0)):
+        for n in (10, 20, 40):
+            for sweep, h in (("space", 1.0 / n), ("time", 0.1 / n)):
+                pts.append(Point(m, None, "s1", sweep, n, 0.1, h, tension_error=h**order, shape_error=0.1 * h**order,
+                                 wall_time_s=1e-3 * n * (3 - order)).__dict__)
+    rows = [{"method": m, "variant": None, "segments": n, "status": "ok", "cost_per_sim_s": 1e-3 * n**p}
+            for m, p in (("a", 1.0), ("b", 1.2)) for n in (20, 40, 80)]
+    report = {"points": pts, "scaling": {"rows": rows, "exponents": {"a": 1.0, "b": 1.2}}}
+    paths = figures.bench_plots(report, tmp_path)
+    assert [p.name for p in paths] == ["pareto_s1.png", "convergence_s1.png", "scaling.png"]
+    for p in paths:
+        _assert_png(p)
