@@ -235,3 +235,12 @@ def test_run_of_a_real_method_takes_counts_from_its_stats() -> None:
     assert res.stats is not None and res.stats.dt == sc.simulation.dt
     assert res.stats.time_steps == n_steps
     assert res.stats.nonlinear_iterations >= n_steps  # at least one Newton iteration per step
+
+
+def test_docs_list_the_declared_methods() -> None:
+    text = (Path(__file__).resolve().parents[1] / "docs" / "methods.md").read_text(encoding="utf-8")
+    begin, end = "<!-- methods:begin -->\n", "<!-- methods:end -->"
+    assert begin in text and end in text
+    assert text.split(begin, 1)[1].split(end, 1)[0] == solvers.describe_methods(), (
+        "docs/methods.md is out of date with the METHOD declarations: regenerate its generated section"
+    )

@@ -314,6 +314,45 @@ def variants(name: str) -> tuple[str, ...]:
     return method_spec(name).variants
 
 
+def describe_methods(names: list[str] | None = None) -> str:
+    """Markdown of the registered methods, read from their declarations (docs/methods.md).
+
+    Parameters
+    ----------
+    names : list of str, optional
+        Methods to describe (default: all registered, in registry order).
+
+    Returns
+    -------
+    str
+        One section per method: title, variants, tolerance and the options table.
+    """
+    out: list[str] = []
+    for name in names if names is not None else list(METHODS):
+        spec = method_spec(name)
+        out.append(f"### `{spec.name}`: {spec.title}")
+        out.append("")
+        out.append(f"Variants: {', '.join(f'`{v}`' for v in spec.variants)} (the first is the default). "
+                   f"Tolerance against a closed form: {spec.tolerance:g} ({spec.tolerance_note}).")
+        out.append("")
+        out.append("| option | type | default | unit | range | meaning |")
+        out.append("|---|---|---|---|---|---|")
+        for o in spec.options:
+            if o.choices is not None:
+                rng = ", ".join(f"`{c}`" for c in o.choices)
+            elif o.low is not None or o.high is not None:
+                lo = "−∞" if o.low is None else f"{o.low:g}"
+                hi = "∞" if o.high is None else f"{o.high:g}"
+                rng = f"[{lo}, {hi}]"
+            else:
+                rng = "—"
+            default = "chosen by the method" if o.default is None else f"`{o.default!r}`".replace("|", "\\|")
+            meaning = o.meaning.replace("|", "\\|")
+            out.append(f"| `{o.name}` | {o.type.__name__} | {default} | {o.unit} | {rng} | {meaning} |")
+        out.append("")
+    return "\n".join(out).rstrip() + "\n"
+
+
 def resolve(
     scenario: Scenario, method: str, variant: str | None = None, options: Mapping[str, Any] | None = None
 ) -> tuple[MethodSpec, str, dict[str, Any]]:
