@@ -30,6 +30,7 @@ from __future__ import annotations
 import math
 import typing
 from dataclasses import dataclass
+from functools import cached_property
 
 import numba
 import numpy as np
@@ -567,9 +568,9 @@ class CableLoads:
     cable: CableProperties
     environment: Environment
 
-    @property
+    @cached_property
     def params(self) -> LoadParams:
-        """The load record of this cable and environment."""
+        """The load record of this cable and environment (built once)."""
         return load_params(self.cable, self.environment)
 
     # -- weight, buoyancy, inertia -----------------------------------------------------

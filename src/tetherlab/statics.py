@@ -67,7 +67,9 @@ class StaticState:
     length : float
         ℓ at ``t_start``, m.
     info : dict
-        Solver statistics: method (single shooting, collocation, analytic), iterations, residual.
+        Solver statistics: method (single shooting, collocation, dynamic relaxation +
+        collocation, analytic), iterations, residual, and ``warnings`` (list of str, e.g. that
+        the fallback was used) for the method's ``RunStats.warnings``.
     """
 
     s: FloatArray
@@ -729,5 +731,6 @@ def _state(
     else:
         entry = float("nan")
     info["crossings"] = list(crossings)
+    info.setdefault("warnings", [])
     return StaticState(s=s, position=pos, tangent=tangent, force=force, moment=moment,
                        wet_length=float(wet_length), entry_angle=entry, length=ell, info=info)
