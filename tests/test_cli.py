@@ -225,9 +225,12 @@ def test_valid_run_writes_under_cwd_logs(in_tmp, capsys):
 
 
 def test_library_import_sets_no_environment_variable():
-    code = (
-        "import os, json; before = dict(os.environ); import tetherlab, tetherlab.solvers as s; "
-        "[s.load_method(m) for m in s.METHODS]; import tetherlab.compare, tetherlab.bench, tetherlab.cli; "
+    code = (  # import every module of the package (an optional peer that is not installed is skipped)
+        "import os, json, importlib, pkgutil; before = dict(os.environ); import tetherlab\n"
+        "for m in pkgutil.walk_packages(tetherlab.__path__, 'tetherlab.'):\n"
+        "    try: importlib.import_module(m.name)\n"
+        "    except ImportError as exc:\n"
+        "        if 'moordyn' not in str(exc).lower(): raise\n"
         "after = dict(os.environ); print(json.dumps(sorted(k for k in after if before.get(k) != after[k])))"
     )
     env = {k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "PYOPENGL_PLATFORM")}
