@@ -353,32 +353,46 @@ class ScalingRow:
     status: str = "ok"
     error: str | None = None
     dt_used: float | None = None
+    time_steps: int | None = None
+
+    @property
+    def real_time_factor(self) -> float:
+        """Simulated seconds per second of stepping wall time (1 / ``cost_per_sim_s``)."""
+        return 1.0 / self.cost_per_sim_s if self.cost_per_sim_s and math.isfinite(self.cost_per_sim_s) else float("nan")
+
+    @property
+    def per_step_s(self) -> float:
+        """Stepping wall time per time step, s (NaN without a step count)."""
+        if not self.time_steps or not math.isfinite(self.cost_per_sim_s):
+            return float("nan")
+        return self.cost_per_sim_s * self.duration / self.time_steps
 
 
-def _median_run(runner: Runner, sc: Scenario, method: str, variant: str | None, repeats: int) -> tuple[float, float, float | None]:
-    """(median wall, median stepping wall or NaN, dt used) over repeats."""
+def _median_run(runner: Runner, sc: Scenario, method: str, variant: str | None, repeats: int
+                ) -> tuple[float, float, dict[str, Any]]:
+    """(median wall, median stepping wall or NaN, the last run's statistics) over repeats."""
     walls, steps = [], []
-    dt_used = None
+    st: dict[str, Any] = {}
     for _ in range(max(1, repeats)):
         res = runner(sc, method, variant=variant)
         walls.append(float(res.meta.get("wall_time_s", float("nan"))))
         st = evaluate.stats_cells(res)
         steps.append(float(st["stepping_wall_s"]) if st["stepping_wall_s"] else float("nan"))
-        dt_used = st["dt_used_s"]
         if walls[-1] > REPEAT_WALL_LIMIT:
             break
-    return float(statistics.median(walls)), float(statistics.median(steps)), dt_used
+    return float(statistics.median(walls)), float(statistics.median(steps)), st
 
 
 def _scaling_row(runner: Runner, base: Scenario, method: str, variant: str | None, n: int, duration: float, repeats: int) -> ScalingRow:
     nan = float("nan")
     try:
-        w1, s1, dt_used = _median_run(runner, with_resolution(base, segments=n, duration=duration), method, variant, repeats)
+        w1, s1, st = _median_run(runner, with_resolution(base, segments=n, duration=duration), method, variant, repeats)
+        extra = {"dt_used": st["dt_used_s"], "time_steps": st["time_steps"]}
         if math.isfinite(s1) and s1 > 0:
-            return ScalingRow(method, variant, n, duration, w1, nan, s1 / duration, w1 / duration, dt_used=dt_used)
+            return ScalingRow(method, variant, n, duration, w1, nan, s1 / duration, w1 / duration, **extra)
         w2, _, _ = _median_run(runner, with_resolution(base, segments=n, duration=2 * duration), method, variant, repeats)
         marginal = (w2 - w1) / duration
-        row = ScalingRow(method, variant, n, duration, w1, w2, marginal if marginal > 0 else nan, w1 / duration, dt_used=dt_used)
+        row = ScalingRow(method, variant, n, duration, w1, w2, marginal if marginal > 0 else nan, w1 / duration, **extra)
         if not marginal > 0:
             row.error = "wall time did not grow with the simulated time (timing noise)"
         return row
@@ -569,7 +583,8 @@ def make_report(config: BenchConfig, points: Sequence[Point], targets: dict[str,
         "targets": jsonable(targets),
         "points": [jsonable(asdict(p)) for p in points],
         "orders": jsonable(_orders(points, config.methods)),
-        "scaling": {"rows": [jsonable(asdict(r)) for r in srows], "exponents": jsonable(exps or {})},
+        "scaling": {"rows": [jsonable({**asdict(r), "real_time_factor": r.real_time_factor, "per_step_s": r.per_step_s})
+                             for r in srows], "exponents": jsonable(exps or {})},
         "moordyn": jsonable(md or {"status": "skipped", "reason": "not reached", "rows": []}),
     }
 

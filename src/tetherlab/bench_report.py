@@ -133,8 +133,9 @@ def markdown_report(report: dict[str, Any]) -> str:
 def _scaling_lines(sc: dict[str, Any]) -> list[str]:
     if not sc["rows"]:
         return []
-    out = ["## Scaling: stepping wall time per simulated second against N", "",
-           f"Scenario {SCALING_SCENARIO}; RunStats' stepping wall time / d (set-up excluded), each method as declared.", ""]
+    out = ["## Scaling: stepping cost against N", "",
+           f"Scenario {SCALING_SCENARIO}, each method as declared; RunStats' stepping wall time (set-up excluded). "
+           "Per N: wall time per simulated second (s/s) / real-time factor (×) / cost per time step (ms).", ""]
     ns = sorted({r["segments"] for r in sc["rows"]})
     body = []
     for method, variant in dict.fromkeys((r["method"], r["variant"]) for r in sc["rows"]):
@@ -142,7 +143,11 @@ def _scaling_lines(sc: dict[str, Any]) -> list[str]:
         cells = []
         for n in ns:
             r = next((r for r in sc["rows"] if r["method"] == method and r["variant"] == variant and r["segments"] == n), None)
-            cells.append(fmt(r["cost_per_sim_s"]) if r and r["status"] == "ok" else "failed")
+            if r is None or r["status"] != "ok":
+                cells.append("failed")
+                continue
+            ms = r.get("per_step_s")
+            cells.append(f"{fmt(r['cost_per_sim_s'], 3)} / {fmt(r.get('real_time_factor'), 3)} / {fmt(None if ms is None else 1e3 * ms, 3)}")
         body.append([lab] + cells + [fmt(sc["exponents"].get(lab), 3)])
     out.append(markdown_table(["method"] + [f"N = {n}" for n in ns] + ["exponent p (cost ∝ N^p)"], body))
     return out
