@@ -35,6 +35,7 @@ from typing import Any, NoReturn, Sequence
 import numpy as np
 
 from tetherlab.scenario import ScenarioError, load_scenario
+from tetherlab.solvers import SolverError
 
 log = logging.getLogger("tetherlab")
 
@@ -500,14 +501,13 @@ def _error(message: str) -> None:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the ``tetherlab`` command line; returns the exit status (see the module docstring)."""
-    from tetherlab.solvers import SolverError
-
-    _headless_default()
-    args = build_parser().parse_args(argv)
-    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
-    _progress.__init__()
-    previous = _install_signal_handlers()
+    global _progress
+    _progress = _Progress()
+    previous = _install_signal_handlers()  # first: a Ctrl-C while importing is one line too
     try:
+        _headless_default()
+        args = build_parser().parse_args(argv)
+        logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
         return int(args.func(args))
     except ScenarioError as exc:
         _error(str(exc))
@@ -522,10 +522,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         _error(str(exc))
         return code
     except OSError as exc:
-        _error(f"{exc.filename + ': ' if getattr(exc, 'filename', None) else ''}{exc.strerror or exc}")
+        _error(f"{str(exc.filename) + ': ' if getattr(exc, 'filename', None) else ''}{exc.strerror or exc}")
         return EXIT_INPUT
     except KeyboardInterrupt as exc:
         signum = int(getattr(exc, "signum", None) or signal.SIGINT)  # ours, tetherlab.runner's, or Ctrl-C
+        if sys.stderr.isatty():
+            print(file=sys.stderr)  # after a progress bar's unfinished line
         print(f"tetherlab: interrupted by {signal.Signals(signum).name} {_progress.summary()}", file=sys.stderr)
         return 128 + signum
     finally:
