@@ -153,3 +153,16 @@ def test_compare_from_anywhere_writes_only_under_cwd(venv, tmp_path):
     assert _tree(work) and all(p.startswith("logs/") for p in _tree(work))
     assert _tree(venv["root"], skip_caches=True) == before_venv
     assert _tree(home) == set()
+
+
+def test_resources_in_this_install():
+    from tetherlab.resources import model_path, models_dir, scenario_path
+
+    assert model_path("pool").is_file() and model_path("rov.xml").parent == models_dir()
+    assert {p.stem for p in (REPO / "comparisons" / "scenarios").glob("*.toml")} == set(shipped_scenarios())
+    assert scenario_path("tank_pinned.toml") == scenario_path("tank_pinned")
+    for bad in ("nosuch", "../models/pool", "/etc/passwd"):
+        with pytest.raises(FileNotFoundError, match="paper_acceleration"):
+            scenario_path(bad)
+    with pytest.raises(FileNotFoundError, match="pool"):
+        model_path("nosuch")

@@ -314,3 +314,76 @@ def test_override_validates_again(load_named):
     assert "[cable] diameter" in str(info.value) and "-0.01" in str(info.value)
     ok = sc.override({"simulation": {"dt": 0.05}})
     assert ok.simulation.dt == 0.05 and ok.cable == sc.cable
+
+
+# ---------------------------------------------------------------------------------------
+# issue #11: one time grid for every method, safe names, known method tables, text files
+# ---------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "text, key, value",
+    [
+        ("[simulation]\ndt = 0.1\noutput_interval = 0.15\n", "[simulation] output_interval", "0.15"),
+        ("[simulation]\ndt = 0.1\noutput_interval = 0.25\n", "[simulation] output_interval", "0.25"),
+        ("[simulation]\nduration = 1.0\noutput_interval = 5.0\n", "[simulation] output_interval", "5.0"),
+        ("[simulation]\ndt = 0.1\nprerun = 0.05\n", "[simulation] prerun", "0.05"),
+        ("[simulation]\ndt = 0.1\nprerun = 30.01\n", "[simulation] prerun", "30.01"),
+    ],
+)
+def test_time_grid_shared_by_every_method(tmp_path, text, key, value):
+    expect_error(write(tmp_path, text), key, value)
+
+
+@pytest.mark.parametrize("dt, interval, prerun", [(0.1, 0.3, 0.0), (0.05, 0.5, 30.0), (0.1, 50.0, 0.0), (0.2, 0.4, 30.0)])
+def test_time_grid_accepts_whole_multiples(tmp_path, dt, interval, prerun):
+    sc = load_scenario(write(tmp_path, f"[simulation]\ndt = {dt}\noutput_interval = {interval}\nprerun = {prerun}\n"))
+    times = sc.output_times()
+    assert times[-1] <= sc.simulation.duration + 1e-9
+    steps = (times - sc.t_start) / dt
+    assert np.allclose(steps, np.round(steps), atol=1e-6)
+
+
+@pytest.mark.parametrize("name", ["../../evil", "/abs/path", "..", ".hidden", "a/b", "a b", "", "x" * 101, "é"])
+def test_unsafe_name_refused(tmp_path, name):
+    expect_error(write(tmp_path, f"name = {name!r}\n".replace("'", '"')), "name", repr(name))
+
+
+def test_safe_names_accepted(tmp_path):
+    for name in ("case_1", "Case-2.v3", "x" * 100):
+        assert load_scenario(write(tmp_path, f'name = "{name}"\n')).name == name
+
+
+def test_default_name_is_made_safe():
+    from tetherlab.scenario import safe_name
+
+    assert safe_name("my case (v2)") == "my_case__v2_"
+    assert safe_name("..") == "scenario" and safe_name("") == "scenario"
+    assert safe_name(".hidden") == "hidden"
+
+
+@pytest.mark.parametrize("table", ["shootng", "nosuch", "MuJoCo"])
+def test_unknown_method_table_refused(tmp_path, table):
+    err = expect_error(write(tmp_path, f"[methods.{table}]\nmax_newton = -3\n"), f"[methods.{table}]", "max_newton")
+    assert "shooting" in err.expected
+
+
+def test_known_method_tables_kept(tmp_path):
+    sc = load_scenario(write(tmp_path, "[methods.shooting]\nmax_newton = 5\n[methods.lumped]\n"))
+    assert sc.method_options("shooting") == {"max_newton": 5} and sc.method_options("lumped") == {}
+
+
+@pytest.mark.parametrize(
+    "content, value",
+    [
+        (b"\x89PNG\r\n\x1a\n\x00\x00", "byte 0"),
+        ('name = "caf\xe9"\n'.encode("latin-1"), "byte"),
+        ("name = 'x'\n".encode("utf-16"), "byte 0"),
+        (b"name = 'x'\n\x00", "NUL"),
+    ],
+)
+def test_not_a_text_file(tmp_path, content, value):
+    path = tmp_path / "bad.toml"
+    path.write_bytes(content)
+    err = expect_error(path, "file", value)
+    assert "UTF-8" in err.expected or "binary" in err.expected
