@@ -32,10 +32,7 @@ CASES: list[dict[str, Any]] = BASELINES.get("cases", [])
 WORSE_ON_PURPOSE = 0.05
 #: (method, variant, scenario) that refuse a case today, with the issue that makes them run: each is
 #: rerun and expected to fail (strict), so the day it runs the test says to add its baseline
-KNOWN_REFUSALS: dict[tuple[str, str | None, str], str] = {
-    ("boxfd", "like-for-like", "catenary_two_media"): "boxfd's default refuses EI = GJ = 0 (issue #11 item 5)",
-    ("boxfd", "like-for-like", "current_two_point"): "boxfd's default refuses EI = GJ = 0 (issue #11 item 5)",
-}
+KNOWN_REFUSALS: dict[tuple[str, str | None, str], str] = {}
 
 _RERUN: dict[tuple[Any, ...], bench.Point] = {}
 
