@@ -139,7 +139,7 @@ def check_method_views(client, views: dict[str, str], results, labels) -> dict[s
     return measured
 
 
-def check_overlay(client, views: dict[str, str], results, labels, *, hide_labels: bool,  # type: ignore[no-untyped-def]
+def check_overlay(client, views: dict[str, str], results, labels, colors, *, hide_labels: bool,  # type: ignore[no-untyped-def]
                   min_method_pixels: int = MIN_METHOD_PIXELS) -> dict[str, float]:
     """The overlay shows one distinct colour per method (on the cables alone with
     ``hide_labels``, else on cables and labels), and the water does not cover the submerged
@@ -150,7 +150,6 @@ def check_overlay(client, views: dict[str, str], results, labels, *, hide_labels
     cables = full + [f"- /cable/{lab}/{part}" for lab in labels for part in ("label", "leader", "lower_end")]
     _set_query(client, vid, cables if hide_labels else full)
     overlay = _shot(client, vid)
-    colors = [method_color(k) for k in range(len(results))]
     for k, (r, c) in enumerate(zip(results, colors)):
         n = int(np.sum(_near(overlay, c)))
         measured[f"overlay pixels {labels[k]}"] = n
@@ -208,18 +207,20 @@ def test_viewer_shows_each_method_distinct_colours_and_the_cable_through_the_wat
     assert viewer.get_state().recordings[0].current_time == 5_000_000_000
     labels = [entity_label(r.method) for r in results]
     check_method_views(viewer, views, results, labels)
-    check_overlay(viewer, views, results, labels, hide_labels=True)
+    check_overlay(viewer, views, results, labels, [method_color(k) for k in range(len(results))], hide_labels=True)
 
 
-def _recording_order(rrd: Path) -> list[str]:
-    """Method labels in the order of the recording's colours (the overlay's note table)."""
+def _recorded_colors(rrd: Path) -> dict[str, tuple[int, int, int]]:
+    """Method label → RGB of its lower-end marker, as stored in the recording (its plain colour)."""
     from rerun.chunk import RrdReader
 
+    out = {}
     for ch in RrdReader(str(rrd)).store().stream().to_chunks():
-        if ch.entity_path == "/legend/note":
-            text = ch.to_record_batch().column("TextDocument:text").to_pylist()[0][0]
-            return [line.split("`/cable/")[1].split("`")[0] for line in text.splitlines() if "`/cable/" in line]
-    raise AssertionError("no /legend/note in the recording")
+        parts = ch.entity_path.strip("/").split("/")
+        if ch.is_static and len(parts) == 3 and parts[0] == "cable" and parts[2] == "lower_end":
+            (packed,) = ch.to_record_batch().column("Points3D:colors").to_pylist()[0]
+            out[parts[1]] = ((packed >> 24) & 255, (packed >> 16) & 255, (packed >> 8) & 255)
+    return out
 
 
 @pytest.mark.slow
@@ -237,13 +238,17 @@ def test_compare_paper_acceleration_screenshots(viewer):
     if not rrd.is_file():
         assert cli.main(["compare", str(SCENARIOS / "paper_acceleration.toml"), "--out", str(out), "-q"]) == 0
     by_label = {entity_label(r.method): r for r in (load_result(p) for p in (out / "results").glob("*.npz"))}
-    labels = _recording_order(rrd)
-    assert len(labels) >= 4 and set(labels) <= set(by_label)
+    colors = _recorded_colors(rrd)
+    assert len(colors) >= 4 and set(colors) <= set(by_label)
+    labels = list(colors)
     results = [by_label[lab] for lab in labels]
+    assert len(set(colors.values())) == len(labels), "two methods share a colour in the recording"
     for t, tag in ((0.0, "t0"), (50.0, "t50")):
         views = _open(viewer, rrd, t)
-        check_method_views(viewer, views, results, labels)
         # the like-for-like cables lie within millimetres of each other: the labels tell them apart
-        check_overlay(viewer, views, results, labels, hide_labels=False, min_method_pixels=MIN_LABEL_PIXELS)
+        measured = check_overlay(viewer, views, results, labels, [colors[lab] for lab in labels], hide_labels=False,
+                                 min_method_pixels=MIN_LABEL_PIXELS)
+        measured |= check_method_views(viewer, views, results, labels)
+        (out / f"viewer_{tag}.txt").write_text("".join(f"{k}: {v}\n" for k, v in measured.items()))
         Image.fromarray(_shot(viewer).astype(np.uint8)).save(out / f"viewer_{tag}.png")
         Image.fromarray(_shot(viewer, views["all methods: colour = method"]).astype(np.uint8)).save(out / f"viewer_overlay_{tag}.png")
