@@ -13,6 +13,10 @@ step and hands MuJoCo plain arrays:
 * an optional numerical damping −c·V_i on every vertex (c in N s/m; not a physical load).
 
 Added mass enters the vertex masses (:func:`vertex_added_mass`), isotropically lumped.
+
+:func:`passive_loads` is the callback's one compiled call: it reads the vertex state from
+MuJoCo's arrays (:func:`vertex_state`), evaluates :func:`rod_vertex_loads` and adds the
+forces of the vertices that own their slide joints to the generalised-force array.
 """
 
 from __future__ import annotations
@@ -100,6 +104,82 @@ def rod_vertex_loads(p: LoadParams, t: float, X: FloatArray, V: FloatArray, rest
     no_normal = np.empty((0, 3))  # M4 models isotropic drag only (refused otherwise, before solving)
     distributed_load(p, t, wet, tangent, velocity, stretch, no_normal, force, added, True)
     _lump(force, rest, V, damping, vertex_force)
+
+
+@numba.njit(cache=True)
+def vertex_state(xpos: FloatArray, xmat: FloatArray, vertex_body: NDArray[np.int32], vertex_local: FloatArray,
+                 qvel: FloatArray, free: NDArray[np.int64], free_dof: NDArray[np.int64], held: NDArray[np.int64],
+                 held_origin: FloatArray, held_velocity: FloatArray, X: FloatArray, V: FloatArray) -> None:
+    """Stage 0: vertex positions and velocities (world) from MuJoCo's arrays.
+
+    X_i = x_b + R_b r_i (b the owning body, r_i the vertex in its frame); V_i = the slide
+    velocities of a free vertex, ω × (X_i − x_ROV) + v_ROV for a vertex held by the ROV, 0 for
+    one held by the static winch.
+
+    Parameters
+    ----------
+    xpos : ndarray, shape (nbody, 3)
+        ``data.xpos``, m.
+    xmat : ndarray, shape (nbody, 9)
+        ``data.xmat``.
+    vertex_body : ndarray, shape (N,)
+        Owning body of every vertex (``model.flex_vertbodyid``).
+    vertex_local : ndarray, shape (N, 3)
+        Vertex in its body frame (``model.flex_vert``), m.
+    qvel : ndarray, shape (nv,)
+        ``data.qvel``.
+    free : ndarray, shape (n_free,)
+        Vertices with their own three slide joints.
+    free_dof : ndarray, shape (n_free, 3)
+        Their x, y, z dof addresses.
+    held : ndarray, shape (n_held,)
+        Vertices held by the ROV.
+    held_origin : ndarray, shape (3,)
+        ROV body origin (world), m.
+    held_velocity : ndarray, shape (6,)
+        ROV angular (rad/s) then linear (m/s) velocity at its origin, world frame
+        (``mj_objectVelocity(..., flg_local=0)``).
+    X, V : ndarray, shape (N, 3)
+        Output, m and m/s.
+    """
+    n = X.shape[0]
+    for i in range(n):
+        b = vertex_body[i]
+        for k in range(3):
+            X[i, k] = xpos[b, k] + (xmat[b, 3 * k] * vertex_local[i, 0] + xmat[b, 3 * k + 1] * vertex_local[i, 1]
+                                    + xmat[b, 3 * k + 2] * vertex_local[i, 2])
+            V[i, k] = 0.0
+    for j in range(free.shape[0]):
+        for k in range(3):
+            V[free[j], k] = qvel[free_dof[j, k]]
+    wx, wy, wz = held_velocity[0], held_velocity[1], held_velocity[2]
+    for j in range(held.shape[0]):
+        i = held[j]
+        rx = X[i, 0] - held_origin[0]
+        ry = X[i, 1] - held_origin[1]
+        rz = X[i, 2] - held_origin[2]
+        V[i, 0] = held_velocity[3] + (wy * rz - wz * ry)
+        V[i, 1] = held_velocity[4] + (wz * rx - wx * rz)
+        V[i, 2] = held_velocity[5] + (wx * ry - wy * rx)
+
+
+@numba.njit(cache=True)
+def passive_loads(p: LoadParams, t: float, xpos: FloatArray, xmat: FloatArray, vertex_body: NDArray[np.int32],
+                  vertex_local: FloatArray, qvel: FloatArray, free: NDArray[np.int64], free_dof: NDArray[np.int64],
+                  held: NDArray[np.int64], held_origin: FloatArray, held_velocity: FloatArray, rest: FloatArray,
+                  damping: float, X: FloatArray, V: FloatArray, vertex_force: FloatArray, out: FloatArray) -> None:
+    """The load callback's compiled part: state, loads, and ``out[free dofs] += F``.
+
+    Arguments as in :func:`vertex_state` and :func:`rod_vertex_loads`; ``X``, ``V`` and
+    ``vertex_force`` (N, 3) are outputs, ``out`` (nv,) is added to (``qfrc_passive`` or
+    ``qfrc_applied``). The forces on the ROV-held vertices are left to the caller
+    (``mj_applyFT`` on the ROV body).
+    """
+    vertex_state(xpos, xmat, vertex_body, vertex_local, qvel, free, free_dof, held, held_origin, held_velocity, X, V)
+    rod_vertex_loads(p, t, X, V, rest, damping, vertex_force)
+    for j in range(free.shape[0]):
+        for k in range(3):
+            out[free_dof[j, k]] += vertex_force[free[j], k]
 
 
 @numba.njit(cache=True)

@@ -25,7 +25,7 @@ from tetherlab.loads import LoadParams, load_params
 from tetherlab.scenario import Scenario, ScenarioError
 from tetherlab.solvers import SolverError, validate_options
 from tetherlab.solvers._mujoco_build import CABLE, SceneSpec, build_model, initial_layout
-from tetherlab.solvers._mujoco_loads import rod_vertex_loads, vertex_added_mass
+from tetherlab.solvers._mujoco_loads import passive_loads, vertex_added_mass, vertex_state
 from tetherlab.solvers._mujoco_options import substeps
 from tetherlab.solvers._mujoco_rod import rod_internal_loads
 from tetherlab.statics import StaticState, static_state
@@ -220,6 +220,13 @@ class TetherScene:
             self.rov_qadr = int(m.jnt_qposadr[fj])
             self.rov_dadr = int(m.jnt_dofadr[fj])
         self.rov_vertices = np.array([i for i, b in enumerate(vb) if b == "rov_hull"], dtype=np.int64)
+        n = lay.n_vertices
+        # vertex bodies and body-frame coordinates for the compiled state gather (_mujoco_loads.vertex_state)
+        self._vbody = np.ascontiguousarray(m.flex_vertbodyid[self.vadr:self.vadr + n], dtype=np.int32)
+        self._vloc = np.ascontiguousarray(m.flex_vert[self.vadr:self.vadr + n], dtype=np.float64)
+        self._cb_X = np.empty((n, 3))
+        self._cb_V = np.empty((n, 3))
+        self._cb_F = np.empty((n, 3))
         self.mocap_id = int(m.body_mocapid[m.body("rov_target").id]) if self.with_target else -1
         self._rows: NDArray[np.int64] | None = None   # efc rows of the edge equality (cached per nefc)
         self._rows_nefc = -1
@@ -280,8 +287,7 @@ class TetherScene:
         mujoco.mj_kinematics(self.model, d)
         mujoco.mj_comPos(self.model, d)
         mujoco.mj_comVel(self.model, d)
-        X = self.vertex_positions()
-        V = self.vertex_velocities()
+        X, V = self.vertex_state()
         ne = self.layout.rest.size
         theta = np.zeros(ne)
         omega = np.zeros(ne)
@@ -294,34 +300,41 @@ class TetherScene:
         return _Carry(X, V, theta, omega, rq, rv)
 
     # -- state access --------------------------------------------------------------------
-    def vertex_positions(self) -> FloatArray:
-        """Vertex positions (world), m; shape (N, 3). Call after mj_forward/kinematics for the current state."""
-        m, d = self.model, self.data
+    def _rov_motion(self) -> tuple[FloatArray, FloatArray]:
+        """ROV body origin (m) and its angular-then-linear velocity (6,) in the world frame (zeros without ROV)."""
+        vel = np.zeros(6)
+        if self.rov_vertices.size:
+            mujoco.mj_objectVelocity(self.model, self.data, mujoco.mjtObj.mjOBJ_BODY, self.rov_id, vel, 0)
+            return self.data.xpos[self.rov_id], vel
+        return np.zeros(3), vel
+
+    def vertex_state(self) -> tuple[FloatArray, FloatArray]:
+        """Vertex positions (m) and velocities (m/s), world frame; shapes (N, 3).
+
+        Call after mj_forward/kinematics (and mj_comVel for an ROV-held vertex) for the
+        current state; the same compiled gather as the load callback.
+        """
         n = self.layout.n_vertices
         X = np.empty((n, 3))
-        vb = m.flex_vertbodyid[self.vadr:self.vadr + n]
-        vloc = m.flex_vert[self.vadr:self.vadr + n] if hasattr(m, "flex_vert") else np.zeros((n, 3))
-        X[:] = d.xpos[vb] + np.einsum("nij,nj->ni", d.xmat[vb].reshape(-1, 3, 3), vloc)
+        V = np.empty((n, 3))
+        origin, vel = self._rov_motion()
+        d = self.data
+        vertex_state(d.xpos, d.xmat, self._vbody, self._vloc, d.qvel, self.free, self.free_dof, self.rov_vertices,
+                     origin, vel, X, V)
+        return X, V
+
+    def vertex_positions(self) -> FloatArray:
+        """Vertex positions (world), m; shape (N, 3). Call after mj_forward/kinematics for the current state."""
+        n = self.layout.n_vertices
+        X = np.empty((n, 3))
+        d = self.data
+        vertex_state(d.xpos, d.xmat, self._vbody, self._vloc, d.qvel, self.free, self.free_dof, self.rov_vertices,
+                     np.zeros(3), np.zeros(6), X, np.empty((n, 3)))
         return X
 
-    def vertex_velocities(self, X: FloatArray | None = None) -> FloatArray:
-        """Vertex velocities (world), m/s; shape (N, 3).
-
-        Parameters
-        ----------
-        X : ndarray, shape (N, 3), optional
-            :meth:`vertex_positions` if already at hand (the ROV-held vertices need them).
-        """
-        d = self.data
-        n = self.layout.n_vertices
-        V = np.zeros((n, 3))
-        V[self.free] = d.qvel[self.free_dof]
-        if self.rov_vertices.size:
-            res = np.zeros(6)
-            mujoco.mj_objectVelocity(self.model, d, mujoco.mjtObj.mjOBJ_BODY, self.rov_id, res, 0)
-            Xr = (self.vertex_positions() if X is None else X)[self.rov_vertices]
-            V[self.rov_vertices] = res[3:] + np.cross(res[:3], Xr - d.xpos[self.rov_id])
-        return V
+    def vertex_velocities(self) -> FloatArray:
+        """Vertex velocities (world), m/s; shape (N, 3)."""
+        return self.vertex_state()[1]
 
     # -- loads (the passive callback) --------------------------------------------------
     def add_loads(self, m: mujoco.MjModel, d: mujoco.MjData, out: NDArray[np.float64]) -> None:
@@ -333,16 +346,17 @@ class TetherScene:
             ``d.qfrc_passive`` (callback) or ``d.qfrc_applied`` (step1/step2 or dm_control).
         """
         t0 = _time.perf_counter()
-        X = self.vertex_positions()
-        V = self.vertex_velocities(X)
         c = self.spec_numbers.vertex_damping
         if self.settling:
             # settling towards the shared static state only: the hanging cable's slow swing is
             # nearly undamped in still fluid, and a residual swing at t = 0 shows in every output
             c += float(self.opts["settle_damping"]) * self.params.mass_per_length * float(np.mean(self.layout.rest))
-        Fv = np.empty_like(X)
-        rod_vertex_loads(self.params, self.time, X, V, self.layout.rest, c, Fv)  # one compiled call
-        out[self.free_dof] += Fv[self.free]
+        X, V, Fv = self._cb_X, self._cb_V, self._cb_F
+        origin, vel = self._rov_motion()
+        sd = self.data
+        # the one compiled call: vertex state, loads (tetherlab.loads.distributed_load), out[free dofs] += F
+        passive_loads(self.params, self.time, sd.xpos, sd.xmat, self._vbody, self._vloc, sd.qvel, self.free,
+                      self.free_dof, self.rov_vertices, origin, vel, self.layout.rest, c, X, V, Fv, out)
         if self.rov_vertices.size:
             zero = np.zeros(3)
             for i in self.rov_vertices:
