@@ -329,6 +329,27 @@ def test_longest_jobs_first(tmp_path, monkeypatch):
     assert runner.schedule(sc, jobs + [runner.Job("new")]) == [5, 3, 1, 2, 4, 0], "untimed jobs first"
 
 
+@pytest.mark.parametrize(("target", "args", "why"), [(os._exit, (3,), "exit code 3"), (signal.raise_signal, (signal.SIGKILL,), "killed by SIGKILL")])
+def test_a_dead_worker_fails_its_own_job(target, args, why):
+    """A worker that dies without a Result is one failed run, with how it died (never retried)."""
+    import multiprocessing
+
+    from tetherlab import runner
+
+    ctx = multiprocessing.get_context("spawn")
+    recv, send = ctx.Pipe(duplex=False)
+    proc = ctx.Process(target=target, args=args)
+    proc.start()
+    send.close()
+    proc.join(30)
+    out = runner._collect(proc, recv, time.perf_counter(), runner._Caught())
+    assert out is not None and out["result"] is None and why in out["error"]
+    # the same death while the parent is being interrupted is the interrupt's, not a failure
+    caught = runner._Caught()
+    caught.signum = signal.SIGINT
+    assert runner._collect(proc, recv, time.perf_counter(), caught) is None
+
+
 def test_static_state_is_solved_once_for_the_workers():
     from tetherlab import runner, statics
 
