@@ -66,10 +66,11 @@ def venv(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     wheels = list(dist.glob("tetherlab-*.whl"))
     assert len(wheels) == 1, wheels
     env_dir = tmp_path_factory.mktemp("venv")
-    subprocess.run([sys.executable, "-m", "venv", "--system-site-packages", str(env_dir)], check=True)
+    # no pip inside the venv (ensurepip costs seconds): this interpreter's pip installs into it
+    subprocess.run([sys.executable, "-m", "venv", "--system-site-packages", "--without-pip", str(env_dir)], check=True)
     bindir = env_dir / ("Scripts" if os.name == "nt" else "bin")
-    subprocess.run([str(bindir / "python"), "-m", "pip", "install", "--no-deps", "--no-index", "--quiet", str(wheels[0])],
-                   check=True, capture_output=True, text=True)
+    subprocess.run([sys.executable, "-m", "pip", "--python", str(bindir / "python"), "install", "--no-deps", "--no-index",
+                    "--quiet", str(wheels[0])], check=True, capture_output=True, text=True)
     return {"root": env_dir, "bin": bindir, "source": src, "wheel": wheels[0]}
 
 
