@@ -371,3 +371,20 @@ def test_compare_bench_render_out_checked_before_running(in_tmp, capsys, command
     code, _, err = run_cli([*argv, "--out", target], capsys)
     assert_one_line_error(code, err, "--out", target, "is a file")
     assert _files(in_tmp) == set()
+
+
+def test_leftover_of_a_killed_writer_is_removed_by_the_next_write(tmp_path):
+    from tetherlab.atomic import STALE_AGE, atomic_write_text
+
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True).stdout.strip()
+    stale = tmp_path / f".r.{dead}.abc123.npz.tmp"
+    live = tmp_path / f".r.{os.getpid()}.def456.npz.tmp"
+    young = tmp_path / f".r.{dead}.ghi789.npz.tmp"
+    other = tmp_path / ".q.1.x.npz.tmp"
+    for p in (stale, live, young, other):
+        p.write_text("half")
+    old = time.time() - 2 * STALE_AGE
+    for p in (stale, live, other):
+        os.utime(p, (old, old))
+    atomic_write_text(tmp_path / "r.npz", "done")
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted([live.name, young.name, other.name, "r.npz"])

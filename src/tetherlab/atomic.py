@@ -4,16 +4,19 @@ Outputs are written to a temporary file in the destination folder and renamed on
 final name only when complete, so a failed or interrupted run never leaves a half-written
 Result, table, figure or recording behind, nor its temporary file (removed on any exception,
 including KeyboardInterrupt; the ``tetherlab`` command turns SIGTERM into one). Only SIGKILL,
-which no process can catch, can leave a ``.<name>.*.tmp`` file; the final name is never corrupt.
+which no process can catch, can leave a ``.<name>.<pid>.*.tmp`` file; the next write of the same
+name removes it once its process is gone. The final name is never corrupt.
 """
 
 from __future__ import annotations
 
 import contextlib
+import glob
 import math
 import os
 import signal
 import tempfile
+import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -51,11 +54,12 @@ def atomic_path(path: str | Path, suffix: str | None = None) -> Iterator[Path]:
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    tail = suffix if suffix is not None else path.suffix + ".tmp"
+    remove_stale_temporaries(path, tail)
     tmp: str | None = None
     try:
         with _signals_deferred():  # no interrupt between creating the file and knowing its name
-            fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=suffix if suffix is not None else path.suffix + ".tmp",
-                                       dir=path.parent)
+            fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.{os.getpid()}.", suffix=tail, dir=path.parent)
             os.close(fd)
         yield Path(tmp)
         with _signals_deferred():
@@ -64,6 +68,56 @@ def atomic_path(path: str | Path, suffix: str | None = None) -> Iterator[Path]:
         if tmp is not None and os.path.exists(tmp):
             os.unlink(tmp)
         raise
+
+
+#: a temporary file younger than this is never taken for a leftover, s
+STALE_AGE = 60.0
+
+
+def remove_stale_temporaries(path: str | Path, tail: str) -> list[Path]:
+    """Remove the temporary files of ``path`` left by a writer that was killed (SIGKILL).
+
+    A temporary file is named ``.<stem>.<pid>.<random><tail>``; it is removed when it is
+    older than :data:`STALE_AGE` and its process is gone. Files of a live process, young
+    files and files of any other pattern are left alone.
+
+    Parameters
+    ----------
+    path : str or Path
+        The final destination whose leftovers are looked for (in its folder).
+    tail : str
+        The temporary files' suffix (``.npz.tmp`` …).
+
+    Returns
+    -------
+    list of Path
+        The files removed.
+    """
+    path = Path(path)
+    head = f".{path.stem}."
+    removed = []
+    now = time.time()
+    for p in path.parent.glob(glob.escape(head) + "*" + glob.escape(tail)):
+        pid = p.name[len(head):].split(".", 1)[0]
+        try:
+            if not pid.isdigit() or now - p.stat().st_mtime < STALE_AGE or _alive(int(pid)):
+                continue
+            p.unlink()
+        except OSError:
+            continue
+        removed.append(p)
+    return removed
+
+
+def _alive(pid: int) -> bool:
+    """True if a process ``pid`` exists (or may: not ours to signal)."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except (PermissionError, OSError, OverflowError):
+        return True
+    return True
 
 
 @contextlib.contextmanager
