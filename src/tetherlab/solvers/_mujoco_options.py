@@ -18,6 +18,9 @@ from typing import Any
 from tetherlab.scenario import Scenario
 from tetherlab.solvers import Option
 
+#: the method's name (``--method`` key, errors)
+NAME = "mujoco"
+
 #: the options schema (``[methods.mujoco]`` or ``--options``), checked by solvers.validate_options
 OPTIONS: tuple[Option, ...] = (
     Option("vertices", int, None, "-", "rod vertices N (default: [simulation] segments + 1)", low=3, high=2001),

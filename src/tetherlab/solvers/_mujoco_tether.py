@@ -22,19 +22,15 @@ from numpy.typing import NDArray
 
 from tetherlab.frames import unit
 from tetherlab.loads import LoadParams, load_params
-from tetherlab.scenario import Scenario, ScenarioError
+from tetherlab.scenario import Scenario
 from tetherlab.solvers import SolverError, validate_options
 from tetherlab.solvers._mujoco_build import CABLE, SceneSpec, build_model, initial_layout
 from tetherlab.solvers._mujoco_loads import passive_loads, vertex_added_mass, vertex_state
-from tetherlab.solvers._mujoco_options import substeps
+from tetherlab.solvers._mujoco_options import NAME, substeps
 from tetherlab.solvers._mujoco_rod import rod_internal_loads
 from tetherlab.statics import StaticState, static_state
 
 FloatArray = NDArray[np.float64]
-
-#: the method's name in errors
-METHOD_NAME = "mujoco"
-
 
 # ---------------------------------------------------------------------------------------
 # callback hygiene
@@ -105,13 +101,12 @@ class TetherScene:
         #: the scenario's cable and medium record (the only source of cable numbers here)
         self.params: LoadParams = load_params(scenario)
         if self.params.anisotropic:
-            raise SolverError(METHOD_NAME, "drag_binormal != drag_normal or drag_law = 'componentwise' needs the material "
-                                      "frame, which M4 does not track; use shooting or boxfd for anisotropic drag")
+            raise SolverError(NAME, "drag_binormal != drag_normal or drag_law = 'componentwise' needs the "
+                                           "material frame, which M4 does not track; use shooting or boxfd")
         self.env = scenario.environment
         self.static = static if static is not None else static_state(scenario)
+        # ≥ 2 edges: the option's range starts at 3 vertices, the scenario's segments at 2
         seg = int(opts["vertices"]) - 1 if opts["vertices"] else scenario.simulation.segments
-        if seg < 2:
-            raise ScenarioError(scenario.source, "[methods.mujoco] vertices", opts["vertices"], "at least 3 vertices")
         has_rov = not scenario.lower_end_free
         self.layout = initial_layout(
             float(scenario.motion.length(scenario.t_start)),
@@ -488,7 +483,7 @@ class TetherScene:
         else:
             lay.rest[ev] = lv
         if lay.rest[lay.variable_edge] <= 0.0:
-            raise SolverError(METHOD_NAME, f"deployed length {ell:.6g} m is shorter than the fixed edges", time=self.time)
+            raise SolverError(NAME, f"deployed length {ell:.6g} m is shorter than the fixed edges", time=self.time)
         self._apply_rest_lengths()
 
     # -- motion ----------------------------------------------------------------------------

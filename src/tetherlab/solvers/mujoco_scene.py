@@ -73,7 +73,7 @@ from tetherlab.result import PROFILE_FIELDS, Result, ResultRecorder, RunStats
 from tetherlab.scenario import Scenario, ScenarioError
 from tetherlab.solvers import MethodSpec, SolverError
 from tetherlab.solvers._mujoco_build import FLEXIBLE_FLOOR
-from tetherlab.solvers._mujoco_options import OPTIONS, time_step
+from tetherlab.solvers._mujoco_options import NAME, OPTIONS, time_step
 from tetherlab.solvers._mujoco_rod import extrapolated, rod_internal_loads
 from tetherlab.solvers._mujoco_tether import TetherScene, passive_callback
 
@@ -81,7 +81,6 @@ __all__ = ["METHOD", "TetherScene", "passive_callback", "record_scene", "rod_int
 
 FloatArray = NDArray[np.float64]
 
-NAME = "mujoco"
 #: documented tolerance of the end tensions against the closed forms (see METHOD.tolerance_note)
 TOLERANCE = 0.01
 
