@@ -84,10 +84,9 @@ def node_frames(X: np.ndarray, flex: bool) -> np.ndarray:
 
 
 @numba.njit(cache=True)
-def node_velocities(X: np.ndarray, flex: bool) -> np.ndarray:
-    """Material velocities V = u t + v n + w b of all nodes (dynamic layout), (nn, 3)."""
+def frame_velocities(X: np.ndarray, fr: np.ndarray, flex: bool) -> np.ndarray:
+    """Material velocities V = u t + v n + w b of all nodes from their frames ``fr`` (:func:`node_frames`), (nn, 3)."""
     nn = X.shape[0]
-    fr = node_frames(X, flex)
     out = np.empty((nn, 3))
     iu = 1 if flex else 9
     for j in range(nn):
@@ -100,19 +99,18 @@ def node_velocities(X: np.ndarray, flex: bool) -> np.ndarray:
 
 
 @numba.njit(cache=True)
-def advance_positions(
-    X: np.ndarray, Xo: np.ndarray, r_old: np.ndarray, dt: float, ldot_n: float, ldot_o: float, EA: float, flex: bool
-) -> np.ndarray:
-    """Trapezoidal position update r^i = r^{i−1} + Δt/2 (V^i + V^{i−1}), (nn, 3).
+def node_velocities(X: np.ndarray, flex: bool) -> np.ndarray:
+    """Material velocities V = u t + v n + w b of all nodes (dynamic layout), (nn, 3)."""
+    return frame_velocities(X, node_frames(X, flex), flex)
 
-    The top node is the winch point (s = ℓ(t), not a material point): it moves with
-    V + ℓ̇ (1+ε) t, which vanishes when the pay-out condition holds (up to the strain).
-    """
+
+@numba.njit(cache=True)
+def _advance(
+    X: np.ndarray, fn: np.ndarray, Vn: np.ndarray, Xo: np.ndarray, fo: np.ndarray, Vo: np.ndarray,
+    r_old: np.ndarray, dt: float, ldot_n: float, ldot_o: float, EA: float,
+) -> np.ndarray:
+    """:func:`advance_positions` from the frames and velocities of both levels (computed once)."""
     nn = X.shape[0]
-    Vn = node_velocities(X, flex)
-    Vo = node_velocities(Xo, flex)
-    fn = node_frames(X, flex)
-    fo = node_frames(Xo, flex)
     out = np.empty((nn, 3))
     for j in range(nn):
         for k in range(3):
@@ -123,6 +121,21 @@ def advance_positions(
     for k in range(3):
         out[j, k] += 0.5 * dt * (ldot_n * (1.0 + en) * fn[j, k] + ldot_o * (1.0 + eo) * fo[j, k])
     return out
+
+
+@numba.njit(cache=True)
+def advance_positions(
+    X: np.ndarray, Xo: np.ndarray, r_old: np.ndarray, dt: float, ldot_n: float, ldot_o: float, EA: float, flex: bool
+) -> np.ndarray:
+    """Trapezoidal position update r^i = r^{i−1} + Δt/2 (V^i + V^{i−1}), (nn, 3).
+
+    The top node is the winch point (s = ℓ(t), not a material point): it moves with
+    V + ℓ̇ (1+ε) t, which vanishes when the pay-out condition holds (up to the strain).
+    """
+    fn = node_frames(X, flex)
+    fo = node_frames(Xo, flex)
+    return _advance(X, fn, frame_velocities(X, fn, flex), Xo, fo, frame_velocities(Xo, fo, flex),
+                    r_old, dt, ldot_n, ldot_o, EA)
 
 
 @numba.njit(cache=True)
@@ -180,7 +193,8 @@ def material_load(
 
 @numba.njit(cache=True)
 def _level_positions(
-    X: np.ndarray, Xo: np.ndarray, r_old: np.ndarray, prm: np.ndarray, EA: float, flex: bool, static: bool
+    X: np.ndarray, fn: np.ndarray, Vn: np.ndarray, Xo: np.ndarray, fo: np.ndarray, Vo: np.ndarray,
+    r_old: np.ndarray, prm: np.ndarray, EA: float, flex: bool, static: bool,
 ) -> np.ndarray:
     """Node positions at the time centre of the box, P components, m; shape (nn, 3).
 
@@ -191,8 +205,11 @@ def _level_positions(
         ip = 1 if flex else 9
         return X[:, ip:ip + 3].copy()
     th = prm[P_THETA]
-    r_new = advance_positions(X, Xo, r_old, prm[P_DT], prm[P_LDOT_N], prm[P_LDOT_O], EA, flex)
-    return th * r_new + (1.0 - th) * r_old
+    r_new = _advance(X, fn, Vn, Xo, fo, Vo, r_old, prm[P_DT], prm[P_LDOT_N], prm[P_LDOT_O], EA)
+    for j in range(r_new.shape[0]):
+        for k in range(3):
+            r_new[j, k] = th * r_new[j, k] + (1.0 - th) * r_old[j, k]
+    return r_new
 
 
 @numba.njit(cache=True)
@@ -382,10 +399,12 @@ def _bending_cells(
 
 @numba.njit(cache=True)
 def _boundary_rows(
-    R: np.ndarray, X: np.ndarray, Xo: np.ndarray, wet0: float, lp: LoadParams, Pm: np.ndarray, uc: tuple,
-    prm: np.ndarray, vec: np.ndarray, flg: np.ndarray,
+    R: np.ndarray, X: np.ndarray, Xo: np.ndarray, fn: np.ndarray, Vnode: np.ndarray, wet0: float, lp: LoadParams,
+    Pm: np.ndarray, uc: tuple, prm: np.ndarray, vec: np.ndarray, flg: np.ndarray,
 ) -> None:
-    """The end conditions (physics.md §5 table): ``nb0`` rows at the lower end, ``nc − nb0`` at the winch."""
+    """The end conditions (physics.md §5 table): ``nb0`` rows at the lower end, ``nc − nb0`` at the winch.
+
+    ``fn``, ``Vnode``: the node frames and velocities of X (dynamic only)."""
     flex = flg[F_FLEX] == 1
     static = flg[F_STATIC] == 1
     free = flg[F_FREE] == 1
@@ -393,19 +412,16 @@ def _boundary_rows(
     nc = X.shape[1]
     nb0 = 3 if flex else 6
     ip = 1 if flex else 9  # first velocity / position component
-    ith = 4 if flex else 6  # θ
     N = nn - 1
     ru = nb0 + N * nc  # first upper-end row
     if static:
         Vl = X[0, ip:ip + 3] - vec[V_RV]
         Vu = X[N, ip:ip + 3] - vec[V_RW]
     else:
-        Vnode = node_velocities(X, flex)
-        fN = frame(X[N, ith], X[N, ith + 1], 0.0 if flex else X[N, 8])
         Vl = Vnode[0] - vec[V_VV]
         Vu = np.empty(3)
         for k in range(3):
-            Vu[k] = Vnode[N, k] + prm[P_LDOT_N] * fN[k]
+            Vu[k] = Vnode[N, k] + prm[P_LDOT_N] * fn[N, k]
     if free and flex:
         R[0] = X[0, 0]  # T = 0; the end's normal balance μ_n a_n = f_n, μ_n a_b = f_b (the T → 0 limit)
         th = 1.0 if static else prm[P_THETA]
@@ -486,17 +502,44 @@ def residual(
     ndarray, shape (nn·nc,)
     """
     flex = flg[F_FLEX] == 1
+    if flg[F_STATIC] == 1:
+        return residual_core(X, Xo, Xo, Xo, ds_n, ds_o, cmove, r_old, lp, Pm, prm, vec, flg, rsc)
+    fo = node_frames(Xo, flex)
+    return residual_core(X, Xo, fo, frame_velocities(Xo, fo, flex), ds_n, ds_o, cmove, r_old, lp, Pm, prm, vec,
+                         flg, rsc)
+
+
+@numba.njit(cache=True)
+def residual_core(
+    X: np.ndarray, Xo: np.ndarray, fo: np.ndarray, Vo: np.ndarray, ds_n: np.ndarray, ds_o: np.ndarray,
+    cmove: np.ndarray, r_old: np.ndarray, lp: LoadParams, Pm: np.ndarray, prm: np.ndarray, vec: np.ndarray,
+    flg: np.ndarray, rsc: np.ndarray,
+) -> np.ndarray:
+    """:func:`residual` with the old level's node frames ``fo`` (nn, 9) and velocities ``Vo`` (nn, 3)
+    given (they are fixed through a time step's Newton iteration; unused, any array, when static)."""
+    flex = flg[F_FLEX] == 1
     static = flg[F_STATIC] == 1
     nn = X.shape[0]
     nc = X.shape[1]
     ncell = nn - 1
     th = 1.0 if static else prm[P_THETA]
     ez = vec[V_EZ]
-    pos = _level_positions(X, Xo, r_old, prm, lp.axial_stiffness, flex, static)
-    zc = np.empty(nn)
+    if static:
+        fn = fo
+        Vn = Vo
+    else:
+        fn = node_frames(X, flex)
+        Vn = frame_velocities(X, fn, flex)
+    pos = _level_positions(X, fn, Vn, Xo, fo, Vo, r_old, prm, lp.axial_stiffness, flex, static)
+    z0 = np.empty(ncell)
+    z1 = np.empty(ncell)
     for j in range(nn):
-        zc[j] = ez[0] * pos[j, 0] + ez[1] * pos[j, 1] + ez[2] * pos[j, 2]
-    wet = segment_wet_fraction(zc[:ncell].copy(), zc[1:].copy())
+        zj = ez[0] * pos[j, 0] + ez[1] * pos[j, 1] + ez[2] * pos[j, 2]
+        if j < ncell:
+            z0[j] = zj
+        if j > 0:
+            z1[j - 1] = zj
+    wet = segment_wet_fraction(z0, z1)
     Yb, Ys, Yt = _cell_averages(X, Xo, ds_n, ds_o, cmove, th, prm[P_DT], static)
     uc = current_at(lp, prm[P_T_LOAD])
     load, added = _cell_loads(Yb, wet, lp, Pm, uc, flex, static)
@@ -505,7 +548,7 @@ def residual(
         _flexible_cells(R, Yb, Ys, Yt, load, added, lp, static)
     else:
         _bending_cells(R, Yb, Ys, Yt, load, added, lp, static)
-    _boundary_rows(R, X, Xo, wet[0], lp, Pm, uc, prm, vec, flg)
+    _boundary_rows(R, X, Xo, fn, Vn, wet[0], lp, Pm, uc, prm, vec, flg)
     for k in range(R.shape[0]):
         R[k] *= rsc[k]
     return R
@@ -544,23 +587,12 @@ def _free_end_balance(
 
 
 @numba.njit(cache=True)
-def banded_jacobian(
-    X: np.ndarray,
-    R0: np.ndarray,
-    xsc: np.ndarray,
-    Xo: np.ndarray,
-    ds_n: np.ndarray,
-    ds_o: np.ndarray,
-    cmove: np.ndarray,
-    r_old: np.ndarray,
-    lp: LoadParams,
-    Pm: np.ndarray,
-    prm: np.ndarray,
-    vec: np.ndarray,
-    flg: np.ndarray,
-    rsc: np.ndarray,
-) -> np.ndarray:
-    """Forward-difference Jacobian with two-colour grouping, in LAPACK banded storage.
+def fd_jacobian(
+    ab: np.ndarray, row0: int, X: np.ndarray, R0: np.ndarray, xsc: np.ndarray, Xo: np.ndarray, fo: np.ndarray,
+    Vo: np.ndarray, ds_n: np.ndarray, ds_o: np.ndarray, cmove: np.ndarray, r_old: np.ndarray, lp: LoadParams,
+    Pm: np.ndarray, prm: np.ndarray, vec: np.ndarray, flg: np.ndarray, rsc: np.ndarray,
+) -> None:
+    """Forward-difference Jacobian with two-colour grouping, into LAPACK banded storage, in place.
 
     Component c is perturbed at all even nodes at once, then at all odd nodes (2·nc residual
     evaluations); a node's column touches only its own boundary rows and the rows of its two
@@ -568,39 +600,59 @@ def banded_jacobian(
 
     Parameters
     ----------
+    ab : ndarray, shape (nn·nc, row0 + kl + ku + 1)
+        The transposed band, written: ``ab[j, row0 + ku + i − j] = J[i, j]`` (row0 = 0: the
+        transpose of ``scipy.linalg.solve_banded``'s layout; row0 = kl: of ``dgbtrf``'s, with
+        room for the fill-in, as :func:`_boxfd_newton.band_lu` takes it); everything else zeroed.
+    row0 : int
     X : ndarray, shape (nn, nc)
     R0 : ndarray, shape (nn·nc,)
         residual(X).
     xsc : ndarray, shape (nc,)
         Variable scales (the step is 1e-7·max(|x|, scale)).
-    other arguments as in :func:`residual`.
-
-    Returns
-    -------
-    ndarray, shape (kl + ku + 1, nn·nc)
-        ``ab[ku + i − j, j] = J[i, j]`` (``scipy.linalg.solve_banded`` layout).
+    other arguments as in :func:`residual_core`.
     """
     flex = flg[F_FLEX] == 1
     nn = X.shape[0]
     nc = X.shape[1]
     nb0 = 3 if flex else 6
-    kl = nb0 + nc - 1
     ku = 2 * nc - 1 - nb0
     nrow = nn * nc
     N = nn - 1
-    ab = np.zeros((kl + ku + 1, nrow))
+    ab[:, :] = 0.0
     h = np.empty(nn)
+    Xp = X.copy()
     for c in range(nc):
         for parity in range(2):
-            Xp = X.copy()
             for n in range(parity, nn, 2):
                 h[n] = 1e-7 * max(abs(X[n, c]), xsc[c])
-                Xp[n, c] += h[n]
-            Rp = residual(Xp, Xo, ds_n, ds_o, cmove, r_old, lp, Pm, prm, vec, flg, rsc)
+                Xp[n, c] = X[n, c] + h[n]
+            Rp = residual_core(Xp, Xo, fo, Vo, ds_n, ds_o, cmove, r_old, lp, Pm, prm, vec, flg, rsc)
             for n in range(parity, nn, 2):
+                Xp[n, c] = X[n, c]
                 col = n * nc + c
                 lo = 0 if n == 0 else nb0 + (n - 1) * nc
                 hi = nrow if n == N else nb0 + (n + 1) * nc
                 for row in range(lo, hi):
-                    ab[ku + row - col, col] = (Rp[row] - R0[row]) / h[n]
-    return ab
+                    ab[col, row0 + ku + row - col] = (Rp[row] - R0[row]) / h[n]
+
+
+@numba.njit(cache=True)
+def banded_jacobian(
+    X: np.ndarray, R0: np.ndarray, xsc: np.ndarray, Xo: np.ndarray, ds_n: np.ndarray, ds_o: np.ndarray,
+    cmove: np.ndarray, r_old: np.ndarray, lp: LoadParams, Pm: np.ndarray, prm: np.ndarray, vec: np.ndarray,
+    flg: np.ndarray, rsc: np.ndarray,
+) -> np.ndarray:
+    """:func:`fd_jacobian` in ``scipy.linalg.solve_banded`` layout, shape (kl + ku + 1, nn·nc)."""
+    flex = flg[F_FLEX] == 1
+    nc = X.shape[1]
+    nb0 = 3 if flex else 6
+    ab = np.empty((X.shape[0] * nc, nb0 + nc - 1 + 2 * nc - 1 - nb0 + 1))
+    if flg[F_STATIC] == 1:
+        fo = Xo
+        Vo = Xo
+    else:
+        fo = node_frames(Xo, flex)
+        Vo = frame_velocities(Xo, fo, flex)
+    fd_jacobian(ab, 0, X, R0, xsc, Xo, fo, Vo, ds_n, ds_o, cmove, r_old, lp, Pm, prm, vec, flg, rsc)
+    return ab.T.copy()

@@ -507,14 +507,33 @@ class _March:
         self.compat = max(self.compat, k)
 
 
-def _step(pb: _Problem, m: _March, k: int, t_old: float, t_new: float) -> float:
-    """Advance ``m`` from t_old to t_new by one box step; returns the top cell's centre speed, m/s."""
-    sc = pb.sc
-    motion = sc.motion
-    free = sc.lower_end_free
+@dataclass
+class _Drive:
+    """The imposed motion on the step times, evaluated once (vectorised) for the whole run."""
+
+    length: FloatArray  # ℓ(t_k), m
+    length_rate: FloatArray  # ℓ̇(t_k), m/s (0 for a free lower end)
+    roll: FloatArray  # γ_v(t_k), rad (0 for a free lower end)
+    vehicle_velocity: FloatArray  # (nt, 3), global, m/s (zeros for a free lower end)
+
+    @classmethod
+    def on(cls, sc: Scenario, times: FloatArray) -> "_Drive":
+        motion = sc.motion
+        zero = np.zeros(times.size)
+        if sc.lower_end_free:
+            return cls(np.asarray(motion.length(times), dtype=float), zero, zero, np.zeros((times.size, 3)))
+        return cls(np.asarray(motion.length(times), dtype=float), np.asarray(motion.length_rate(times), dtype=float),
+                   np.asarray(motion.roll_angle(times), dtype=float) * np.ones(times.size),
+                   np.asarray(motion.vehicle_velocity(times), dtype=float).reshape(times.size, 3))
+
+
+def _step(pb: _Problem, m: _March, drive: _Drive, k: int, t_old: float, t_new: float) -> float:
+    """Advance ``m`` from t_old = times[k−1] to t_new = times[k] by one box step; returns the top
+    cell's centre speed, m/s."""
+    free = pb.sc.lower_end_free
     dt = t_new - t_old
     ds_n = m.ds.copy()
-    ds_n[-1] = float(motion.length(t_new)) - float(np.sum(m.ds[:-1]))
+    ds_n[-1] = float(drive.length[k]) - float(np.sum(m.ds[:-1]))
     if ds_n[-1] <= _COLLAPSE_FACTOR * pb.l0:
         raise SolverError(NAME, f"top cell collapsed (l_N = {ds_n[-1]:.3g} m): retrieval faster than one cell per step",
                           time=t_new, step=k)
@@ -526,13 +545,13 @@ def _step(pb: _Problem, m: _March, k: int, t_old: float, t_new: float) -> float:
         prm[K.P_THETA] = 1.0
         m.restart -= 1
     prm[K.P_T_LOAD] = prm[K.P_THETA] * t_new + (1.0 - prm[K.P_THETA]) * t_old
-    prm[K.P_LDOT_N] = 0.0 if free else float(motion.length_rate(t_new))
-    prm[K.P_LDOT_O] = 0.0 if free else float(motion.length_rate(t_old))
-    prm[K.P_GAM_V] = (0.0 if free else float(motion.roll_angle(t_new))) - pb.twist_offset[0]
+    prm[K.P_LDOT_N] = float(drive.length_rate[k])
+    prm[K.P_LDOT_O] = float(drive.length_rate[k - 1])
+    prm[K.P_GAM_V] = float(drive.roll[k]) - pb.twist_offset[0]
     prm[K.P_GAM_W] = -pb.twist_offset[1]
     vec = pb.vec.copy()
     if not free:
-        vec[K.V_VV] = pb.P.T @ np.asarray(motion.vehicle_velocity(t_new), dtype=float)
+        vec[K.V_VV] = pb.P.T @ drive.vehicle_velocity[k]
     rsc = pb.row_scales(m.X1.shape[0], static=False)
     if m.X2 is None or m.dt_prev is None:
         X0 = m.X1.copy()
@@ -586,9 +605,10 @@ def _march(pb: _Problem, m: _March, times: FloatArray, *, progress: bool, label:
         from tqdm import tqdm
 
         bar = tqdm(total=times.size - 1, desc=label, unit="step", leave=False)
+    drive = _Drive.on(pb.sc, times)
     for k in range(1, times.size):
         t_old, t_new = float(times[k - 1]), float(times[k])
-        cmove_top = _step(pb, m, k, t_old, t_new)
+        cmove_top = _step(pb, m, drive, k, t_old, t_new)
         _remesh(pb, m, cmove_top, t_new - t_old)
         while out_idx < outs.size and abs(outs[out_idx] - t_new) < 1e-9 * max(1.0, abs(t_new)):
             m.record(pb, float(outs[out_idx]))
