@@ -15,6 +15,7 @@ import datetime as dt
 import json
 
 from tetherlab import bench
+from tetherlab.atomic import atomic_write_text, jsonable
 
 
 def main() -> int:
@@ -38,8 +39,12 @@ def main() -> int:
     }
     stamp = dt.datetime.now(dt.timezone.utc).strftime("%Y%m%dT%H%M%SZ")
     out = bench.BENCH_LOG_DIR / f"moordyn_{stamp}.json"
-    bench._atomic_write_text(out, json.dumps(bench._jsonable(report), indent=1) + "\n")
+    atomic_write_text(out, json.dumps(jsonable(report), indent=1) + "\n")
     print(bench.markdown_report(report))
+    print("Stepping only (result.stats.stepping_wall_time for M2, Step calls for MoorDyn), s per simulated s:")
+    for r in section["rows"]:
+        print(f"  N = {r['segments']}: M2 {r['stepping_lumped_s_per_s']:.4g}, MoorDyn {r['marginal_moordyn_s_per_s']:.4g}, "
+              f"M2 / MoorDyn {r['stepping_ratio']:.3f}")
     print(f"written to {out}")
     return 0 if section["status"] == "ok" else 1
 

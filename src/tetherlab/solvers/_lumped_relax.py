@@ -6,11 +6,13 @@ the flexible variant); :func:`relax` then solves the discrete statics F(r_free) 
 1. **Newton** on the free-node positions with the central-difference Jacobian assembled in
    compiled code (:func:`._lumped_kernels.static_jacobian`), the no-compression switch off so
    that the residual is smooth (exact for a cable whose segments all end in tension). A step
-   is damped until either the force residual norm decreases or Deuflhard's natural
-   monotonicity test holds, ‖J⁻¹F(x + λΔx)‖ ≤ (1 − λ/4)‖Δx‖. The second test is what lets a
-   stiff flexible chain converge: its force norm is dominated by the axial springs, which grow
-   quadratically with every transverse correction, so that a force-norm line search stalls at
-   λ ≈ 1/64 (issue #10), whereas the correction norm is affine invariant.
+   is halved until the force residual norm decreases; if that needs λ < 1/8, the search
+   restarts and also accepts Deuflhard's natural monotonicity test,
+   ‖J⁻¹F(x + λΔx)‖ ≤ (1 − λ/4)‖Δx‖. The second test is what lets a stiff flexible chain
+   converge: its force norm is dominated by the axial springs, which grow quadratically with
+   every transverse correction, so that a force-norm line search stalls at λ ≈ 1/64 (49
+   iterations on paper_acceleration at N = 30, issue #10), whereas the correction norm is
+   affine invariant (7 iterations).
 2. **Dynamic relaxation** (kinetic damping: velocities zeroed at every kinetic-energy peak) with
    the switch back on, when Newton fails or leaves a segment in compression. It stops at the
    ``relax_tolerance`` or at its cap ``relax_time``; stopping at the cap is reported
@@ -156,22 +158,30 @@ def _damped_step(
     model: LumpedModel, uc: FloatArray, fs: slice, x0: FloatArray, dx: FloatArray,
     J: FloatArray, f: FloatArray, scale: FloatArray, max_move: float,
 ) -> bool:
-    """Move the free nodes to x0 + λ dx with the largest λ = 2⁻ᵏ ≤ 1 (and ≤ max_move/|dx|) that
-    lowers the force residual norm or passes the natural monotonicity test; False if none does."""
+    """Move the free nodes to x0 + λ dx; False if no admissible λ is found.
+
+    First λ = 1, ½, ¼, ⅛ (capped at max_move/|dx|) on the force-residual norm alone; a shorter
+    step is the stall signature of a stiff chain, so then λ = 2⁻ᵏ again from the top, accepting
+    a step that lowers the force norm or passes the natural monotonicity test
+    ‖J⁻¹F(x0 + λ dx)‖ ≤ (1 − λ/4)‖dx‖, down to NEWTON_MIN_DAMPING.
+    """
     big = float(np.max(np.abs(dx)))
-    lam = min(1.0, max_move / big) if big > 0 else 1.0
+    lam0 = min(1.0, max_move / big) if big > 0 else 1.0
     norm_f = float(np.linalg.norm(f / scale))
     norm_dx = float(np.linalg.norm(dx))
     step = dx.reshape(-1, 3)
-    while lam > NEWTON_MIN_DAMPING:
-        model.r[fs] = x0 + lam * step
-        fn = static_force(model, uc)
-        if np.all(np.isfinite(fn)):
-            if float(np.linalg.norm(fn / scale)) < norm_f:
-                return True
-            if float(np.linalg.norm(np.linalg.solve(J, -fn))) <= (1.0 - 0.25 * lam) * norm_dx:
-                return True
-        lam *= 0.5
+    for monotonicity in (False, True):
+        lam = lam0
+        lam_min = NEWTON_MIN_DAMPING if monotonicity else 0.125 * lam0
+        while lam >= lam_min * (1.0 - 1e-12):
+            model.r[fs] = x0 + lam * step
+            fn = static_force(model, uc)
+            if np.all(np.isfinite(fn)):
+                if float(np.linalg.norm(fn / scale)) < norm_f:
+                    return True
+                if monotonicity and float(np.linalg.norm(np.linalg.solve(J, -fn))) <= (1.0 - 0.25 * lam) * norm_dx:
+                    return True
+            lam *= 0.5
     return False
 
 

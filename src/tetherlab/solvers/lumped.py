@@ -489,11 +489,6 @@ class LumpedModel:
         """Unstretched arc length of the nodes from the lower end, m; shape (n,)."""
         return np.concatenate([[0.0], np.cumsum(self.seg_len[: self.n - 1])])
 
-    def total_mass(self) -> float:
-        """Σ m Λ_i over the nodes (the inertia the model carries), kg."""
-        ev = self.evaluate(np.zeros(3))
-        return float(np.sum(ev["mass_axial"]))
-
     def energy(self) -> dict[str, float]:
         """Kinetic, axial, bending and gravity energy, J (gravity: Σ W_i Λ_i z_i).
 
