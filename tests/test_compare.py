@@ -417,20 +417,24 @@ def test_compare_method_made_to_fail_others_finish(tmp_path):
 
 
 def test_compare_computes_the_converged_reference_once(tmp_path):
-    """paper_acceleration (no closed form), shortened: the first compare runs the converged M1
-    reference beside the method and caches it; the second reads it and scores identically."""
+    """The converged M1 reference (here asked for on the first second of the tank test, quick to
+    set up and to solve): the first compare runs it beside the method and caches it; the second
+    reads it and scores identically. Against it, M3 agrees with M1 inside M3's closed-form tolerance."""
     from tetherlab.bench import with_resolution
 
-    sc = with_resolution(_scenario("paper_acceleration"), segments=10, duration=2.0)
-    first = compare.compare(sc, methods=["boxfd"], variants=["like-for-like"], out_dir=tmp_path / "a", parallel=True)
+    sc = with_resolution(_scenario("tank_pinned"), segments=20, duration=1.0)
+    kw = dict(methods=["boxfd"], variants=["like-for-like"], reference="converged", parallel=True)
+    first = compare.compare(sc, out_dir=tmp_path / "a", **kw)
     assert first.reference is not None and first.reference.kind == "converged", first.reference_error
     assert first.reference_source == "computed" and "reference_run" in first.timings
     assert f"dt/{evaluate.REFINEMENT}" in first.reference.name
-    second = compare.compare(sc, methods=["boxfd"], variants=["like-for-like"], out_dir=tmp_path / "b", parallel=True)
+    second = compare.compare(sc, out_dir=tmp_path / "b", **kw)
     assert second.reference_source == "cache" and "reference_run" not in second.timings
     assert "(read from the cache)" in (tmp_path / "b" / "comparison.md").read_text()
     a, b = first.scores["boxfd[like-for-like]"], second.scores["boxfd[like-for-like]"]
-    assert a.tension_error == b.tension_error and a.shape_error == b.shape_error and np.isfinite(a.tension_error)
+    assert a.tension_error == b.tension_error and a.shape_error == b.shape_error
+    assert a.within is None, "no tolerance verdict against a converged solution"
+    assert a.tension_error < evaluate.method_tolerance("boxfd")[0]
 
 
 def test_fig9_shooting_on_tank_pinned():
