@@ -434,6 +434,20 @@ def build_parser() -> argparse.ArgumentParser:
     rd.add_argument("--duration", type=float, default=None)
     rd.add_argument("--fps", type=float, default=10.0)
     rd.set_defaults(func=lambda a: _delegate("tetherlab.presentation", "render_cli", a))
+
+    sw = sub.add_parser("sweep", help="a grid of scenarios x methods on Dask, resumable (docs/sweeps.md)")
+    sw.add_argument("sweep", help="sweep TOML file, or a base scenario (file or shipped name) with --grid")
+    sw.add_argument("--grid", action="append", default=None, help="KEY=V1,V2,...: a dotted scenario key and its values (repeatable)")
+    sw.add_argument("--methods", default=None, help="comma-separated methods (default: the sweep file's, else all available)")
+    sw.add_argument("--variants", default=None, help="comma-separated variants (default: the sweep file's, else each method's first)")
+    sw.add_argument("--metrics", default=None, help="comma-separated metrics (docs/sweeps.md; default: all)")
+    sw.add_argument("--out", default=None, help="output folder with the store and the table (default ./logs/sweeps/<name>/)")
+    sw.add_argument("--scheduler", default=None, help="address of a running Dask scheduler (default $TETHERLAB_SCHEDULER, else a local cluster)")
+    sw.add_argument("--workers", type=int, default=None, help="worker processes of the local cluster (default: the cores)")
+    sw.add_argument("--rrd", action="store_true", help="also write one rerun recording per case")
+    sw.add_argument("--retry-failed", action="store_true", help="compute the cases stored as failed again")
+    sw.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    sw.set_defaults(func=lambda a: _delegate("tetherlab.sweep", "sweep_cli", a))
     return p
 
 

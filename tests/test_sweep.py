@@ -1,0 +1,283 @@
+"""``tetherlab sweep`` (#13): real Dask clusters on 127.0.0.1, never a mock.
+
+(a) a LocalCluster of 2 worker processes runs a 6-case sweep whose table matches ``tetherlab run``
+of every case bit for bit; (b) a separate ``dask scheduler`` and two ``dask worker`` processes
+run it through ``--scheduler``; (c) a worker killed by PID mid-task: every row present once;
+(d) resume: two deleted cases, exactly two recomputed; (e) Ctrl-C to the sweep's process group
+stops the cluster and leaves the store consistent; (f) a bad grid key or value: exit 2 naming it.
+
+Cheap cases: M3 (boxfd) on the submerged catenary (~0.02 s each), M1 on the tank for (c)/(e).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tetherlab import cli
+from tetherlab.result import load_result
+from tetherlab.scenario import ScenarioError, load_scenario
+from tetherlab.sweep import CODE_VERSION_ENV, DETERMINISTIC_METRICS, case_metrics, load_sweep, run_sweep
+from tetherlab.sweep_output import pareto_front, read_table
+from tetherlab.sweep_store import ROW, Store, toml_text
+
+ROOT = Path(__file__).resolve().parents[1]
+SCEN = ROOT / "comparisons" / "scenarios"
+EXAMPLE = ROOT / "comparisons" / "sweeps" / "tank_current.toml"
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _pinned_code_version():
+    """Other sessions edit the solvers while these tests run: pin the code part of the keys
+    (client and workers read the same variable), so a resume finds what this module stored."""
+    old = os.environ.get(CODE_VERSION_ENV)
+    os.environ[CODE_VERSION_ENV] = "test-sweep"
+    yield
+    if old is None:
+        os.environ.pop(CODE_VERSION_ENV, None)
+    else:
+        os.environ[CODE_VERSION_ENV] = old
+
+
+def _sweep_file(folder: Path, text: str) -> Path:
+    path = folder / "s.toml"
+    path.write_text(text)
+    return path
+
+
+SIX = f"""
+name = "six"
+base = "{SCEN / 'catenary_submerged.toml'}"
+methods = ["boxfd"]
+[grid]
+"cable.length" = [30.0, 31.0, 32.0]
+"environment.water_density" = [1006.0, 1025.0]
+"""
+
+
+def _tank(duration: float, speeds: str = "[0.1, 0.2, 0.3, 0.4, 0.5, 0.6]") -> str:
+    return f"""
+name = "tank"
+base = "{SCEN / 'tank_pinned.toml'}"
+methods = ["shooting"]
+metrics = ["tension_upper_final", "tension_error", "steps", "wall_time"]
+[grid]
+"environment.current.speed" = {speeds}
+[set]
+"simulation.duration" = {duration}
+"""
+
+
+def _same(a: float, b: float) -> bool:
+    return (math.isnan(a) and math.isnan(b)) or a == b
+
+
+def _deterministic(rows: list[dict]) -> list[tuple]:
+    return sorted((r["key"], r["status"], *[r.get(m) if r.get(m) == r.get(m) else "nan" for m in DETERMINISTIC_METRICS if m in r])
+                  for r in rows)
+
+
+@pytest.fixture(scope="module")
+def six(tmp_path_factory: pytest.TempPathFactory) -> dict:
+    """(a)'s sweep on a LocalCluster of 2 worker processes, shared by (b) and (d)."""
+    folder = tmp_path_factory.mktemp("six")
+    spec = load_sweep(_sweep_file(folder, SIX))
+    run = run_sweep(spec, folder / "out", workers=2, progress=False)
+    return {"folder": folder, "spec": spec, "run": run, "rows": read_table(folder / "out" / "table.parquet")}
+
+
+def test_a_local_cluster_matches_tetherlab_run(six: dict, tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    run, rows = six["run"], six["rows"]
+    assert run.interrupted is None and len(run.computed) == 6 and len(rows) == 6
+    assert sorted(r["case"] for r in rows) == list(range(6)) and {r["status"] for r in rows} == {"ok"}
+    assert {(r["cable.length"], r["environment.water_density"]) for r in rows} == {(a, b) for a in (30.0, 31.0, 32.0) for b in (1006.0, 1025.0)}
+    store = Store(six["folder"] / "out" / "store")
+    for r in rows:
+        case = store.case_path(r["key"])
+        out = tmp_path / f"case{r['case']}.npz"
+        assert cli.main(["run", str(case), "--method", "boxfd", "--out", str(out), "-q"]) == 0
+        mine = load_result(out)
+        stored = load_result(store.result_path(r["key"]))
+        for name in ("tension", "position", "shear_normal", "length"):
+            assert np.array_equal(getattr(mine, name), getattr(stored, name), equal_nan=True), name
+        again = case_metrics(load_scenario(case), mine, DETERMINISTIC_METRICS)
+        for m in DETERMINISTIC_METRICS:
+            assert _same(again[m], r[m]), (m, again[m], r[m])
+        assert 0 < r["tension_error"] < 0.01  # the closed form of the submerged catenary applies
+        assert r["excursion"] == 0.0  # the vehicle is at rest
+    capsys.readouterr()
+    csv_rows = (six["folder"] / "out" / "table.csv").read_text().splitlines()
+    assert len(csv_rows) == 7 and csv_rows[0].startswith("case,cable.length,environment.water_density,method")
+    assert (six["folder"] / "out" / "figures" / "tension_error__cable.length.png").stat().st_size > 1000
+
+
+def test_d_resume_recomputes_exactly_the_deleted(six: dict) -> None:
+    out = six["folder"] / "out"
+    again = run_sweep(six["spec"], out, workers=2, progress=False, figures=False)
+    assert again.computed == []  # everything stored: no cluster needed
+    store = Store(out / "store")
+    gone = [six["rows"][1]["key"], six["rows"][4]["key"]]
+    kept = {k: store.folder(k).joinpath(ROW).stat().st_mtime_ns for k in store.keys() if k not in gone}
+    for k in gone:
+        store.remove(k)
+    resumed = run_sweep(six["spec"], out, workers=2, progress=False, figures=False)
+    assert sorted(resumed.computed) == sorted(gone)
+    assert {k: store.folder(k).joinpath(ROW).stat().st_mtime_ns for k in kept} == kept
+    assert _deterministic(read_table(out / "table.parquet")) == _deterministic(six["rows"])
+
+
+@pytest.fixture(scope="module")
+def external(tmp_path_factory: pytest.TempPathFactory):
+    """A ``dask scheduler`` and two ``dask worker`` processes (1 thread each) on 127.0.0.1."""
+    folder = tmp_path_factory.mktemp("cluster")
+    sched_file = folder / "scheduler.json"
+    env = {**os.environ, "DASK_DISTRIBUTED__ADMIN__TICK__LIMIT": "60s"}
+    procs = [subprocess.Popen(["dask", "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
+                               "--scheduler-file", str(sched_file)], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
+    try:
+        deadline = time.monotonic() + 60
+        while not sched_file.is_file() and time.monotonic() < deadline:
+            time.sleep(0.2)
+        address = json.loads(sched_file.read_text())["address"]
+        assert address.startswith("tcp://127.0.0.1:")
+        for _ in range(2):
+            procs.append(subprocess.Popen(["dask", "worker", address, "--nthreads", "1", "--nworkers", "1", "--host", "127.0.0.1",
+                                           "--no-dashboard"], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        from distributed import Client
+
+        with Client(address, timeout="30s") as client:
+            client.wait_for_workers(2, timeout=60)
+        yield address
+    finally:
+        for p in reversed(procs):
+            p.terminate()
+        for p in procs:
+            try:
+                p.wait(10)
+            except subprocess.TimeoutExpired:
+                p.kill()
+
+
+def test_b_external_scheduler(six: dict, external: str, tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    sweep = _sweep_file(tmp_path, SIX)
+    assert cli.main(["sweep", str(sweep), "--scheduler", external, "--out", str(tmp_path / "out"), "-q"]) == 0
+    printed = capsys.readouterr().out
+    assert "6 tasks: 6 computed, 0 from the store" in printed
+    assert _deterministic(read_table(tmp_path / "out" / "table.parquet")) == _deterministic(six["rows"])
+
+
+def test_c_worker_killed_mid_task(external: str, tmp_path: Path) -> None:
+    from distributed import Client
+
+    spec = load_sweep(_sweep_file(tmp_path, _tank(6.0)))
+    box: dict = {}
+    thread = threading.Thread(target=lambda: box.update(run=run_sweep(spec, tmp_path / "out", scheduler=external, progress=False,
+                                                                       figures=False)))
+    killed = None
+    with Client(external, timeout="30s") as client:
+        pids = client.run(os.getpid)
+        thread.start()
+        deadline = time.monotonic() + 120
+        while killed is None and thread.is_alive() and time.monotonic() < deadline:
+            for worker, keys in client.processing().items():
+                if any(str(k).startswith("tetherlab-") for k in keys) and worker in pids:
+                    os.kill(pids[worker], signal.SIGKILL)
+                    killed = worker
+                    break
+            time.sleep(0.05)
+        thread.join(180)
+        client.wait_for_workers(2, timeout=60)  # the nanny starts the killed worker again
+    assert killed is not None, "no task was seen running"
+    run = box["run"]
+    rows = read_table(tmp_path / "out" / "table.parquet")
+    assert len(rows) == 6 and sorted(r["case"] for r in rows) == list(range(6))
+    assert {r["status"] for r in rows} == {"ok"} and len(set(run.computed)) == 6 == len(run.computed)
+    assert len(Store(tmp_path / "out" / "store").keys()) == 6
+
+
+def test_e_ctrl_c_stops_the_cluster_and_leaves_the_store_consistent(tmp_path: Path) -> None:
+    sweep = _sweep_file(tmp_path, _tank(8.0, "[0.05, 0.1, 0.15, 0.2, 0.25, 0.3, 0.35, 0.4, 0.45, 0.5]"))
+    out = tmp_path / "out"
+    proc = subprocess.Popen([shutil.which("tetherlab") or "tetherlab", "sweep", str(sweep), "--workers", "2", "--out", str(out), "-q"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True, cwd=tmp_path)
+    store = Store(out / "store")
+    deadline = time.monotonic() + 120
+    while not store.keys() and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert proc.poll() is None, proc.communicate()
+    os.killpg(proc.pid, signal.SIGINT)  # Ctrl-C reaches the whole group: client and workers
+    t0 = time.monotonic()
+    _, err = proc.communicate(timeout=60)
+    stopped = time.monotonic() - t0
+    assert proc.returncode == 130, err
+    assert "interrupted by SIGINT" in err and "Traceback" not in err, err
+    assert stopped < 30
+    deadline = time.monotonic() + 15
+    while time.monotonic() < deadline:  # no worker process of the group is left (reaped within seconds)
+        try:
+            os.killpg(proc.pid, 0)
+        except ProcessLookupError:
+            break
+        time.sleep(0.2)
+    with pytest.raises(ProcessLookupError):
+        os.killpg(proc.pid, 0)
+    assert "tasks stored" in err
+    keys = store.keys()
+    assert 0 < len(keys) < 10 and store.temporary_files() == []
+    for k in keys:
+        assert store.row(k)["status"] == "ok"
+        assert load_result(store.result_path(k)).tension.shape[1] == 51
+    rows = read_table(out / "table.parquet")
+    assert len(rows) == 10 and sum(r["status"] == "ok" for r in rows) == len(keys)
+    assert {r["status"] for r in rows} <= {"ok", "missing"}
+
+
+@pytest.mark.parametrize(
+    ("grid", "named"),
+    [("environment.curent.speed=0.2", "environment.curent.speed"),
+     ("environment.current.speed=-0.3", "-0.3"),
+     ("cable.length.x=1", "cable.length.x"),
+     ("simulation.segments=ten", "ten")],
+)
+def test_f_bad_grid_key_or_value_exits_2(grid: str, named: str, tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    t0 = time.monotonic()
+    code = cli.main(["sweep", str(SCEN / "tank_pinned.toml"), "--grid", grid, "--methods", "boxfd", "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err
+    assert code == 2 and named in err and err.count("\n") == 1, err
+    assert not (tmp_path / "o").exists() and time.monotonic() - t0 < 10  # refused before anything ran
+
+
+def test_f_bad_sweep_file_names_file_key_and_value(tmp_path: Path) -> None:
+    bad = SIX.replace('"cable.length" = [30.0, 31.0, 32.0]', '"cable.length" = [30.0, 0.5]')
+    with pytest.raises(ScenarioError) as exc:
+        load_sweep(_sweep_file(tmp_path, bad))
+    assert exc.value.source == str(tmp_path / "s.toml") and exc.value.key == "[grid] cable.length" and exc.value.value == 0.5
+    with pytest.raises(ScenarioError, match=r"\[options.boxfd\].*max_newton"):
+        load_sweep(_sweep_file(tmp_path, SIX + "[options.boxfd]\nmax_newton = 0\n"))
+    with pytest.raises(ScenarioError, match="metrics"):
+        load_sweep(_sweep_file(tmp_path, SIX.replace('methods = ["boxfd"]', 'methods = ["boxfd"]\nmetrics = ["speed"]')))
+    with pytest.raises(ScenarioError, match="num"):
+        load_sweep(_sweep_file(tmp_path, SIX.replace("[30.0, 31.0, 32.0]", "{start = 30, stop = 32, num = 0}")))
+
+
+def test_shipped_example_and_helpers() -> None:
+    spec = load_sweep(EXAMPLE)
+    assert spec.grid_keys == ["environment.current.speed"] and spec.grid[0].values == (0.1, 0.2, 0.3, 0.4, 0.5)
+    assert [m for m, _ in spec.methods] == ["shooting", "lumped", "boxfd", "mujoco"]
+    assert spec.base_data["simulation"]["duration"] == 20.0
+    assert pareto_front([(1.0, 0.5), (2.0, 0.1), (3.0, 0.2), (0.5, 0.9)]) == [3, 0, 1]
+    import tomllib
+
+    raw = load_scenario(SCEN / "paper_compound.toml").raw
+    assert tomllib.loads(toml_text(raw)) == raw
