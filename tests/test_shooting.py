@@ -16,7 +16,7 @@ import pytest
 from tetherlab import reference as ref
 from tetherlab.cli import main as cli_main
 from tetherlab.scenario import Scenario, ScenarioError
-from tetherlab.solvers import SolverError, run, shooting
+from tetherlab.solvers import SolverError, resolve, run, shooting
 from tetherlab.statics import static_state
 
 CATENARY_AIR_TOL = 1e-3  # level catenary in air: H, end tension, sag (issue 2)
@@ -30,6 +30,9 @@ FREE_HANGING_TENSION_TOL = 1e-2  # tension at the observation points (straight-l
 STATIC_AGREEMENT_TOL = 1e-6  # M1's static solve vs statics.static_state (relative)
 SYMMETRY_TOL = 1e-6  # swapped supports (relative)
 REST_DRIFT_TOL = 1e-5  # a static case stays static to the Newton tolerances (relative; 1e-8 m ≈ 3e-6 T here)
+FLEX_FREE_STATIC_TOL = 1e-8  # flexible free-hanging cable in a steady current: straight line at β (§6.6, exact)
+FLEX_FREE_TANK_TOL = 1e-2  # flexible tank case: tension at the observation points at the end vs §6.6 (issue 11)
+STRONG_CURRENT_START_TOL = 1e-2  # M1's static start in a 2 m/s current vs the shared static state
 
 
 def _wet_weight(sc: Scenario) -> float:
@@ -96,10 +99,32 @@ def test_two_media_catenary_stays_put_under_time_stepping(load_named):
     cat = ref.two_media_catenary(float(sc.motion.length(0.0)), float(np.hypot(*(rw - ra)[:2])), float(rw[2] - ra[2]),
                                  float(ra[2]), float(Ww), float(Wa), sc.cable.EA)
     TA, TB = cat.end_tensions
-    assert np.max(np.abs(res.tension[:, 0] / TA - 1.0)) < TWO_MEDIA_TOL
-    assert np.max(np.abs(res.tension[:, -1] / TB - 1.0)) < TWO_MEDIA_TOL
+    # the documented tolerance of the method declaration (end tensions against the closed form)
+    assert np.max(np.abs(res.tension[:, 0] / TA - 1.0)) < shooting.METHOD.tolerance
+    assert np.max(np.abs(res.tension[:, -1] / TB - 1.0)) < shooting.METHOD.tolerance
     assert np.max(np.abs(res.wet_length / cat.s_P - 1.0)) < TWO_MEDIA_TOL
     assert all(u.startswith("multiple") for u in res.meta["step_stats"]["shooting"])
+    # run statistics: the scenario's step, every step counted, and the flexible limit's NaN policy
+    st = res.stats
+    n_steps = round(sc.simulation.duration / sc.simulation.dt)
+    assert st.dt == sc.simulation.dt and st.dt_rule == "scenario [simulation] dt"
+    assert st.time_steps == n_steps == len(res.meta["step_stats"]["iterations"])
+    assert st.nonlinear_iterations >= sum(res.meta["step_stats"]["iterations"]) > 0
+    assert st.function_evaluations > st.nonlinear_iterations
+    assert st.setup_wall_time > 0.0 and st.stepping_wall_time > 0.0
+    for name in ("shear_normal", "moment_binormal", "twist"):
+        assert name in res.not_modelled and np.all(np.isnan(getattr(res, name)))
+
+
+def test_two_point_current_run_within_declared_tolerance(load_named):
+    sc = load_named("current_two_point")
+    res = run(sc, "shooting")
+    env = sc.environment
+    U = float(np.linalg.norm(env.current.velocity))
+    q0 = ref.normal_drag_intensity(env.water_density, sc.cable.drag_normal, sc.cable.diameter, U)
+    sep = float(np.linalg.norm(np.asarray(sc.winch.position) - sc.lower_end.position))
+    cf = ref.two_point_current(sc.cable.length, sep, q0)
+    assert np.max(np.abs(res.tension[:, [0, -1]] / cf.tension - 1.0)) < shooting.METHOD.tolerance
 
 
 def test_catenary_supports_swapped_gives_mirrored_tensions(load_named):
@@ -302,3 +327,110 @@ def test_failure_raises_solver_error_and_leaves_no_result(load_named, tmp_path: 
     assert rc != 0
     assert not out.exists()
     assert not any(tmp_path.glob("x*"))
+
+
+def test_options_out_of_physical_range_are_refused_before_solving(load_named):
+    # issue 11: tolerances that would let the winch end miss its support by 0.5 m
+    sc = load_named("paper_acceleration")
+    with pytest.raises(ScenarioError, match="tol_position"):
+        resolve(sc, "shooting", None, {"tol_position": 1e6, "tol_angle": 1e6})
+    with pytest.raises(ScenarioError, match="tol_angle"):
+        resolve(sc, "shooting", None, {"tol_angle": 0.1})
+    with pytest.raises(ScenarioError, match="max_newton"):
+        resolve(sc, "shooting", None, {"max_newton": -3})
+    spec, _, opts = resolve(sc, "shooting", None, {"ds": 0.1})
+    assert spec.time_step(sc, "default", opts) == (sc.simulation.dt, "scenario [simulation] dt")
+
+
+# ---------------------------------------------------------------------------------------
+# issue 11 item 5: the static start in a strong current, the flexible free-hanging cable
+# ---------------------------------------------------------------------------------------
+
+
+def test_static_start_in_strong_current_does_not_fail(load_named):
+    # 2 m/s across the paper's geometry: the default segmentation of M1's own static solve
+    # does not converge; the start retries with more segments from the shared static state
+    sc = load_named("paper_acceleration").override({
+        "environment": {"current": [2.0, 0.0, 0.0]},
+        "simulation": {"duration": 0.2, "output_interval": 0.1},
+    })
+    with pytest.raises(SolverError, match="static start-up"):
+        shooting.static_solve(sc)
+    res = run(sc, "shooting")
+    assert any(w.startswith("static start") for w in res.stats.warnings)
+    st = static_state(sc)
+    # the same equilibrium up to the torsion that M1's fixed winch adds to this 3D shape
+    assert np.max(np.abs(res.tension[0, [0, -1]] / st.tension[[0, -1]] - 1.0)) < STRONG_CURRENT_START_TOL
+    assert np.allclose(res.position[0, -1], sc.winch.position, atol=1e-6)
+    assert np.allclose(res.position[0, 0], sc.lower_end.position, atol=1e-6)
+
+
+def _flexible_tank(load_named, **changes) -> Scenario:
+    return load_named("tank_pinned").override({"cable": {"bending_stiffness": 0.0, "torsional_stiffness": 0.0},
+                                               **changes})
+
+
+def test_flexible_free_hanging_static_in_current_is_the_straight_line(load_named):
+    # §6.6: the straight line at β with T = s (W cos β + ½ρ C_t πd U² sin² β) is exact; M1 starts
+    # the flexible ODE at the free end (F = 0) from the series F = s g(t0), t0 = g(t0)/|g(t0)|
+    sc = _flexible_tank(load_named, environment={"current": {"speed": 0.35, "direction": [1.0, 0.0, 0.0],
+                                                             "ramp_time": 0.0}})
+    rw = np.asarray(sc.winch.position)
+    sol = shooting.static_solve(sc, guess={"p": rw - np.array([0.3, 0.0, 2.4])})
+    assert sol.iterations >= 2
+    U = 0.35
+    env = sc.environment
+    W = _wet_weight(sc)
+    beta = ref.terminal_angle(W, ref.normal_drag_intensity(env.water_density, sc.cable.drag_normal, sc.cable.diameter, U))
+    T_ref = ref.free_hanging_tension(sol.s[1:], W, beta, density=env.water_density,
+                                     drag_tangential=sc.cable.drag_tangential,
+                                     tangential_length=sc.cable.tangential_drag_length, speed=U)
+    T = sol.loads(np.zeros(sol.s.size))["tension"]
+    assert np.max(np.abs(T[1:] / T_ref - 1.0)) < FLEX_FREE_STATIC_TOL
+    angle = np.arccos(sol.tangent[:, 2])
+    assert np.max(np.abs(angle - beta)) < FLEX_FREE_STATIC_TOL
+    assert np.allclose(sol.position[-1], rw, atol=1e-8)
+
+
+def test_flexible_free_hanging_tank_case_reaches_terminal_state(load_named):
+    # issue 11: EI = 0 with a free lower end runs (no longer refused) and ends within 1 % of §6.6.
+    # A quicker copy of the tank case (ramp 4 s, 24 s, Δt = 0.2 s); the full case is in the slow test
+    sc = _flexible_tank(load_named, environment={"current": {"speed": 0.35, "direction": [1.0, 0.0, 0.0],
+                                                             "ramp_time": 4.0}},
+                        simulation={"duration": 24.0, "dt": 0.2, "output_interval": 0.2})
+    res = run(sc, "shooting")
+    _assert_tank_terminal(sc, res, window=2.0)
+    assert set(res.not_modelled) >= {"shear_normal", "moment_normal", "twist"}
+
+
+@pytest.mark.slow
+def test_flexible_free_hanging_full_tank_case(load_named):
+    sc = _flexible_tank(load_named)
+    res = run(sc, "shooting")
+    _assert_tank_terminal(sc, res, window=2.0)
+
+
+def _assert_tank_terminal(sc: Scenario, res, window: float) -> None:
+    env = sc.environment
+    U = float(np.linalg.norm(env.current.velocity))
+    W = _wet_weight(sc)
+    beta = ref.terminal_angle(W, ref.normal_drag_intensity(env.water_density, sc.cable.drag_normal, sc.cable.diameter, U))
+    late = res.time >= res.time[-1] - window
+    s_obs = np.asarray(ref.TANK_OBSERVATION_POINTS + (sc.cable.length,), dtype=float)
+    T_ref = ref.free_hanging_tension(s_obs, W, beta, density=env.water_density,
+                                     drag_tangential=sc.cable.drag_tangential,
+                                     tangential_length=sc.cable.tangential_drag_length, speed=U)
+    s_grid = res.sigma * sc.cable.length
+    T = np.array([np.interp(s_obs, s_grid, row) for row in res.tension[late]])
+    assert np.max(np.abs(T / T_ref[None, :] - 1.0)) < FLEX_FREE_TANK_TOL
+    chord = res.position[-1, -1] - res.position[-1, 0]
+    assert abs(math.atan2(math.hypot(chord[0], chord[1]), chord[2]) - beta) < math.radians(TERMINAL_ANGLE_TOL_DEG)
+
+
+def test_free_hanging_rod_with_tiny_bending_stiffness_is_refused_up_front(load_named):
+    # EI = 1e-3 N·m² on the 2.5 m tank section: κℓ ≈ 220, no result in 10 minutes before; now a
+    # clear refusal before any solving, naming the flexible limit as what to use instead
+    sc = load_named("tank_pinned").override({"cable": {"bending_stiffness": 1e-3, "torsional_stiffness": 1e-3}})
+    with pytest.raises(ScenarioError, match="bending_stiffness = 0") as exc:
+        run(sc, "shooting")
+    assert "[cable] bending_stiffness" in str(exc.value) and "lumped" in str(exc.value)

@@ -249,7 +249,7 @@ def free_tip_tangent(s: float, y: np.ndarray, lp: LoadParams, par: np.ndarray, h
     t = np.zeros(3)
     t[2] = 1.0
     g = np.empty(3)
-    for _it in range(200):
+    for _it in range(500):
         _load_and_inertia(s, y[0:3], t, 0.0, wet, lp, par, hk, hc, he, t, work, g)
         n = math.sqrt(g[0] * g[0] + g[1] * g[1] + g[2] * g[2])
         if not n > 0.0:

@@ -11,7 +11,7 @@ from numpy.typing import NDArray
 
 from tetherlab.frames import unit
 from tetherlab.solvers import _shooting_kernel as K
-from tetherlab.solvers._shooting_node import NodeProblem, NodeSolution, _NewtonFailure, _twist_of
+from tetherlab.solvers._shooting_node import NodeProblem, NodeSolution, _NewtonFailure, _twist_of, segment_nodes
 
 FloatArray = NDArray[np.float64]
 log = logging.getLogger(__name__)
@@ -27,9 +27,7 @@ class _Layout:
 
     def __init__(self, pb: NodeProblem, segments: int) -> None:
         self.pb = pb
-        N = pb.n_steps
-        self.Kseg = max(1, min(segments, N // 4))
-        self.nodes = np.round(np.linspace(0, N, self.Kseg + 1)).astype(int)
+        self.Kseg, self.nodes = segment_nodes(pb, segments)
         self.npar = pb.n_unknowns
         self.ny = pb.ny
         self.sc = pb.state_scale()
@@ -189,8 +187,7 @@ class _Shooter:
     def finish(self, pb: NodeProblem, x: FloatArray, segments: int) -> NodeSolution:
         """Integrate the converged unknowns once more, recording every node."""
         N = pb.n_steps
-        Kseg = max(1, min(segments, N // 4))
-        nodes = np.round(np.linspace(0, N, Kseg + 1)).astype(int)
+        Kseg, nodes = segment_nodes(pb, segments)
         npar, ny = pb.n_unknowns, pb.ny
         rec = np.empty((N + 1, ny))
         first_cross = math.nan
@@ -256,9 +253,7 @@ def _solve_with_fallback(shooter: _Shooter, pb: NodeProblem, sols: list[NodeSolu
 
 def _predict(pb: NodeProblem, sols: list[NodeSolution], segments: int) -> FloatArray:
     """Linear predictor 2x^{i-1} − x^{i-2} for p and the interior states (node-index aligned)."""
-    N = pb.n_steps
-    Kseg = max(1, min(segments, N // 4))
-    nodes = np.round(np.linspace(0, N, Kseg + 1)).astype(int)
+    Kseg, nodes = segment_nodes(pb, segments)
     last = sols[-1]
     prev = sols[-2] if len(sols) >= 2 else None
 

@@ -292,3 +292,20 @@ def kappa_length(EI: float, T: float, mu_n: float, dt: float, c: float, ell: flo
     else:
         k2 = q / T
     return math.sqrt(k2) * ell
+
+
+def segment_nodes(pb: NodeProblem, segments: int) -> tuple[int, NDArray[np.int_]]:
+    """Shooting segments K and their grid nodes (indices 0 … n_steps), shape (K + 1,).
+
+    Equal segments, except in the flexible limit with a free lower end: there T ≈ g s and
+    κ ∝ 1/√s near the tip, so the nodes s_j = ℓ (j/K)² give every segment the same ∫κ ds.
+    """
+    N = pb.n_steps
+    Kseg = max(1, min(segments, N // 4))
+    frac = np.linspace(0.0, 1.0, Kseg + 1)
+    if pb.flexible and pb.lower == "free":
+        frac = frac**2
+    nodes = np.round(frac * N).astype(int)
+    if np.any(np.diff(nodes) < 1):
+        nodes = np.round(np.linspace(0, N, Kseg + 1)).astype(int)
+    return Kseg, nodes

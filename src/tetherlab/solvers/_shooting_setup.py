@@ -23,7 +23,7 @@ from tetherlab.solvers import Option, SolverError
 from tetherlab.solvers import _shooting_kernel as K
 from tetherlab.solvers._shooting_history import _NO_HISTORY
 from tetherlab.solvers._shooting_newton import _Shooter
-from tetherlab.solvers._shooting_node import NodeProblem, NodeSolution, _NewtonFailure, kappa_length
+from tetherlab.solvers._shooting_node import NodeProblem, NodeSolution, _NewtonFailure, kappa_length, segment_nodes
 from tetherlab.statics import StaticsError, StaticState, static_state
 
 FloatArray = NDArray[np.float64]
@@ -83,9 +83,35 @@ def free_flexible(scenario: Scenario) -> bool:
     return scenario.cable.EI == 0.0 and scenario.lower_end_free
 
 
+#: largest static κℓ = √(T_top/EI)·ℓ of a rod with a free lower end that M1 accepts (see :func:`validate`)
+FREE_ROD_KAPPA_L_MAX = 30.0
+
+
 def validate(scenario: Scenario) -> None:
-    """Refuse, before any solving, what M1 cannot represent (ScenarioError says what to use)."""
+    """Refuse, before any solving, what M1 cannot represent (ScenarioError says what to use).
+
+    A rod with a free lower end whose bending boundary layer √(EI/T) is a small fraction of
+    ℓ (κℓ = √(T_top/EI)·ℓ > :data:`FREE_ROD_KAPPA_L_MAX`, T_top = |W| ℓ the hanging weight)
+    is refused: the implicit step makes κ ≈ √(T/EI) at the top, the shooting then needs
+    many full-state segments and its Newton iteration stalls (EI = 1e-3 N·m² on the 2.5 m
+    tank section, κℓ ≈ 220: no result in 10 min). Its flexible limit EI = 0 is solved instead
+    (the series start at the free end), with an error O(√(EI/T)/ℓ) from the neglected bending.
+    """
     c = scenario.cable
+    if scenario.lower_end_free and c.EI > 0.0:
+        ell = float(scenario.motion.length(scenario.t_start))
+        Ww, Wa = (abs(float(w)) for w in scenario.loads.net_weight(np.array([1.0, 0.0])))
+        dry = min(max(float(scenario.winch.position[2]), 0.0), ell)  # hanging straight down from the top
+        W = (Ww * (ell - dry) + Wa * dry) / ell
+        kl = math.sqrt(W * ell / c.EI) * ell
+        if kl > FREE_ROD_KAPPA_L_MAX:
+            EI_min = W * ell**3 / FREE_ROD_KAPPA_L_MAX**2
+            raise ScenarioError(
+                scenario.source, "[cable] bending_stiffness", c.EI,
+                f"bending_stiffness ≥ {EI_min:.3g} N·m² for shooting with a free lower end (here κℓ = √(Wℓ/EI)·ℓ = "
+                f"{kl:.0f} > {FREE_ROD_KAPPA_L_MAX:g}: the bending boundary layer √(EI/T) ≈ {ell / kl:.2g} m is too thin "
+                f"for its shooting), or bending_stiffness = 0 and torsional_stiffness = 0 (the flexible limit, which "
+                f"shooting solves from the free end; bending error O(√(EI/T)/ℓ) ≈ {1.0 / kl:.1g}), or --method lumped or boxfd")
     if c.EI > 0.0 and c.GJ == 0.0 and not scenario.lower_end_free and scenario.winch.torsion == "fixed":
         raise ScenarioError(scenario.source, "[cable] torsional_stiffness", 0.0,
                             "GJ > 0 with a torsion-fixed winch, or [winch] torsion = \"swivel\"")
@@ -258,9 +284,7 @@ def static_segments(pb: NodeProblem, opts: dict[str, Any], T_est: float) -> int:
 
 def _interior_guess_from_static(pb: NodeProblem, p0: FloatArray, st: StaticState | None, segments: int) -> FloatArray:
     """Unknowns for multiple shooting: p0, then the shared static state at the interior nodes."""
-    N = pb.n_steps
-    Kseg = max(1, min(segments, N // 4))
-    nodes = np.round(np.linspace(0, N, Kseg + 1)).astype(int)
+    Kseg, nodes = segment_nodes(pb, segments)
     parts = [p0]
     for j in range(1, Kseg):
         s = nodes[j] * pb.h
