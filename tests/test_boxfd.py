@@ -18,7 +18,7 @@ from tetherlab.scenario import Scenario, ScenarioError
 from tetherlab.solvers import SolverError, method_spec, run, validate_options
 from tetherlab.solvers import _boxfd_geometry as G
 from tetherlab.solvers import boxfd
-from tetherlab.statics import StaticState
+from tetherlab.statics import StaticState, static_state
 
 #: relative error of the tension, point by point, and of the shape / ℓ against the elastic
 #: catenary (N ≥ 40); the method's declared tolerance
@@ -55,6 +55,10 @@ TOL_FREQUENCY = 0.01
 STRING_TENSION = 100.0
 STRING_AMPLITUDE = 1e-5
 STRING_STEPS_PER_PERIOD = 40
+#: a static start without twist: largest |M_t|, N·m (the twisted start of issue #11 had 17.65 N·m),
+#: and the largest out-of-plane position and motion at rest, m (it moved 1.6 m out of plane)
+TOL_NO_TORSION = 1e-6
+TOL_AT_REST_POSITION = 1e-9
 
 
 def _static(sc: Scenario, segments: int, duration: float = 0.0) -> Scenario:
@@ -453,3 +457,23 @@ def test_reused_jacobian_gives_the_same_solution(load_named: Callable[[str], Sce
     scale = np.max(np.abs(fresh.tension))
     assert np.max(np.abs(reused.tension - fresh.tension)) / scale < TOL_SAME_SOLUTION
     assert np.max(np.abs(reused.moment_binormal - fresh.moment_binormal)) / np.max(np.abs(fresh.moment_binormal)) < TOL_SAME_SOLUTION
+
+
+def test_slack_tether_under_water_starts_untwisted(load_named: Callable[[str], Scenario]) -> None:
+    """Issue #11's light, slack, bending-dominated tether fully under water: the shared static state
+    (from dynamic relaxation, with a warning) is an equilibrium of the rod without twist, and M3
+    starts from it without twist, in the plane of the supports, and stays there at rest."""
+    sc = load_named("flexible_tether").override({
+        "winch": {"position": [0.0, 0.0, -1.0]},
+        "lower_end": {"position": [0.0, -15.0, -9.0], "motion": {"kind": "rest"}},
+        "simulation": {"duration": 2.0},
+    })
+    st = static_state(sc)
+    res = boxfd.solve(sc)
+    s = res.sigma * res.length[0]
+    gap = float(np.max(np.linalg.norm(res.position[0] - st.interpolate(s)["position"], axis=1)))
+    assert gap < TOL_CATENARY * sc.cable.length
+    assert float(np.max(np.abs(res.moment_torsion))) < TOL_NO_TORSION
+    assert float(np.max(np.abs(res.position[:, :, 0]))) < TOL_AT_REST_POSITION  # the supports' plane x = 0
+    assert float(np.max(np.linalg.norm(res.position[-1] - res.position[0], axis=1))) < TOL_AT_REST_POSITION
+    assert st.info["warnings"] and all(w in res.stats.warnings for w in st.info["warnings"])

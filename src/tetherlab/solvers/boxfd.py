@@ -319,7 +319,10 @@ def _nodal_state(pb: _Problem, st: Any) -> tuple[FloatArray, FloatArray]:
     pb.twist_offset = (G.twist_offset(P, tP[0], tilt), G.twist_offset(P, tP[-1], tilt))
     g0 = np.array(pb.twist_offset)
     gv = 0.0 if sc.lower_end_free else float(sc.motion.roll_angle(sc.t_start))
-    gamma = np.linspace(gv - g0[0], -g0[-1], N + 1) if not sc.lower_end_free else np.full(N + 1, -g0[-1])
+    # the static state has no torsion: a twist-free frame, γ' = −θ' sin φ (E12 with M_t = 0, per
+    # cell), from the vehicle's imposed twist (or the winch's, above a free end)
+    dgam = np.concatenate([[0.0], np.cumsum(-np.diff(th) * np.sin(0.5 * (ph[1:] + ph[:-1])))])
+    gamma = dgam + (gv - g0[0]) if not sc.lower_end_free else dgam + (-g0[-1] - dgam[-1])
     t, n, b = G.frames(th, ph, gamma)
     T = np.sum(FP * t, axis=1)
     if pb.flex:
@@ -348,6 +351,10 @@ def _refine_static(pb: _Problem, Xs: FloatArray, ds: FloatArray) -> tuple[FloatA
     flg[K.F_STATIC] = 1
     flg[K.F_LCLAMP] = 0  # the static state is pinned–pinned (physics.md §2.5 note 2)
     flg[K.F_UCLAMP] = 0
+    if not sc.lower_end_free:
+        # torsion-free at the winch (M_t = 0 there, hence everywhere): the static state of the rod
+        # without twist; the winch's twist condition is then taken from it (_dynamic_layout)
+        flg[K.F_SWIVEL] = 1
     ip = 1 if pb.flex else 9
     vec = pb.vec.copy()
     vec[K.V_RV] = Xs[0, ip:ip + 3]
@@ -369,6 +376,8 @@ def _dynamic_layout(pb: _Problem, Xs: FloatArray) -> tuple[FloatArray, FloatArra
     ith = 4 if pb.flex else 6
     pb.prm[K.P_TH_V], pb.prm[K.P_PH_V] = X[0, ith], X[0, ith + 1]
     pb.prm[K.P_TH_W], pb.prm[K.P_PH_W] = X[-1, ith], X[-1, ith + 1]
+    if not pb.flex and not pb.sc.lower_end_free:  # the winch holds the twist of the torsion-free state
+        pb.twist_offset = (pb.twist_offset[0], -float(X[-1, 8]))
     return X, r
 
 
@@ -673,6 +682,7 @@ def solve(
     _march(pb, m, times, progress=progress, label=f"{NAME}[{variant}]")
     t2 = _time.perf_counter()
     stats = _run_stats(pb, m, scenario, variant, t1 - t0, t2 - t1)
+    stats.warnings.extend(str(w) for w in st.info.get("warnings", []))  # e.g. the relaxation fallback
     stats.warnings.extend(_boundary_check(pb, m))
     meta = _meta(pb, m, variant, opts, info)
     log.info("%s[%s] %s: %d steps, %d Newton iterations, %d Jacobians, %d nodes inserted, %d removed",
@@ -696,7 +706,7 @@ def _run_stats(
         nodes_removed=m.removed,
         setup_wall_time=setup_wall,
         stepping_wall_time=stepping_wall,
-        warnings=[],  # every Newton solve converges or raises SolverError; nothing stops at a cap
+        warnings=[],  # every Newton solve converges or raises SolverError; nothing of M3's stops at a cap
     )
 
 
