@@ -264,9 +264,12 @@ def test_cli_refuses_a_bogus_reference_before_solving(standin, tmp_path, capsys)
     assert not calls and not out.exists(), "refused before any solving or writing"
 
 
-def test_serial_interrupt_keeps_finished_runs(standin, tmp_path):
+def test_serial_interrupt_keeps_finished_runs(standin, tmp_path, monkeypatch):
     """SIGINT during the second run: the first Result is kept, nothing after it runs, the tables
     say INCOMPLETE, the exit status is 130 and no figure or temporary file is written."""
+    from tetherlab import runner
+
+    monkeypatch.setattr(runner, "schedule", lambda scenario, jobs: list(range(len(jobs))))  # plan order
     solve = standin.solve
 
     def interrupting(scenario, *, variant=None, options=None, progress=False):
@@ -365,6 +368,8 @@ def test_compare_cli_prints_table(standin, tmp_path, capsys):
     out = capsys.readouterr().out
     assert status == 0
     assert "| standin[exact] | ok |" in out and "| standin[broken] | FAILED" in out
+    # the declared time step is announced before the table (before any solving)
+    assert out.index("standin[exact]: time step 0.1 s (scenario [simulation] dt)") < out.index("# Comparison on")
     assert (tmp_path / "comparison.md").is_file() and (tmp_path / "pairwise.csv").is_file()
 
 

@@ -32,7 +32,7 @@ import logging
 import os
 import signal
 import time as _time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -274,6 +274,7 @@ def compare(
     options: Mapping[str, dict[str, Any]] | None = None,
     progress: bool = False,
     write: bool = True,
+    announce: Callable[[str], None] | None = None,
 ) -> Comparison:
     """Run every method × variant on one scenario and compare them.
 
@@ -300,6 +301,9 @@ def compare(
         Progress bar over the runs.
     write : bool
         False skips every file (the Comparison is still returned).
+    announce : callable, optional
+        Receives one line per planned run, before any solving: the time step the method
+        declares and its rule (and where the reference comes from).
 
     Raises
     ------
@@ -321,6 +325,15 @@ def compare(
     if want_converged and ref_result is None:
         jobs.append(Job("shooting", None, None, converged_overrides(scenario), reference=True))
     declared = {j.label: d for j in jobs if not j.reference and (d := declared_time_step(scenario, j.method, j.variant, j.options))}
+    if announce is not None:
+        for j in jobs:
+            if j.reference:
+                announce(f"reference: {converged_name(scenario)}, run beside the methods (then cached)")
+            else:
+                dt, rule = declared.get(j.label, (float("nan"), "not declared"))
+                announce(f"{j.label}: time step {fmt(dt)} s ({rule})")
+        if want_converged and ref_result is not None:
+            announce(f"reference: {converged_name(scenario)}, read from the cache")
     t0 = _time.perf_counter()
     runs = run_methods(scenario, jobs, parallel=parallel, progress=progress)
     t_methods = _time.perf_counter() - t0
@@ -590,6 +603,7 @@ def compare_cli(args: Any) -> int:
         out_dir=getattr(args, "out", None),
         parallel=not getattr(args, "serial", False),
         progress=not getattr(args, "quiet", False),
+        announce=lambda line: print(line, flush=True),
     )
     print(cmp.markdown())
     for name, p in cmp.files.items():
