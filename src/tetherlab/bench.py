@@ -614,6 +614,9 @@ def _split(s: str | None) -> list[str] | None:
 def bench_cli(args: Any) -> int:
     """``tetherlab bench [--methods a,b] [--scenarios x,y] [--quick] [--update-baselines] [--out DIR]``.
 
+    With ``--update-baselines``, ``--out`` names the baselines file to write (default
+    ``./comparisons/baselines.json``, which must exist: run it in the repository).
+
     Returns
     -------
     int
@@ -628,7 +631,11 @@ def bench_cli(args: Any) -> int:
     methods = _split(getattr(args, "methods", None))
     scenarios = _split(getattr(args, "scenarios", None))
     if getattr(args, "update_baselines", False):
-        return regression.update_baselines_cli(methods)
+        path = Path(args.out) if getattr(args, "out", None) else regression.BASELINES_PATH
+        if not getattr(args, "out", None) and not path.is_file():
+            raise ScenarioError("command line", "--update-baselines", str(path),
+                                "to run in the repository (where comparisons/baselines.json is), or --out FILE")
+        return regression.update_baselines_cli(methods, path)
     config = BenchConfig.default(methods, scenarios, quick=bool(getattr(args, "quick", False)))
     for name in config.scenarios:
         scenario_path(name)  # every scenario exists, before any solving
