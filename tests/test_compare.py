@@ -5,6 +5,7 @@ end to end with every method available at test time (catenary_two_media; Fig. 9 
 from __future__ import annotations
 
 import csv
+import dataclasses
 import os
 import signal
 import sys
@@ -330,6 +331,19 @@ def test_longest_jobs_first(tmp_path, monkeypatch):
     runner._save_wall_times(sc, jobs, done)
     assert runner.schedule(sc, jobs) == [3, 1, 2, 4, 0]
     assert runner.schedule(sc, jobs + [runner.Job("new")]) == [5, 3, 1, 2, 4, 0], "untimed jobs first"
+
+
+def test_untimed_jobs_by_their_declared_steps(tmp_path, monkeypatch, standin):
+    """Never timed: the job whose declared time step is smallest (most steps) starts first."""
+    from tetherlab import runner
+
+    monkeypatch.setenv(evaluate.CACHE_ENV, str(tmp_path))
+    sc = _scenario("catenary_two_media")
+    spec = standin.METHOD
+    monkeypatch.setattr(standin, "METHOD", dataclasses.replace(
+        spec, time_step=lambda s, v, o: (s.simulation.dt / (10.0 if v == "broken" else 1.0), "test")))
+    jobs = [runner.Job("standin", "exact"), runner.Job("standin", "broken"), runner.Job("shooting", reference=True)]
+    assert runner.schedule(sc, jobs) == [2, 1, 0]
 
 
 @pytest.mark.parametrize(("target", "args", "why"), [(os._exit, (3,), "exit code 3"), (signal.raise_signal, (signal.SIGKILL,), "killed by SIGKILL")])

@@ -7,9 +7,10 @@
   solved in the parent and handed to every worker, which then does not solve it again; only
   the first (longest) job, started at once so that the second core is not idle meanwhile,
   solves its own.
-* **Longest first.** Jobs start in decreasing order of their expected wall time: the wall time
-  of the same job on the same scenario last time (kept in ``<cache>/wall_times.json``), jobs
-  never timed before first, the converged-reference run first among those.
+* **Longest first.** Jobs start in decreasing order of their expected wall time: jobs never
+  timed before first (the converged-reference run, then by the number of time steps of their
+  declared step), then by the wall time of the same job on the same scenario last time (kept
+  in ``<cache>/wall_times.json``).
 * **One job per process.** MuJoCo's passive-force callback is process-global, so no two
   simulations share a process; a worker that crashes fails its own job only, and is never
   retried.
@@ -220,15 +221,24 @@ def _save_wall_times(scenario: Scenario, jobs: Sequence[Job], runs: Sequence[Run
 
 
 def schedule(scenario: Scenario, jobs: Sequence[Job]) -> list[int]:
-    """Job indices, longest expected first (see the module docstring)."""
+    """Job indices, longest expected first: the jobs never timed first (the converged reference,
+    then by the number of time steps their declared step gives, most first), then the timed ones
+    by their last wall time on this scenario, longest first."""
+    from tetherlab.evaluate import declared_time_step
+
     known = _load_wall_times()
     sid = _scenario_id(scenario)
+    duration = scenario.simulation.duration + scenario.simulation.prerun
 
-    def key(k: int) -> tuple[int, float, int]:
-        w = known.get(f"{sid}|{jobs[k].label}")
-        if w is None:
-            return (0, 0.0 if jobs[k].reference else 1.0, k)
-        return (1, -w, k)
+    def key(k: int) -> tuple[int, int, float, int]:
+        job = jobs[k]
+        w = known.get(f"{sid}|{job.label}")
+        if w is not None:
+            return (1, 0, -w, k)
+        if job.reference:
+            return (0, 0, 0.0, k)
+        step = declared_time_step(scenario, job.method, job.variant, job.options)
+        return (0, 1, -(duration / step[0]) if step and step[0] > 0 else 0.0, k)
 
     return sorted(range(len(jobs)), key=key)
 
