@@ -114,9 +114,29 @@ def nodal_forces(
     """
     force, mass_axial, mass_added, node_tangent, seg_dir, seg_stretch, seg_tension = work
     ns = n - 1
+    _segment_tensions(r, v, n, seg_len, top_rate, par, ipar, seg_dir, seg_stretch, seg_tension)
+    _node_loads(r, v, n, seg_len, uc, lp, seg_dir, seg_stretch, force, mass_axial, mass_added, node_tangent)
+    # axial forces
+    for k in range(ns):
+        tk = seg_tension[k]
+        for c in range(3):
+            force[k, c] += tk * seg_dir[k, c]
+            force[k + 1, c] -= tk * seg_dir[k, c]
+    if ipar[I_BENDING] != 0:
+        _bending_forces(force, seg_dir, seg_stretch, seg_len, n, lp.bending_stiffness, par, ipar, t_top, t_bot)
+
+
+@numba.njit(cache=True, inline="always", error_model="numpy", fastmath=_FASTMATH)
+def _segment_tensions(
+    r: FloatArray, v: FloatArray, n: int, seg_len: FloatArray, top_rate: float, par: FloatArray, ipar: IntArray,
+    seg_dir: FloatArray, seg_stretch: FloatArray, seg_tension: FloatArray,
+) -> None:
+    """Stage 1 of :func:`nodal_forces`: segment directions q_k, lengths λ_k and tensions
+    T_k = EA ε_k (0 for ε_k ≤ 0 with the no-compression switch) + B_A l_k ε̇_k, with
+    ε_k = λ_k/l_k − 1 and ε̇_k = q_k·(v_{k+1} − v_k)/l_k (− λ l̇/l² for the top segment)."""
+    ns = n - 1
     EA = par[P_EA]
     damp = par[P_DAMP]
-    # segments: direction, strain, tension
     for k in range(ns):
         dx = r[k + 1, 0] - r[k, 0]
         dy = r[k + 1, 1] - r[k, 1]
@@ -140,6 +160,22 @@ def nodal_forces(
             tens = 0.0
         seg_tension[k] = tens + damp * lk * deps
 
+
+@numba.njit(cache=True, inline="always", error_model="numpy", fastmath=_FASTMATH)
+def _node_loads(
+    r: FloatArray, v: FloatArray, n: int, seg_len: FloatArray, uc: FloatArray, lp: LoadParams,
+    seg_dir: FloatArray, seg_stretch: FloatArray, force: FloatArray, mass_axial: FloatArray,
+    mass_added: FloatArray, node_tangent: FloatArray,
+) -> None:
+    """Stage 2 of :func:`nodal_forces`: external loads and nodal masses.
+
+    Node i carries Λ_i = ½(l_{i−1} + l_i); its wet fraction is the Λ-weighted share of the
+    wet fractions of its half segments (MoorDyn's partial submergence), its stretch √(1+ε̄)
+    from the mean strain of the adjacent segments, its tangent q̂_i along r_{i+1} − r_{i−1}
+    (the end segment at the ends). Force = Λ_i × :func:`tetherlab.loads.point_load`;
+    masses m Λ_i and C_a ρ(F) A Λ_i. ``force`` is overwritten.
+    """
+    ns = n - 1
     # partial submergence of the segments (shared kernel)
     wet = segment_wet_fraction(r[0:ns, 2], r[1:n, 2])
     for i in range(n):
@@ -186,38 +222,37 @@ def nodal_forces(
         force[i, 1] = fy * lt
         force[i, 2] = fz * lt
 
-    # axial forces
-    for k in range(ns):
-        tk = seg_tension[k]
-        for c in range(3):
-            force[k, c] += tk * seg_dir[k, c]
-            force[k + 1, c] -= tk * seg_dir[k, c]
 
-    # bending: forces = −∇ Σ EI/l̄ (1 − q_{i−1}·q_i), with virtual segments at clamped ends
-    if ipar[I_BENDING] != 0:
-        EI = lp.bending_stiffness
-        for i in range(1, ns):
-            kb = EI / joint_length(seg_len, i, ns, par[P_L0])
-            _joint(force, seg_dir, seg_stretch, i, kb)
-        if ipar[I_CLAMP_TOP] != 0:
-            # l̄ = l_top/2 (physics.md §4 has l0/2): the top segment's length varies in
-            # [0.5, 1.5) l0 and the joint angle to the clamp scales with it, so a fixed l̄ would
-            # make the clamp moment jump threefold at every insertion
-            kb = EI / (0.5 * seg_len[ns - 1])
-            k = ns - 1
-            # E = kb (1 − q_k · t_top); force on node k: −kb P_k t_top / λ_k, node k+1 the opposite
-            dot = seg_dir[k, 0] * t_top[0] + seg_dir[k, 1] * t_top[1] + seg_dir[k, 2] * t_top[2]
-            for c in range(3):
-                f = kb * (t_top[c] - dot * seg_dir[k, c]) / seg_stretch[k]
-                force[k, c] -= f
-                force[k + 1, c] += f
-        if ipar[I_CLAMP_BOTTOM] != 0:
-            kb = EI / par[P_LBAR_CLAMP]
-            dot = seg_dir[0, 0] * t_bot[0] + seg_dir[0, 1] * t_bot[1] + seg_dir[0, 2] * t_bot[2]
-            for c in range(3):
-                f = kb * (t_bot[c] - dot * seg_dir[0, c]) / seg_stretch[0]
-                force[1, c] += f
-                force[0, c] -= f
+@numba.njit(cache=True, inline="always", error_model="numpy", fastmath=_FASTMATH)
+def _bending_forces(
+    force: FloatArray, seg_dir: FloatArray, seg_stretch: FloatArray, seg_len: FloatArray, n: int, EI: float,
+    par: FloatArray, ipar: IntArray, t_top: FloatArray, t_bot: FloatArray,
+) -> None:
+    """Stage 3 of :func:`nodal_forces`: bending forces −∇ Σ EI/l̄ (1 − q_{i−1}·q_i), with virtual
+    segments along the clamp tangents at clamped ends (added to ``force``)."""
+    ns = n - 1
+    for i in range(1, ns):
+        kb = EI / joint_length(seg_len, i, ns, par[P_L0])
+        _joint(force, seg_dir, seg_stretch, i, kb)
+    if ipar[I_CLAMP_TOP] != 0:
+        # l̄ = l_top/2 (physics.md §4 has l0/2): the top segment's length varies in
+        # [0.5, 1.5) l0 and the joint angle to the clamp scales with it, so a fixed l̄ would
+        # make the clamp moment jump threefold at every insertion
+        kb = EI / (0.5 * seg_len[ns - 1])
+        k = ns - 1
+        # E = kb (1 − q_k · t_top); force on node k: −kb P_k t_top / λ_k, node k+1 the opposite
+        dot = seg_dir[k, 0] * t_top[0] + seg_dir[k, 1] * t_top[1] + seg_dir[k, 2] * t_top[2]
+        for c in range(3):
+            f = kb * (t_top[c] - dot * seg_dir[k, c]) / seg_stretch[k]
+            force[k, c] -= f
+            force[k + 1, c] += f
+    if ipar[I_CLAMP_BOTTOM] != 0:
+        kb = EI / par[P_LBAR_CLAMP]
+        dot = seg_dir[0, 0] * t_bot[0] + seg_dir[0, 1] * t_bot[1] + seg_dir[0, 2] * t_bot[2]
+        for c in range(3):
+            f = kb * (t_bot[c] - dot * seg_dir[0, c]) / seg_stretch[0]
+            force[1, c] += f
+            force[0, c] -= f
 
 
 @numba.njit(cache=True, error_model="numpy", fastmath=_FASTMATH)
@@ -504,98 +539,19 @@ def integrate(
     fixed = 0.0
     for k in range(n - 2):
         fixed += seg_len[k]
-    r1 = np.empty_like(r)
-    v1 = np.empty_like(v)
-    k1r = np.empty_like(r)
-    k1v = np.empty_like(v)
-    k2r = np.empty_like(r)
-    k2v = np.empty_like(v)
-    k3r = np.empty_like(r)
-    k3v = np.empty_like(v)
-    k4v = np.empty_like(v)
+    scratch = (np.empty_like(r), np.empty_like(v), np.empty_like(r), np.empty_like(v), np.empty_like(r),
+               np.empty_like(v), np.empty_like(r), np.empty_like(v), np.empty_like(v))
     a_old = np.zeros_like(v)
     ke_prev = 0.0
     for step in range(nsteps):
         j0 = 2 * step
-        # stage 1
-        seg_len[n - 2] = tab_len[j0] - fixed
-        if not free_bottom:
-            for c in range(3):
-                r[0, c] = tab_rb[j0, c]
-                v[0, c] = tab_vb[j0, c]
-        accelerations(r, v, n, seg_len, tab_rate[j0], tab_uc[j0], lp, par, ipar, t_top, t_bot, k1v, work)
-        for i in range(n):
-            for c in range(3):
-                k1r[i, c] = v[i, c]
-                r1[i, c] = r[i, c] + 0.5 * dt * v[i, c]
-                v1[i, c] = v[i, c] + 0.5 * dt * k1v[i, c]
-        # stage 2
-        seg_len[n - 2] = tab_len[j0 + 1] - fixed
-        if not free_bottom:
-            for c in range(3):
-                r1[0, c] = tab_rb[j0 + 1, c]
-                v1[0, c] = tab_vb[j0 + 1, c]
-        accelerations(r1, v1, n, seg_len, tab_rate[j0 + 1], tab_uc[j0 + 1], lp, par, ipar, t_top, t_bot, k2v, work)
-        for i in range(n):
-            for c in range(3):
-                k2r[i, c] = v1[i, c]
-                r1[i, c] = r[i, c] + 0.5 * dt * v1[i, c]
-                v1[i, c] = v[i, c] + 0.5 * dt * k2v[i, c]
-        # stage 3
-        if not free_bottom:
-            for c in range(3):
-                r1[0, c] = tab_rb[j0 + 1, c]
-                v1[0, c] = tab_vb[j0 + 1, c]
-        accelerations(r1, v1, n, seg_len, tab_rate[j0 + 1], tab_uc[j0 + 1], lp, par, ipar, t_top, t_bot, k3v, work)
-        for i in range(n):
-            for c in range(3):
-                k3r[i, c] = v1[i, c]
-                r1[i, c] = r[i, c] + dt * v1[i, c]
-                v1[i, c] = v[i, c] + dt * k3v[i, c]
-        # stage 4
-        seg_len[n - 2] = tab_len[j0 + 2] - fixed
-        if not free_bottom:
-            for c in range(3):
-                r1[0, c] = tab_rb[j0 + 2, c]
-                v1[0, c] = tab_vb[j0 + 2, c]
-        accelerations(r1, v1, n, seg_len, tab_rate[j0 + 2], tab_uc[j0 + 2], lp, par, ipar, t_top, t_bot, k4v, work)
-        h6 = dt / 6.0
-        for i in range(n):
-            for c in range(3):
-                r[i, c] += h6 * (k1r[i, c] + 2.0 * k2r[i, c] + 2.0 * k3r[i, c] + v1[i, c])
-                v[i, c] += h6 * (k1v[i, c] + 2.0 * k2v[i, c] + 2.0 * k3v[i, c] + k4v[i, c])
-        if not free_bottom:
-            for c in range(3):
-                r[0, c] = tab_rb[j0 + 2, c]
-                v[0, c] = tab_vb[j0 + 2, c]
-
-        # failure checks
-        for i in range(n):
-            for c in range(3):
-                if not (math.isfinite(r[i, c]) and math.isfinite(v[i, c])):
-                    return n, NOT_FINITE, step
-                if abs(v[i, c]) > MAX_SPEED:
-                    return n, BLOW_UP, step
-        for k in range(n - 1):
-            dx = r[k + 1, 0] - r[k, 0]
-            dy = r[k + 1, 1] - r[k, 1]
-            dz = r[k + 1, 2] - r[k, 2]
-            lam = math.sqrt(dx * dx + dy * dy + dz * dz)
-            if lam > (1.0 + MAX_STRAIN) * seg_len[k] or lam < 1e-9 * seg_len[k]:
-                return n, BLOW_UP, step
-
+        _rk4_step(r, v, n, seg_len, fixed, dt, j0, tab_rb, tab_vb, tab_len, tab_rate, tab_uc, lp, par, ipar,
+                  t_top, t_bot, free_bottom, scratch, work)
+        status = _check_state(r, v, n, seg_len)
+        if status != OK:
+            return n, status, step
         if kinetic_damping:
-            ke = 0.0
-            for i in range(n):
-                ke += work[1][i] * (v[i, 0] * v[i, 0] + v[i, 1] * v[i, 1] + v[i, 2] * v[i, 2])
-            if ke < ke_prev:
-                for i in range(n):
-                    for c in range(3):
-                        v[i, c] = 0.0
-                ke_prev = 0.0
-            else:
-                ke_prev = ke
-
+            ke_prev = _kinetic_damping(v, n, work[1], ke_prev)
         # variable length: top-segment rule (physics.md §3)
         if variable_length:
             top = tab_len[j0 + 2] - fixed
@@ -605,26 +561,7 @@ def integrate(
                     return n, CAPACITY, step
                 if smooth_insertion:
                     accelerations(r, v, n, seg_len, tab_rate[j0 + 2], tab_uc[j0 + 2], lp, par, ipar, t_top, t_bot, a_old, work)
-                # new node at unstretched distance l0 above node n−2, on the chord; its velocity
-                # interpolates between node n−2 and the material leaving the winch, −(dℓ/dt) q_top
-                # (the winch node itself is a fixed point, not a material point)
-                f = l0 / top
-                dx = r[n - 1, 0] - r[n - 2, 0]
-                dy = r[n - 1, 1] - r[n - 2, 1]
-                dz = r[n - 1, 2] - r[n - 2, 2]
-                lam = math.sqrt(dx * dx + dy * dy + dz * dz)
-                vmat_x = -tab_rate[j0 + 2] * dx / lam
-                vmat_y = -tab_rate[j0 + 2] * dy / lam
-                vmat_z = -tab_rate[j0 + 2] * dz / lam
-                for c in range(3):
-                    r[n, c] = r[n - 1, c]
-                    v[n, c] = v[n - 1, c]
-                    r[n - 1, c] = r[n - 2, c] + f * (r[n, c] - r[n - 2, c])
-                v[n - 1, 0] = v[n - 2, 0] + f * (vmat_x - v[n - 2, 0])
-                v[n - 1, 1] = v[n - 2, 1] + f * (vmat_y - v[n - 2, 1])
-                v[n - 1, 2] = v[n - 2, 2] + f * (vmat_z - v[n - 2, 2])
-                seg_len[n - 2] = l0
-                seg_len[n - 1] = top - l0
+                f = _insert_node(r, v, n, seg_len, top, l0, tab_rate[j0 + 2])
                 fixed += l0
                 n += 1
                 counters[0] += 1
@@ -634,13 +571,148 @@ def integrate(
             elif top < 0.5 * l0:
                 if n <= 3:
                     return n, TOO_SHORT, step
-                # delete node n−2; its segment and the top one merge
-                for c in range(3):
-                    r[n - 2, c] = r[n - 1, c]
-                    v[n - 2, c] = v[n - 1, c]
-                fixed -= seg_len[n - 3]
-                seg_len[n - 3] = seg_len[n - 3] + top
+                fixed = _merge_node(r, v, n, seg_len, top, fixed)
                 n -= 1
                 counters[1] += 1
     seg_len[n - 2] = tab_len[2 * nsteps] - fixed
     return n, OK, -1
+
+
+@numba.njit(cache=True, inline="always", error_model="numpy")
+def _rk4_step(
+    r: FloatArray, v: FloatArray, n: int, seg_len: FloatArray, fixed: float, dt: float, j0: int,
+    tab_rb: FloatArray, tab_vb: FloatArray, tab_len: FloatArray, tab_rate: FloatArray, tab_uc: FloatArray,
+    lp: LoadParams, par: FloatArray, ipar: IntArray, t_top: FloatArray, t_bot: FloatArray, free_bottom: bool,
+    scratch: tuple, work: tuple,
+) -> None:
+    """One classical RK4 step of :func:`integrate` from the stage tables at j0, j0 + 1, j0 + 2.
+
+    y' = (v, M⁻¹F(r, v)); k1 at t, k2 and k3 at t + Δt/2, k4 at t + Δt; y += Δt/6 (k1 + 2k2 +
+    2k3 + k4). The top segment's unstretched length follows ℓ(t) − (the others) at each stage;
+    a prescribed lower end is set from the tables at each stage and after the step.
+    """
+    r1, v1, k1r, k1v, k2r, k2v, k3r, k3v, k4v = scratch
+    # stage 1
+    seg_len[n - 2] = tab_len[j0] - fixed
+    if not free_bottom:
+        for c in range(3):
+            r[0, c] = tab_rb[j0, c]
+            v[0, c] = tab_vb[j0, c]
+    accelerations(r, v, n, seg_len, tab_rate[j0], tab_uc[j0], lp, par, ipar, t_top, t_bot, k1v, work)
+    for i in range(n):
+        for c in range(3):
+            k1r[i, c] = v[i, c]
+            r1[i, c] = r[i, c] + 0.5 * dt * v[i, c]
+            v1[i, c] = v[i, c] + 0.5 * dt * k1v[i, c]
+    # stage 2
+    seg_len[n - 2] = tab_len[j0 + 1] - fixed
+    if not free_bottom:
+        for c in range(3):
+            r1[0, c] = tab_rb[j0 + 1, c]
+            v1[0, c] = tab_vb[j0 + 1, c]
+    accelerations(r1, v1, n, seg_len, tab_rate[j0 + 1], tab_uc[j0 + 1], lp, par, ipar, t_top, t_bot, k2v, work)
+    for i in range(n):
+        for c in range(3):
+            k2r[i, c] = v1[i, c]
+            r1[i, c] = r[i, c] + 0.5 * dt * v1[i, c]
+            v1[i, c] = v[i, c] + 0.5 * dt * k2v[i, c]
+    # stage 3
+    if not free_bottom:
+        for c in range(3):
+            r1[0, c] = tab_rb[j0 + 1, c]
+            v1[0, c] = tab_vb[j0 + 1, c]
+    accelerations(r1, v1, n, seg_len, tab_rate[j0 + 1], tab_uc[j0 + 1], lp, par, ipar, t_top, t_bot, k3v, work)
+    for i in range(n):
+        for c in range(3):
+            k3r[i, c] = v1[i, c]
+            r1[i, c] = r[i, c] + dt * v1[i, c]
+            v1[i, c] = v[i, c] + dt * k3v[i, c]
+    # stage 4
+    seg_len[n - 2] = tab_len[j0 + 2] - fixed
+    if not free_bottom:
+        for c in range(3):
+            r1[0, c] = tab_rb[j0 + 2, c]
+            v1[0, c] = tab_vb[j0 + 2, c]
+    accelerations(r1, v1, n, seg_len, tab_rate[j0 + 2], tab_uc[j0 + 2], lp, par, ipar, t_top, t_bot, k4v, work)
+    h6 = dt / 6.0
+    for i in range(n):
+        for c in range(3):
+            r[i, c] += h6 * (k1r[i, c] + 2.0 * k2r[i, c] + 2.0 * k3r[i, c] + v1[i, c])
+            v[i, c] += h6 * (k1v[i, c] + 2.0 * k2v[i, c] + 2.0 * k3v[i, c] + k4v[i, c])
+    if not free_bottom:
+        for c in range(3):
+            r[0, c] = tab_rb[j0 + 2, c]
+            v[0, c] = tab_vb[j0 + 2, c]
+
+
+@numba.njit(cache=True, inline="always", error_model="numpy")
+def _check_state(r: FloatArray, v: FloatArray, n: int, seg_len: FloatArray) -> int:
+    """OK, NOT_FINITE (NaN/inf), or BLOW_UP (|v| > MAX_SPEED, a strain beyond MAX_SPEED or a
+    segment shorter than 1e-9 of its length)."""
+    for i in range(n):
+        for c in range(3):
+            if not (math.isfinite(r[i, c]) and math.isfinite(v[i, c])):
+                return NOT_FINITE
+            if abs(v[i, c]) > MAX_SPEED:
+                return BLOW_UP
+    for k in range(n - 1):
+        dx = r[k + 1, 0] - r[k, 0]
+        dy = r[k + 1, 1] - r[k, 1]
+        dz = r[k + 1, 2] - r[k, 2]
+        lam = math.sqrt(dx * dx + dy * dy + dz * dz)
+        if lam > (1.0 + MAX_STRAIN) * seg_len[k] or lam < 1e-9 * seg_len[k]:
+            return BLOW_UP
+    return OK
+
+
+@numba.njit(cache=True, inline="always", error_model="numpy")
+def _kinetic_damping(v: FloatArray, n: int, mass_axial: FloatArray, ke_prev: float) -> float:
+    """Kinetic damping (relaxation): zero every velocity when Σ m Λ |v|² has passed a maximum;
+    returns the value to compare with after the next step."""
+    ke = 0.0
+    for i in range(n):
+        ke += mass_axial[i] * (v[i, 0] * v[i, 0] + v[i, 1] * v[i, 1] + v[i, 2] * v[i, 2])
+    if ke < ke_prev:
+        for i in range(n):
+            for c in range(3):
+                v[i, c] = 0.0
+        return 0.0
+    return ke
+
+
+@numba.njit(cache=True, inline="always", error_model="numpy")
+def _insert_node(r: FloatArray, v: FloatArray, n: int, seg_len: FloatArray, top: float, l0: float, rate: float) -> float:
+    """Split the top segment (top ≥ 1.5 l0): a new node at unstretched distance l0 above node
+    n−2, on the chord; its velocity interpolates between node n−2 and the material leaving the
+    winch, −(dℓ/dt) q_top (the winch node is a fixed point, not a material point). Returns
+    f = l0/top (the new node's place on the chord); the caller increments n."""
+    f = l0 / top
+    dx = r[n - 1, 0] - r[n - 2, 0]
+    dy = r[n - 1, 1] - r[n - 2, 1]
+    dz = r[n - 1, 2] - r[n - 2, 2]
+    lam = math.sqrt(dx * dx + dy * dy + dz * dz)
+    vmat_x = -rate * dx / lam
+    vmat_y = -rate * dy / lam
+    vmat_z = -rate * dz / lam
+    for c in range(3):
+        r[n, c] = r[n - 1, c]
+        v[n, c] = v[n - 1, c]
+        r[n - 1, c] = r[n - 2, c] + f * (r[n, c] - r[n - 2, c])
+    v[n - 1, 0] = v[n - 2, 0] + f * (vmat_x - v[n - 2, 0])
+    v[n - 1, 1] = v[n - 2, 1] + f * (vmat_y - v[n - 2, 1])
+    v[n - 1, 2] = v[n - 2, 2] + f * (vmat_z - v[n - 2, 2])
+    seg_len[n - 2] = l0
+    seg_len[n - 1] = top - l0
+    return f
+
+
+@numba.njit(cache=True, inline="always", error_model="numpy")
+def _merge_node(r: FloatArray, v: FloatArray, n: int, seg_len: FloatArray, top: float, fixed: float) -> float:
+    """Delete node n−2 (top < 0.5 l0): its segment and the top one merge. Returns the new
+    length of the fixed segments; the caller decrements n."""
+    for c in range(3):
+        r[n - 2, c] = r[n - 1, c]
+        v[n - 2, c] = v[n - 1, c]
+    fixed -= seg_len[n - 3]
+    seg_len[n - 3] = seg_len[n - 3] + top
+    return fixed
