@@ -249,8 +249,6 @@ def run_moordyn(
         deck = write_deck(scenario, folder / "tether.txt", segments=n, dt=dt, zeta=zeta, ic_time=ic_time)
         console = folder / "console.log"
         recorder = ResultRecorder(scenario.sigma())
-        s_nodes = np.linspace(0.0, ell, n + 1)
-        steps = 0
         rw = np.asarray(scenario.winch.position, dtype=float)
         zero = np.zeros(3)
 
@@ -271,26 +269,7 @@ def run_moordyn(
                 init_done = _time.perf_counter()
                 if err not in (None, 0):
                     raise PeerError(f"MoorDyn Init returned error code {err}")
-                line = moordyn.GetLine(system, 1)
-                points = (moordyn.GetPoint(system, 1), moordyn.GetPoint(system, 2))
-                t = scenario.t_start
-                step_time = 0.0
-                for k, t_out in enumerate(times):
-                    if t_out > t + 1e-12:
-                        x, v = coupled(t)
-                        t0 = _time.perf_counter()
-                        moordyn.Step(system, x, v, t, float(t_out - t))
-                        step_time += _time.perf_counter() - t0
-                        steps += int(round((t_out - t) / dt))
-                        t = float(t_out)
-                    pos = np.array([moordyn.GetLineNodePos(line, i) for i in range(n + 1)], dtype=float)
-                    ten = np.array([np.linalg.norm(moordyn.GetLineNodeTen(line, i)) for i in range(n + 1)])
-                    # the end forces as MoorDyn reports them on the two coupled points
-                    ten[0] = float(np.linalg.norm(moordyn.GetPointForce(points[0])))
-                    ten[-1] = float(np.linalg.norm(moordyn.GetPointForce(points[1])))
-                    if not (np.all(np.isfinite(pos)) and np.all(np.isfinite(ten))):
-                        raise PeerError(f"MoorDyn returned non-finite values at t = {t:.6g} s (output {k})")
-                    recorder.record(t, ell, s_nodes, pos, {"tension": ten})
+                steps, step_time = _step_and_record(moordyn, system, scenario, times, dt, n, coupled, recorder)
                 total = _time.perf_counter() - start
                 moordyn.Close(system)
         finally:
@@ -325,6 +304,51 @@ def run_moordyn(
         },
         stats,
     )
+
+
+def _step_and_record(
+    moordyn: Any, system: Any, scenario: Scenario, times: FloatArray, dt: float, n: int,
+    coupled: Any, recorder: ResultRecorder,
+) -> tuple[int, float]:
+    """Step MoorDyn from output time to output time, recording positions and tensions.
+
+    The end tensions are the forces MoorDyn reports on the two coupled points.
+
+    Returns
+    -------
+    steps : int
+        MoorDyn steps of dtM taken.
+    step_time : float
+        Wall time spent in ``moordyn.Step``, s.
+
+    Raises
+    ------
+    PeerError
+        On non-finite positions or tensions.
+    """
+    ell = float(scenario.motion.length(scenario.t_start))
+    s_nodes = np.linspace(0.0, ell, n + 1)
+    line = moordyn.GetLine(system, 1)
+    points = (moordyn.GetPoint(system, 1), moordyn.GetPoint(system, 2))
+    t = scenario.t_start
+    step_time = 0.0
+    steps = 0
+    for k, t_out in enumerate(times):
+        if t_out > t + 1e-12:
+            x, v = coupled(t)
+            t0 = _time.perf_counter()
+            moordyn.Step(system, x, v, t, float(t_out - t))
+            step_time += _time.perf_counter() - t0
+            steps += int(round((t_out - t) / dt))
+            t = float(t_out)
+        pos = np.array([moordyn.GetLineNodePos(line, i) for i in range(n + 1)], dtype=float)
+        ten = np.array([np.linalg.norm(moordyn.GetLineNodeTen(line, i)) for i in range(n + 1)])
+        ten[0] = float(np.linalg.norm(moordyn.GetPointForce(points[0])))
+        ten[-1] = float(np.linalg.norm(moordyn.GetPointForce(points[1])))
+        if not (np.all(np.isfinite(pos)) and np.all(np.isfinite(ten))):
+            raise PeerError(f"MoorDyn returned non-finite values at t = {t:.6g} s (output {k})")
+        recorder.record(t, ell, s_nodes, pos, {"tension": ten})
+    return steps, step_time
 
 
 def _moordyn_version() -> str:
