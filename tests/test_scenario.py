@@ -160,7 +160,7 @@ def test_missing_section(tmp_path):
         ("[cable]\nlenght = 30.0\n", "[cable] lenght", "30.0"),
         ("[environment]\ndepth = 20.0\n", "[environment] depth", "20.0"),
         ("[winch]\nspeed = 1.0\n", "[winch] speed", "1.0"),
-        ("[lower_end]\nmass = 100.0\n", "[lower_end] mass", "100.0"),
+        ("[lower_end]\nballast = 100.0\n", "[lower_end] ballast", "100.0"),
         ("[simulation]\nsteps = 10\n", "[simulation] steps", "10"),
         ("[lower_end]\nmotion = { kind = 'uniform', velocity = [0.0, -0.1, 0.0], accel = 1.0 }\n[winch]\npayout = 'travel'\n",
          "[lower_end.motion] accel", "1.0"),

@@ -725,36 +725,63 @@ def wet_fraction_of_segments(z0: FloatArray, z1: FloatArray) -> FloatArray:
 
 
 # ---------------------------------------------------------------------------------------
-# rigid bodies (the ROV of the MuJoCo scene): same density rule
+# rigid bodies (tetherlab.vehicle, the MuJoCo ROV): the cable's ρ(F) and drag rules per axis
 # ---------------------------------------------------------------------------------------
 
 
+@numba.njit(cache=True)
+def body_drag(
+    density: float, cda_x: float, cda_y: float, cda_z: float, R: FloatArray, wx: float, wy: float, wz: float
+) -> tuple[float, float, float]:
+    """Quadratic drag of a rigid body, N (world): f = R diag(½ρ C_i A_i |u_i|) u, u = Rᵀ w; ``R``
+    (3, 3) body → world, ``cda_i`` = C_i A_i per body axis (m²), w = fluid minus body velocity (m/s)."""
+    ux = R[0, 0] * wx + R[1, 0] * wy + R[2, 0] * wz
+    uy = R[0, 1] * wx + R[1, 1] * wy + R[2, 1] * wz
+    uz = R[0, 2] * wx + R[1, 2] * wy + R[2, 2] * wz
+    h = 0.5 * density
+    fx, fy, fz = h * cda_x * abs(ux) * ux, h * cda_y * abs(uy) * uy, h * cda_z * abs(uz) * uz
+    return (R[0, 0] * fx + R[0, 1] * fy + R[0, 2] * fz, R[1, 0] * fx + R[1, 1] * fy + R[1, 2] * fz,
+            R[2, 0] * fx + R[2, 1] * fy + R[2, 2] * fz)
+
+
+@numba.njit(cache=True)
+def body_load(
+    p: LoadParams, t: float, wet: float, mass: float, volume: float, cda_x: float, cda_y: float, cda_z: float,
+    R: FloatArray, vx: float, vy: float, vz: float,
+) -> tuple[float, float, float]:
+    """External load on a rigid body, N (world): weight, buoyancy and drag (no thrust, no tether).
+
+    (ρ(F) V − m) g upward plus F·D_b(ρ_w, U_c − V) + (1 − F)·D_b(ρ_a, −V), the cable's rule
+    (:func:`point_drag`) with D_b of :func:`body_drag`. ``wet`` = F ∈ [0, 1]; ``mass`` kg; ``volume``
+    m³ (fully submerged); ``cda_*`` m²; ``R`` (3, 3) body → world; (vx, vy, vz) body velocity, m/s;
+    ``t`` s (current ramp)."""
+    ux, uy, uz = current_at(p, t)
+    ax, ay, az = body_drag(p.water_density, cda_x, cda_y, cda_z, R, ux - vx, uy - vy, uz - vz)
+    bx, by, bz = body_drag(p.air_density, cda_x, cda_y, cda_z, R, -vx, -vy, -vz)
+    rho = medium_density(p.water_density, p.air_density, wet)
+    dry = 1.0 - wet
+    return wet * ax + dry * bx, wet * ay + dry * by, wet * az + dry * bz + (rho * volume - mass) * p.gravity
+
+
 def rigid_body_hydro(
-    relative_velocity_body: FloatArray,
-    wet_fraction: float,
-    volume: float,
-    drag_area: FloatArray,
-    drag_coefficient: float,
-    environment: Environment,
+    relative_velocity_body: FloatArray, wet_fraction: float, volume: float, drag_area: FloatArray,
+    drag_coefficient: float, environment: Environment,
 ) -> tuple[FloatArray, FloatArray]:
-    """Buoyancy and quadratic drag of a rigid body (the ROV), per body axis.
+    """Buoyancy and quadratic drag of a rigid body (the MuJoCo scene's ROV), per body axis.
 
     Buoyancy F_B = ρ(F) g V (world +z), ρ(F) = ρ_a + F (ρ_w − ρ_a) (:func:`medium_density`);
-    drag f_i = −½ ρ(F) C_d A_i |u_i| u_i on each body axis i, with u the body's velocity
-    relative to the fluid (body frame).
+    drag f_i = −½ ρ(F) C_d A_i |u_i| u_i on each body axis i (one C_d; :func:`body_load` is the
+    compiled per-axis form with the partial-submergence drag rule).
 
     Parameters
     ----------
     relative_velocity_body : ndarray, shape (3,)
-        Body velocity minus fluid velocity, in the body frame, m/s.
-    wet_fraction : float
-        Submerged share of the body's volume (0 … 1).
-    volume : float
-        Displaced volume when fully submerged, m³.
+        Body velocity minus fluid velocity, body frame, m/s.
+    wet_fraction, volume : float
+        Submerged share of the volume (0 … 1); displaced volume fully submerged, m³.
     drag_area : ndarray, shape (3,)
         Projected areas normal to the body x, y, z axes, m².
     drag_coefficient : float
-        C_d.
     environment : Environment
 
     Returns

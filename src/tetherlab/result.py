@@ -19,7 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from tetherlab.atomic import atomic_path, jsonable
-from tetherlab.frames import unit
+from tetherlab.frames import material_frame, unit
 
 FloatArray = NDArray[np.float64]
 
@@ -36,6 +36,8 @@ LOAD_FIELDS: tuple[str, ...] = (
 PROFILE_FIELDS: tuple[str, ...] = LOAD_FIELDS + ("twist",)
 #: all (nt,) fields
 SERIES_FIELDS: tuple[str, ...] = ("time", "length", "wet_length", "entry_angle")
+#: the vehicle's (nt, 3) series, world frame (docs/results.md); optional in files written before #12
+VEHICLE_FIELDS: tuple[str, ...] = ("vehicle_position", "vehicle_velocity", "thrust", "tether_force_on_vehicle")
 #: fields that may be NaN without being "not modelled" (no waterline crossing: entry_angle)
 _MAY_BE_NAN: tuple[str, ...] = ("entry_angle",)
 
@@ -163,6 +165,15 @@ class Result:
     stats : RunStats or None
         What the method did (time step used, steps, iterations, wall times, warnings);
         every method fills it in its ``solve``.
+    vehicle_position, vehicle_velocity : ndarray, shape (nt, 3)
+        The vehicle's (lower end's) position, m, and velocity, m/s, world frame.
+    thrust : ndarray, shape (nt, 3)
+        The vehicle's thrust, N, world frame (NaN and not modelled for a prescribed vehicle).
+    tether_force_on_vehicle : ndarray, shape (nt, 3)
+        The tether's pull on the vehicle, the internal force at s = 0 (T t + S_n n + S_b b), N.
+
+    The four vehicle series default to NaN (absent: a file written before they existed, or a
+    method's raw output); :func:`tetherlab.solvers.run` fills them, so every run has them.
     """
 
     time: FloatArray
@@ -180,6 +191,10 @@ class Result:
     twist: FloatArray
     meta: dict[str, Any] = field(default_factory=dict)
     stats: RunStats | None = None
+    vehicle_position: FloatArray | None = None
+    vehicle_velocity: FloatArray | None = None
+    thrust: FloatArray | None = None
+    tether_force_on_vehicle: FloatArray | None = None
 
     # -- checks ------------------------------------------------------------------------
     def __post_init__(self) -> None:
@@ -200,7 +215,17 @@ class Result:
             if arr.shape != (nt, ns):
                 raise ValueError(f"Result.{name} has shape {arr.shape}, expected ({nt}, {ns})")
             setattr(self, name, arr)
+        for name in VEHICLE_FIELDS:
+            value = getattr(self, name)
+            arr = np.full((nt, 3), np.nan) if value is None else np.asarray(value, dtype=float)
+            if arr.shape != (nt, 3):
+                raise ValueError(f"Result.{name} has shape {arr.shape}, expected ({nt}, 3)")
+            setattr(self, name, arr)
         self.meta.setdefault("not_modelled", [])
+
+    def has_vehicle_series(self) -> bool:
+        """True when the vehicle series are filled (not all NaN; the thrust may be not modelled)."""
+        return not np.all(np.isnan(self.vehicle_position))
 
     @property
     def not_modelled(self) -> list[str]:
@@ -216,6 +241,12 @@ class Result:
             arr = getattr(self, name)
             bad = ~np.isfinite(arr)
             if np.any(bad):
+                k = int(np.argwhere(bad)[0][0])
+                raise ValueError(f"Result.{name} is not finite at t = {self.time[k]:.6g} s (method {self.meta.get('method')})")
+        for name in VEHICLE_FIELDS:  # absent (all NaN) or finite everywhere
+            arr = getattr(self, name)
+            bad = ~np.isfinite(arr)
+            if name not in skip and np.any(bad) and not np.all(bad):
                 k = int(np.argwhere(bad)[0][0])
                 raise ValueError(f"Result.{name} is not finite at t = {self.time[k]:.6g} s (method {self.meta.get('method')})")
 
@@ -268,7 +299,7 @@ class Result:
     # -- I/O ---------------------------------------------------------------------------
     def to_arrays(self) -> dict[str, Any]:
         """The npz payload: every field plus ``meta`` as a JSON string."""
-        out: dict[str, Any] = {name: getattr(self, name) for name in SERIES_FIELDS + PROFILE_FIELDS}
+        out: dict[str, Any] = {name: getattr(self, name) for name in SERIES_FIELDS + PROFILE_FIELDS + VEHICLE_FIELDS}
         out["sigma"] = self.sigma
         out["position"] = self.position
         meta = dict(self.meta)
@@ -322,6 +353,7 @@ def load_result(path: str | Path) -> Result:
             if missing:
                 raise ResultFileError(path, f"missing fields {missing}")
             kwargs = {k: np.array(data[k], dtype=float) for k in _ARRAY_KEYS}
+            kwargs.update({k: np.array(data[k], dtype=float) for k in VEHICLE_FIELDS if k in data.files})
             meta_raw = data["meta"]
             if meta_raw.dtype.kind != "U" or meta_raw.shape != ():
                 raise ResultFileError(path, f"meta is {meta_raw.dtype} of shape {meta_raw.shape}, expected a JSON string")
@@ -383,6 +415,22 @@ def waterline_crossing(s: FloatArray, position: FloatArray) -> tuple[float, floa
     return wet_length, float(np.arcsin(np.clip(t[2], -1.0, 1.0)))
 
 
+def lower_end_force(result: Result) -> FloatArray:
+    """The tether's force on the vehicle, F(0) = T t + S_n n + S_b b at σ = 0, N; shape (nt, 3).
+
+    The tangent at s = 0 is the one-sided second-order difference of the Result's positions
+    (−3 r₀ + 4 r₁ − r₂), the material frame turned by the twist at σ = 0 (:mod:`tetherlab.frames`);
+    shears that are not modelled (NaN) count as 0, i.e. the force of a perfectly flexible cable.
+    """
+    r = result.position
+    d = -3.0 * r[:, 0] + 4.0 * r[:, 1] - r[:, 2] if r.shape[1] >= 3 else r[:, 1] - r[:, 0]
+    t = unit(d)
+    n, b = material_frame(t, result.twist[:, 0])
+    sn = np.nan_to_num(result.shear_normal[:, 0])[:, None]
+    sb = np.nan_to_num(result.shear_binormal[:, 0])[:, None]
+    return result.tension[:, 0][:, None] * t + sn * n + sb * b
+
+
 def wet_fraction_linear(z0: FloatArray, z1: FloatArray) -> FloatArray:
     """Submerged share of straight pieces from their end heights (the loads module's rule); shape (n,)."""
     from tetherlab.loads import wet_fraction_of_segments
@@ -414,6 +462,7 @@ class ResultRecorder:
         wet_length: float | None = None,
         entry_angle: float | None = None,
         load_s: FloatArray | None = None,
+        vehicle: dict[str, FloatArray] | None = None,
     ) -> None:
         """Store one output time.
 
@@ -432,6 +481,9 @@ class ResultRecorder:
         wet_length, entry_angle : float, optional
             Computed from the shape if omitted.
         load_s : ndarray, shape (m,), optional
+        vehicle : dict of ndarray, each shape (3,), optional
+            A body's ``vehicle_position``, ``vehicle_velocity``, ``thrust`` and
+            ``tether_force_on_vehicle`` at t (world frame; give all four at every output).
         """
         s = np.asarray(s, dtype=float)
         position = np.asarray(position, dtype=float)
@@ -454,6 +506,9 @@ class ResultRecorder:
                 row[name] = np.interp(q, ls, np.asarray(loads[name], dtype=float))
             else:
                 row[name] = np.full_like(q, np.nan)
+        if vehicle is not None:
+            for name in VEHICLE_FIELDS:
+                row[name] = np.asarray(vehicle[name], dtype=float).reshape(3)
         self.rows.append(row)
 
     def build(self, meta: dict[str, Any], stats: RunStats | None = None) -> Result:
@@ -469,6 +524,9 @@ class ResultRecorder:
             raise ValueError("no output recorded")
         kw = {name: np.array([r[name] for r in self.rows]) for name in SERIES_FIELDS + PROFILE_FIELDS}
         kw["position"] = np.array([r["position"] for r in self.rows])
+        for name in VEHICLE_FIELDS:
+            if all(name in r for r in self.rows):
+                kw[name] = np.array([r[name] for r in self.rows])
         meta = dict(meta)
         nm = set(meta.get("not_modelled", []))
         for name in LOAD_FIELDS:

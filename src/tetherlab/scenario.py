@@ -26,6 +26,7 @@ from tetherlab.cable import CableProperties
 from tetherlab.environment import Current, Environment
 from tetherlab.loads import CableLoads
 from tetherlab.motion import Motion, Payout, Roll, Trajectory
+from tetherlab.vehicle import CONTROLLER_KINDS, DEPTH_MODES, BodySpec, ControllerSpec
 
 FloatArray = NDArray[np.float64]
 
@@ -58,11 +59,17 @@ class WinchSpec:
 
 @dataclass(frozen=True)
 class LowerEndSpec:
-    """The lower end (s = 0): a vehicle with prescribed motion, or a free end."""
+    """The lower end (s = 0): a vehicle with prescribed motion, a rigid body, or a free end.
+
+    ``kind = "body"``: ``position`` is the body's initial position, ``body`` its data
+    (:class:`tetherlab.vehicle.BodySpec`) and the scenario's motion law is the controller's
+    reference track (also what the ``chord`` and ``travel`` pay-out laws follow).
+    """
 
     kind: str = "vehicle"
     position: FloatArray | None = None
     bending: str = "pinned"
+    body: BodySpec | None = None
 
 
 @dataclass(frozen=True)
@@ -124,6 +131,11 @@ class Scenario:
     def lower_end_free(self) -> bool:
         """True for a free lower end (tank test)."""
         return self.lower_end.kind == "free"
+
+    @property
+    def lower_end_body(self) -> bool:
+        """True for a vehicle with its own equation of motion (``kind = "body"``, docs/vehicle.md)."""
+        return self.lower_end.kind == "body"
 
     def output_times(self) -> FloatArray:
         """Output times 0, Δ, 2Δ, … up to duration, s; shape (nt,)."""
@@ -234,7 +246,14 @@ _CABLE_KEYS = {
 }
 _ENV_KEYS = {"water_depth", "water_density", "air_density", "gravity", "current"}
 _WINCH_KEYS = {"position", "payout", "bending", "torsion"}
-_LOWER_KEYS = {"kind", "position", "motion", "roll_rate", "roll_max", "roll_start", "bending"}
+_BODY_KEYS = {
+    "mass", "added_mass", "displaced_volume", "net_buoyancy", "drag_coefficients", "drag_areas", "max_thrust",
+    "size", "heading", "controller",
+}
+_LOWER_KEYS = {"kind", "position", "motion", "roll_rate", "roll_max", "roll_start", "bending"} | _BODY_KEYS
+_CONTROLLER_KEYS = {
+    "kind", "depth", "bandwidth", "speed_kp", "speed_ki", "depth_kp", "depth_ki", "depth_kd", "sample_time",
+}
 _SIM_KEYS = {"duration", "dt", "segments", "output_interval", "output_points", "prerun"}
 
 
@@ -402,7 +421,10 @@ def _build(data: dict[str, Any], source: Path | None) -> Scenario:
     wr = _Reader(source, data["winch"], "winch", _WINCH_KEYS)
     winch_pos = wr.vector("position")
     lr = _Reader(source, data["lower_end"], "lower_end", _LOWER_KEYS)
-    kind = lr.choice("kind", ("vehicle", "free"), "vehicle")
+    kind = lr.choice("kind", ("vehicle", "free", "body"), "vehicle")
+    if kind != "body":
+        for k in sorted(_BODY_KEYS & set(lr.table)):
+            raise lr.err(k, lr.table[k], f'nothing: only a rigid-body lower end (kind = "body") has {k}')
 
     # ends inside the pool
     floor = -environment.water_depth
@@ -417,7 +439,7 @@ def _build(data: dict[str, Any], source: Path | None) -> Scenario:
         payout=payout_law,
     )
 
-    if kind == "vehicle":
+    if kind in ("vehicle", "body"):
         vpos = lr.vector("position")
         if vpos[2] < floor:
             raise lr.err("position", vpos.tolist(), f"a vehicle above the pool floor (z ≥ {floor} m)")
@@ -435,7 +457,8 @@ def _build(data: dict[str, Any], source: Path | None) -> Scenario:
         roll_max = lr.number("roll_max", math.inf if not lr.has("roll_max") else None, positive=True, unit="deg")
         roll_start = lr.number("roll_start", 0.0, unit="s")
         roll = Roll(rate=roll_rate, max_angle=math.radians(roll_max) if math.isfinite(roll_max) else math.inf, start=roll_start)
-        lower = LowerEndSpec(kind="vehicle", position=vpos, bending=bending)
+        body = _build_body(lr, environment, sim, trajectory, winch_pos, vpos) if kind == "body" else None
+        lower = LowerEndSpec(kind=kind, position=vpos, bending=bending, body=body)
     else:
         for k in ("motion", "roll_rate", "roll_max", "roll_start", "position"):
             if lr.has(k):
@@ -459,7 +482,7 @@ def _build(data: dict[str, Any], source: Path | None) -> Scenario:
         lower_end_free=(kind == "free"),
         t_start=t_start,
     )
-    if kind == "vehicle":
+    if kind != "free":
         _check_reach(source, motion, sim, floor)
 
     methods = _check_methods(source, data.get("methods", {}))
@@ -476,6 +499,69 @@ def _build(data: dict[str, Any], source: Path | None) -> Scenario:
         motion=motion,
         methods=methods,
         raw=data,
+    )
+
+
+def _vector3(r: _Reader, k: str, unit: str, *, positive: bool = False) -> FloatArray:
+    """A required 3-vector of non-negative (or positive) numbers, one per body axis."""
+    v = r.vector(k, unit=unit)
+    if np.any(v <= 0.0) if positive else np.any(v < 0.0):
+        raise r.err(k, v.tolist(), f"3 {'positive' if positive else 'non-negative'} numbers in {unit} (body x, y, z)")
+    return v
+
+
+def _build_body(
+    r: _Reader, env: Environment, sim: SimulationSettings, track: Trajectory, winch: FloatArray, start: FloatArray
+) -> BodySpec:
+    """``[lower_end] kind = "body"``: the body's data and ``[lower_end.controller]``."""
+    mass = r.number("mass", positive=True, unit="kg")
+    if r.has("displaced_volume") == r.has("net_buoyancy"):
+        both = {k: r.table[k] for k in ("displaced_volume", "net_buoyancy") if r.has(k)}
+        raise r.err("displaced_volume", both or "<missing>", "exactly one of displaced_volume (m³) or net_buoyancy (N)")
+    if r.has("displaced_volume"):
+        volume = r.number("displaced_volume", positive=True, unit="m³")
+    else:
+        buoy = r.number("net_buoyancy", unit="N")
+        if env.gravity == 0.0 or buoy / env.gravity + mass <= 0.0:
+            raise r.err("net_buoyancy", buoy, f"a net buoyancy (ρ_w V − m) g above −m g = {-mass * env.gravity:.6g} N "
+                        "with gravity > 0 (else give displaced_volume)")
+        volume = (buoy / env.gravity + mass) / env.water_density
+    size = _vector3(r, "size", "m", positive=True) if r.has("size") else None
+    if r.has("heading"):
+        heading = math.radians(r.number("heading", unit="deg"))
+    else:
+        d = {"accelerate": track.direction, "uniform": track.velocity}.get(track.kind, start - winch)
+        if track.kind == "table":
+            d = track.table_position[-1] - track.table_position[0]  # type: ignore[index]
+        heading = math.atan2(float(d[1]), float(d[0])) if float(np.hypot(d[0], d[1])) > 0.0 else 0.0
+    c = r.table.get("controller", {"kind": "none"})
+    cr = _Reader(r.source, c, "lower_end.controller", _CONTROLLER_KEYS)
+    ckind = cr.choice("kind", CONTROLLER_KINDS)
+    if ckind == "none":
+        for k in sorted(set(cr.table) - {"kind"}):
+            raise cr.err(k, cr.table[k], 'nothing: controller kind = "none" gives no thrust and has no settings')
+        if r.has("motion"):
+            raise r.err("motion", r.table["motion"], 'nothing: a body without a controller (kind = "none") follows no '
+                        "track (give the pay-out as a table)")
+        controller = ControllerSpec(kind="none", sample_time=sim.dt)
+    else:
+        gains = {k: cr.optional_number(k, nonnegative=True, unit=u) for k, u in (
+            ("speed_kp", "N·s/m"), ("speed_ki", "N/m"), ("depth_kp", "N/m"), ("depth_ki", "N/(m·s)"), ("depth_kd", "N·s/m"))}
+        ts = cr.number("sample_time", sim.dt, positive=True, unit="s")
+        if not _whole_multiple(ts, sim.dt) or ts < sim.dt * (1 - 1e-9):
+            raise cr.err("sample_time", ts, f"a whole multiple of dt = {sim.dt} s (the thrust changes on the time steps)")
+        controller = ControllerSpec(kind="track", depth=cr.choice("depth", DEPTH_MODES),
+                                    bandwidth=cr.number("bandwidth", 0.5, positive=True, unit="rad/s"), sample_time=ts, **gains)
+    return BodySpec(
+        mass=mass,
+        added_mass=_vector3(r, "added_mass", "kg"),
+        displaced_volume=volume,
+        drag_coefficients=_vector3(r, "drag_coefficients", "(dimensionless)"),
+        drag_areas=_vector3(r, "drag_areas", "m²"),
+        max_thrust=_vector3(r, "max_thrust", "N"),
+        size=size,
+        heading=heading,
+        controller=controller,
     )
 
 

@@ -9,7 +9,9 @@ Each method is a module ``tetherlab.solvers.<name>`` that declares itself with a
   callable before solving);
 * its documented tolerance against a closed form, and what it models (the NaN policy);
 * ``solve(scenario, *, variant, options, progress) -> Result``, which receives validated
-  options and fills ``Result.stats`` (:class:`~tetherlab.result.RunStats`).
+  options and fills ``Result.stats`` (:class:`~tetherlab.result.RunStats`);
+* whether it supports a rigid-body lower end (``supports_body``; docs/vehicle.md): :func:`run`
+  refuses a ``[lower_end] kind = "body"`` scenario up front for a method that does not.
 
 A method that fails raises :class:`SolverError` naming the step, the time and the reason; it
 never returns a Result holding garbage. :func:`run` wraps every call with the common
@@ -30,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from tetherlab.result import PROFILE_FIELDS, Result
+from tetherlab.result import PROFILE_FIELDS, VEHICLE_FIELDS, Result, lower_end_force
 from tetherlab.scenario import Scenario, ScenarioError
 
 #: method name -> module path
@@ -149,6 +151,11 @@ class MethodSpec:
         ``meta["not_modelled"]``.
     solve : callable
         ``solve(scenario, *, variant, options, progress) -> Result`` with ``Result.stats`` filled.
+    supports_body : bool
+        True when every variant solves a ``[lower_end] kind = "body"`` scenario (the vehicle's
+        own equation of motion, :mod:`tetherlab.vehicle`) and fills the four vehicle series of
+        the Result (docs/vehicle.md). False (the default): :func:`run` refuses such a scenario
+        before solving, with a :class:`~tetherlab.scenario.ScenarioError`.
     """
 
     name: str
@@ -160,6 +167,7 @@ class MethodSpec:
     tolerance_note: str
     models: Callable[[Scenario, str], frozenset[str]]
     solve: Callable[..., Result]
+    supports_body: bool = False
 
     def __post_init__(self) -> None:
         if not self.variants or not all(isinstance(v, str) and v for v in self.variants):
@@ -373,18 +381,36 @@ def resolve(
     AttributeError
         The method defines no ``METHOD``.
     ScenarioError
-        Unknown variant, or a bad option.
+        Unknown variant, a bad option, or a body lower end for a method without a body model.
     """
     spec = method_spec(method)
     if variant is None:
         variant = spec.variants[0]
     if variant not in spec.variants:
         raise ScenarioError(scenario.source, f"{method} variant", variant, f"one of {list(spec.variants)}")
+    check_body_support(spec, scenario)
     own = scenario.method_options(method)
     validate_options(spec, own, scenario.source)
     validate_options(spec, options, "--options")
     merged = validate_options(spec, {**own, **dict(options or {})}, scenario.source)
     return spec, variant, merged
+
+
+def check_body_support(spec: MethodSpec, scenario: Scenario) -> None:
+    """Refuse a body lower end for a method that has no body model (before any solving).
+
+    Raises
+    ------
+    ScenarioError
+        ``[lower_end] kind = 'body'``, naming the method and what it lacks.
+    """
+    if scenario.lower_end_body and not spec.supports_body:
+        raise ScenarioError(
+            scenario.source, "[lower_end] kind", "body",
+            f"a lower end that method {spec.name!r} supports: it has no equation of motion for a rigid-body vehicle yet "
+            '(MethodSpec.supports_body is False; docs/vehicle.md says what it needs); use kind = "vehicle" '
+            "(prescribed path) or another method",
+        )
 
 
 def run(
@@ -412,22 +438,51 @@ def run(
     Raises
     ------
     ScenarioError
-        Unknown variant or bad option (before any solving).
+        Unknown variant or bad option, or a body lower end the method does not support
+        (before any solving).
     SolverError
-        If the method fails, returns no run statistics, or returns non-finite values in a
-        modelled field.
+        If the method fails, returns no run statistics, returns non-finite values in a
+        modelled field, or (body scenarios) returns no vehicle series.
     """
     spec, variant, opts = resolve(scenario, method, variant, options)
     start = _time.perf_counter()
     result: Result = spec.solve(scenario, variant=variant, options=opts, progress=progress)
     wall = _time.perf_counter() - start
     _check_declared(result, spec, scenario, variant)
+    _fill_vehicle(result, scenario, spec)
     _fill_meta(result, scenario, method, variant, opts, wall)
     try:
         result.check_finite()
     except ValueError as exc:
         raise SolverError(method, f"returned non-finite values: {exc}") from None
     return result
+
+
+def _fill_vehicle(result: Result, scenario: Scenario, spec: MethodSpec) -> None:
+    """The four vehicle series (docs/results.md): the method's own for a body, else filled here.
+
+    Prescribed vehicle: position and velocity from the motion law (:mod:`tetherlab.motion`),
+    the tether's pull from the end load (:func:`~tetherlab.result.lower_end_force`), the thrust
+    NaN and listed as not modelled (no body data). Free lower end: the free end's position and
+    its finite-difference velocity, the end load (≈ 0), no thrust.
+    """
+    if scenario.lower_end_body:
+        missing = [n for n in VEHICLE_FIELDS if np.all(np.isnan(getattr(result, n)))]
+        if missing:
+            raise SolverError(spec.name, f"solved a body scenario but returned no vehicle series {missing}")
+        return
+    t = result.time
+    if scenario.lower_end_free:
+        pos = result.position[:, 0].copy()
+        vel = np.gradient(pos, t, axis=0) if t.shape[0] >= 2 else np.zeros_like(pos)
+    else:
+        pos = np.atleast_2d(scenario.motion.vehicle_position(t)).reshape(t.shape[0], 3)
+        vel = np.atleast_2d(scenario.motion.vehicle_velocity(t)).reshape(t.shape[0], 3)
+    result.vehicle_position = np.asarray(pos, dtype=float)
+    result.vehicle_velocity = np.asarray(vel, dtype=float)
+    result.thrust = np.full((t.shape[0], 3), np.nan)
+    result.tether_force_on_vehicle = lower_end_force(result)
+    result.meta["not_modelled"] = sorted(set(result.meta.get("not_modelled", [])) | {"thrust"})
 
 
 def _fill_meta(result: Result, scenario: Scenario, method: str, variant: str, opts: dict[str, Any], wall: float) -> None:
