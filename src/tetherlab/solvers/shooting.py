@@ -82,6 +82,11 @@ FloatArray = NDArray[np.float64]
 VARIANTS: tuple[str, ...] = ("default",)
 #: the flexible limit models the tension only (S = M = 0 by assumption, no material frame)
 _FLEXIBLE_FIELDS: frozenset[str] = frozenset({"tension"})
+#: flexible cable with a free end: the κℓ of the segment rule is this times ∫κ ds. The tip's
+#: κ ∝ 1/√s is under-resolved by RK4 in the first segment; measured on the tank case (Δt = 0.1 s,
+#: ∫κ ds ≈ 33), segments 2.5 times shorter cut the Newton iterations from 18 to 7 per step
+#: and remove every retry
+_FREE_TIP_KAPPA_FACTOR = 2.5
 #: at most this many per-step retry lines in Result.stats.warnings (then a count)
 _MAX_RETRY_LINES = 10
 
@@ -172,7 +177,7 @@ class _TimeMarch:
         T_prev = np.linalg.norm(prev.force, axis=1)
         c = 2.25 if bdf2 else 1.0
         if self.free_flex:
-            return kappa_l_flexible_free(T_prev, prev.s, self.mu_n_w, self.grid.dt, c)
+            return _FREE_TIP_KAPPA_FACTOR * kappa_l_flexible_free(T_prev, prev.s, self.mu_n_w, self.grid.dt, c)
         T_kappa = float(np.min(T_prev)) if self.flexible else float(np.max(T_prev))
         return kappa_length(self.sc.cable.EI, T_kappa, self.mu_n_w, self.grid.dt, c, ell)
 
