@@ -16,9 +16,10 @@ velocity interpolated between the node below and the material leaving the winch
 (−ℓ̇ q_top); then a few Gauss–Newton steps nudge it and the nodes below (sub-millimetre) so
 that the accelerations are continuous — released on the chord its weight would be carried by
 no kink and, with a stiff EA, ring the whole line. The initial state is the shared static state
-interpolated onto the nodes and relaxed with the ends held before the run starts at
-``scenario.t_start`` (a Newton solve of the discrete statics; kinetic-damping dynamic
-relaxation where Newton does not converge); a pre-run is simulated as motion.
+(the flexible one, EI = GJ = 0, for the flexible variant) interpolated onto the nodes and
+relaxed with the ends held before the run starts at ``scenario.t_start`` (a Newton solve of
+the discrete statics, :mod:`._lumped_relax`; kinetic-damping dynamic relaxation where Newton
+does not converge); a pre-run is simulated as motion.
 
 Torsion is not a degree of freedom: M_t = GJ (γ_v − γ_w)/ℓ is reported quasi-statically
 (flagged in ``meta["torsion"]``). Shears come from the moments, F⊥ = t × M'/(1+ε) (§2.7),
