@@ -269,3 +269,18 @@ def test_rrd_differences_against_m1_without_a_closed_form(tmp_path):
     assert np.allclose([v[0] for v in dT], 4.0, atol=1e-9)
     views = {v["name"] for v in read_blueprint(path).values() if v["kind"] == "view"}
     assert "largest node distance to M1 shooting [m]" in views
+
+
+def test_legend_goes_to_the_corner_without_data():
+    import rerun.blueprint as rrb
+
+    from tetherlab.rerun_log import _legend_corner
+
+    t = np.linspace(0.0, 50.0, 101)
+    rising = [(t, 100 + 0.2 * t**2 + k) for k in range(6)]            # paper case A's tension
+    assert _legend_corner(rising) == rrb.Corner2D.LeftTop
+    falling = [(t, 600 - 0.2 * t**2 + k) for k in range(6)]            # high until late: the lower left is free
+    assert _legend_corner(falling) == rrb.Corner2D.LeftBottom
+    # three curves along the top, one along the bottom: every box holds data, the fewest points win
+    split = [(t, np.ones_like(t) - 0.001 * k) for k in range(3)] + [(t, np.zeros_like(t))]
+    assert _legend_corner(split) == rrb.Corner2D.LeftBottom

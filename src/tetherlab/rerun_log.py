@@ -305,7 +305,11 @@ def _view_3d(name: str, contents: list[str], scene: Scene, overrides: dict[str, 
 
 
 def _legend_corner(series: Sequence[tuple[FloatArray, FloatArray]]) -> Any:
-    """The plot corner with the fewest data points (normalised plot area, 30 % boxes)."""
+    """The plot corner whose legend-sized box holds the fewest data points.
+
+    The box is 35 % of the plot's width and 10 % of its height per legend entry (normalised
+    plot area); ties go to the top left, then the top right.
+    """
     import rerun.blueprint as rrb
 
     pts = [(np.asarray(t, float), np.asarray(v, float)) for t, v in series]
@@ -314,14 +318,15 @@ def _legend_corner(series: Sequence[tuple[FloatArray, FloatArray]]) -> Any:
     ok = np.isfinite(t) & np.isfinite(v)
     t, v = t[ok], v[ok]
     if t.size == 0:
-        return rrb.Corner2D.RightTop
+        return rrb.Corner2D.LeftTop
     x = (t - t.min()) / max(float(np.ptp(t)), 1e-12)
     y = (v - v.min()) / max(float(np.ptp(v)), 1e-12)
+    w, h = 0.35, min(0.9, 0.05 + 0.1 * len(pts))
     counts = {
-        rrb.Corner2D.RightTop: int(np.sum((x > 0.7) & (y > 0.7))),
-        rrb.Corner2D.RightBottom: int(np.sum((x > 0.7) & (y < 0.3))),
-        rrb.Corner2D.LeftTop: int(np.sum((x < 0.3) & (y > 0.7))),
-        rrb.Corner2D.LeftBottom: int(np.sum((x < 0.3) & (y < 0.3))),
+        rrb.Corner2D.LeftTop: int(np.sum((x < w) & (y > 1 - h))),
+        rrb.Corner2D.RightTop: int(np.sum((x > 1 - w) & (y > 1 - h))),
+        rrb.Corner2D.LeftBottom: int(np.sum((x < w) & (y < h))),
+        rrb.Corner2D.RightBottom: int(np.sum((x > 1 - w) & (y < h))),
     }
     return min(counts, key=lambda c: counts[c])
 
