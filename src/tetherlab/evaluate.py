@@ -9,7 +9,11 @@ Everything that judges a :class:`~tetherlab.result.Result` lives here, once:
   scenario at its own N and output grid with the time step divided by :data:`REFINEMENT`
   (one refinement, Δt/4, for every caller). It is cached on disk (:func:`cache_dir`), keyed by
   the sha256 of the resolved scenario content, these settings, the tetherlab version and the
-  source of every module the solution depends on (:func:`reference_key`).
+  source of every module the solution depends on (:func:`reference_key`). Its accuracy,
+  measured on ``paper_acceleration`` (N = 20, 10 s) against M1 at Δt/8: 6.4e-5 in the max
+  relative end tension and 2.9e-5 m RMS in shape (M1 at Δt itself: 2.9e-4 and 5.3e-5 m), so it
+  resolves differences down to ~1e-4, below every declared tolerance but M1's own (1e-4). M1's
+  time convergence there is below first order (the pay-out), so a finer refinement buys little.
 * **The error metrics** (:func:`score`), one definition each, free ends handled once:
 
   - ``tension_error`` — max over the scored samples and both ends of |T − T_ref| / d, with
