@@ -265,3 +265,54 @@ def test_reference_for_rejects_a_moving_catenary(load_named):
     assert R.reference_for(sc) is None
     stiff = load_named("catenary_air").override({"cable": {"bending_stiffness": 100.0, "torsional_stiffness": 100.0}})
     assert R.reference_for(stiff) is None
+
+
+# ---------------------------------------------------------------------------------------
+# a body held by its thrust on an elastic catenary (#12, the statics test of the vehicle)
+# ---------------------------------------------------------------------------------------
+
+#: the flexible tether of flexible_tether.toml in water, N/m, and its EA, N
+W_FLEX = 0.311
+EA_FLEX = 1.0e6
+
+
+@pytest.mark.parametrize("thrust, body_weight", [(20.0, 30.0), (60.0, 5.0), (10.0, -4.0)])
+def test_held_body_matches_the_two_point_catenary(thrust, body_weight):
+    """The same cable between the two end positions has H = F_h and V_A = W_b (an independent solve)."""
+    held = R.held_body_catenary(25.0, W_FLEX, thrust, body_weight, [0.0, 0.0, -1.0], direction=[0.0, 1.0, 0.0], EA=EA_FLEX)
+    a, b = held.lower_position, held.upper_position
+    assert a[0] == 0.0 and a[1] < b[1]  # the vehicle is on the far side of the winch along −y
+    two_point = R.elastic_catenary(25.0, float(b[1] - a[1]), float(b[2] - a[2]), W_FLEX, EA_FLEX)
+    assert rel(two_point.H, thrust) < 1e-9
+    assert abs(two_point.V_A - body_weight) < 1e-9 * max(1.0, abs(body_weight))
+    ta, tb = held.end_tensions
+    assert rel(ta, math.hypot(thrust, body_weight)) < 1e-12
+    assert rel(tb, math.hypot(thrust, body_weight + W_FLEX * 25.0)) < 1e-12
+    assert np.allclose(held.position([0.0, 25.0]), np.stack([a, b]), atol=1e-9)
+
+
+def test_held_body_matches_the_integrated_cable_equations():
+    """dx/ds = (H/T)(1 + T/EA), dz/ds = (V/T)(1 + T/EA), V = V_A + W s, integrated from the vehicle."""
+    from scipy.integrate import solve_ivp
+
+    H, Vb, L0, W, EA = 40.0, 15.0, 30.0, 3.2427, 2.0e4  # a soft EA so the stretch shows
+    held = R.held_body_catenary(L0, W, H, Vb, [0.0, 0.0, 2.0], direction=[0.0, 1.0, 0.0], EA=EA)
+
+    def rhs(s, y):
+        V = Vb + W * s
+        T = math.hypot(H, V)
+        return [H / T * (1.0 + T / EA), V / T * (1.0 + T / EA)]
+
+    sol = solve_ivp(rhs, (0.0, L0), [0.0, 0.0], method="DOP853", rtol=1e-12, atol=1e-12, dense_output=True)
+    dy, dz = sol.y[:, -1]
+    assert abs(held.upper_position[1] - held.lower_position[1] - dy) < 1e-8 * L0
+    assert abs(held.upper_position[2] - held.lower_position[2] - dz) < 1e-8 * L0
+    s = np.linspace(0.0, L0, 7)
+    pos = held.position(s)
+    assert np.allclose(pos[:, 1] - pos[0, 1], sol.sol(s)[0], atol=1e-8 * L0)
+    assert np.allclose(pos[:, 2] - pos[0, 2], sol.sol(s)[1], atol=1e-8 * L0)
+
+
+def test_held_body_refuses_no_thrust():
+    with pytest.raises(ValueError, match="thrust > 0"):
+        R.held_body_catenary(10.0, 1.0, 0.0, 5.0, [0.0, 0.0, 0.0])

@@ -308,6 +308,79 @@ def two_media_catenary(
                     s_P=float(sP), z_A=z_lower)
 
 
+@dataclass(frozen=True)
+class HeldBody:
+    """A vehicle of net weight W_b held by a horizontal thrust F_h on an elastic catenary (#12).
+
+    In still water the body's equilibrium F(0) + F_thr − W_b ẑ = 0 gives the tether's pull at
+    the vehicle end A: H = F_h toward the winch and V_A = W_b upward, so the cable is the
+    elastic catenary with that end force and the winch end B sits at the offsets
+    (x(L0), z(L0)) of :func:`catenary_piece` from A (physics.md §6.1).
+
+    Attributes
+    ----------
+    catenary : Catenary
+        H = F_h, V_A = W_b, one medium.
+    lower_position, upper_position : ndarray, shape (3,)
+        The vehicle (A) and the winch (B), m.
+    direction : ndarray, shape (3,)
+        Horizontal unit vector from A toward B.
+    """
+
+    catenary: Catenary
+    lower_position: FloatArray
+    upper_position: FloatArray
+    direction: FloatArray
+
+    @property
+    def end_tensions(self) -> tuple[float, float]:
+        """T_A = √(F_h² + W_b²) at the vehicle, T_B = √(F_h² + (W_b + W L0)²) at the winch, N."""
+        return self.catenary.end_tensions
+
+    def position(self, s: FloatArray) -> FloatArray:
+        """Cable positions at unstretched arc lengths s from the vehicle, m; shape (n, 3)."""
+        x, z = self.catenary.shape(np.atleast_1d(np.asarray(s, dtype=float)))
+        return self.lower_position + np.outer(x, self.direction) + np.outer(z, [0.0, 0.0, 1.0])
+
+
+def held_body_catenary(
+    length: float, weight: float, thrust: float, body_weight: float, upper_position: FloatArray,
+    direction: FloatArray = (0.0, 1.0, 0.0), EA: float = math.inf,
+) -> HeldBody:
+    """Elastic catenary with a given end force at the vehicle: end positions and tensions.
+
+    Parameters
+    ----------
+    length : float
+        Unstretched length L0, m.
+    weight : float
+        Net weight of the cable per unit length W, N/m (≠ 0).
+    thrust : float
+        F_h = H, the horizontal thrust that holds the vehicle off, N (> 0).
+    body_weight : float
+        W_b = V_A, the vehicle's net weight, N (negative for a buoyant vehicle).
+    upper_position : array_like, shape (3,)
+        The winch (B), m.
+    direction : array_like, shape (3,)
+        Horizontal direction from the vehicle toward the winch (normalised here).
+    EA : float
+        Axial stiffness, N.
+
+    Returns
+    -------
+    HeldBody
+    """
+    if thrust <= 0.0 or weight == 0.0:
+        raise ValueError("held_body_catenary needs thrust > 0 and weight != 0")
+    d = np.asarray(direction, dtype=float) * np.array([1.0, 1.0, 0.0])
+    d = d / np.linalg.norm(d)
+    cat = Catenary(H=float(thrust), V_A=float(body_weight), length=float(length), weights=(float(weight),), EA=EA)
+    x, z = catenary_piece(np.array([length]), cat.H, cat.V_A, cat.weights[0], EA)
+    upper = np.asarray(upper_position, dtype=float).reshape(3)
+    lower = upper - float(x[0]) * d - np.array([0.0, 0.0, float(z[0])])
+    return HeldBody(catenary=cat, lower_position=lower, upper_position=upper, direction=d)
+
+
 # ---------------------------------------------------------------------------------------
 # §6.2 cantilever under self-weight
 # ---------------------------------------------------------------------------------------
