@@ -8,10 +8,11 @@ CLI entry point or the test configuration.
 ``render`` writes an H.264 ``.mp4`` (imageio with the ffmpeg binary shipped by the
 ``imageio-ffmpeg`` wheel, a dependency) at 1280×720 by default, or a PNG sequence when the
 target is not an ``.mp4``. The camera tracks the cable (it frames the bounding box of the
-cable vertices, smoothed from frame to frame, and looks at the cable's plane from the side),
-the headlight and a key light show the cable, the water surface and the ROV, and the cable is
-drawn as a visual tube a few pixels wide over MuJoCo's own (28 mm) flex, which would be
-sub-pixel at this scale.
+cable vertices, smoothed from frame to frame, and looks at the cable's plane from the side,
+12° from above), a brighter headlight (ambient 0.45, diffuse 0.65) beside the pool's
+directional light shows the cable, the water surface and the ROV, the pool walls are faded and
+the water surface lightened (in the rendered scene only), and the cable is drawn as a visual
+tube about 6 px wide over MuJoCo's own 28 mm flex, which is sub-pixel at this scale.
 """
 
 from __future__ import annotations
