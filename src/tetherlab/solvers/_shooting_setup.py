@@ -332,6 +332,9 @@ def static_start(scenario: Scenario, opts: dict[str, Any], n_steps: int, shooter
         return static_solve(scenario, opts, n_steps=n_steps, shooter=shooter)
     except SolverError as exc:
         first = exc
+    except StaticsError as exc:  # no guess: the shared static state itself failed
+        raise SolverError(NAME, f"static start-up: the shared static state failed: {exc}",
+                          time=scenario.t_start, step=0) from None
     try:
         st = static_state(scenario)
     except StaticsError as exc:
@@ -342,14 +345,16 @@ def static_start(scenario: Scenario, opts: dict[str, Any], n_steps: int, shooter
     probe = make_problem(scenario, opts, load_params(scenario), numerical_par(opts, scenario.t_start, False),
                          scenario.t_start, ell, n_steps, _NO_HISTORY, unit(st.tangent[0]), unit(st.tangent[-1]), True, Fs)
     base = max(2, static_segments(probe, opts, Fs))
-    reason = first.reason
+    reason = first.reason.removeprefix("static start-up: ")
+    why = reason
     for seg in (2 * base, 4 * base):
         try:
             sol = static_solve(scenario, opts, n_steps=n_steps, segments=seg, shooter=shooter)
         except SolverError as exc:
-            reason = exc.reason
+            reason = exc.reason.removeprefix("static start-up: ")
             continue
-        warnings.append(f"static start: {first.reason} with the default segments; converged with {seg} segments")
+        warnings.append(f"static start: M1's own static solve failed with the default segments ({why}); "
+                        f"converged with {seg} segments")
         return sol
     warnings.append(f"static start: M1's own static solve failed ({reason}, up to {4 * base} segments); "
                     f"started from the shared static state ({st.info.get('method', 'statics')}) sampled on M1's grid")

@@ -74,6 +74,7 @@ from tetherlab.solvers._shooting_setup import (
     static_start,
     validate,
 )
+from tetherlab.statics import StaticsError
 
 __all__ = ["METHOD", "OPTIONS", "VARIANTS", "NodeSolution", "kappa_length", "solve", "static_solve"]
 
@@ -261,7 +262,11 @@ def solve(scenario: Scenario, *, variant: str | None = None, options: dict[str, 
     opts = check_options(scenario, options)
     validate(scenario)
     grid = _time_grid(scenario)
-    n_steps = n_rk4_steps(scenario, opts, float(np.max(grid.lengths)), grid.dt)
+    try:
+        n_steps = n_rk4_steps(scenario, opts, float(np.max(grid.lengths)), grid.dt)
+    except StaticsError as exc:
+        raise SolverError(NAME, f"static start-up: the shared static state failed: {exc}", time=scenario.t_start,
+                          step=0) from None
     warnings: list[str] = []
     start_shooter = _Shooter(opts)
     sol0 = static_start(scenario, opts, n_steps, start_shooter, warnings)
