@@ -387,3 +387,107 @@ def test_not_a_text_file(tmp_path, content, value):
     path.write_bytes(content)
     err = expect_error(path, "file", value)
     assert "UTF-8" in err.expected or "binary" in err.expected
+
+
+# ---------------------------------------------------------------------------------------
+# [lower_end] kind = "body" (#12)
+# ---------------------------------------------------------------------------------------
+
+FREE_DEPTH = scenario_path("paper_acceleration_free_depth")
+
+
+def test_body_scenarios_load_with_their_data():
+    sc = load_scenario(FREE_DEPTH)
+    body = sc.lower_end.body
+    assert sc.lower_end_body and not sc.lower_end_free and sc.lower_end.kind == "body"
+    assert body.mass == 100.0 and body.controller.kind == "track" and body.controller.depth == "free"
+    assert body.net_buoyancy(1006.0, 9.81) == pytest.approx(24.684)
+    assert body.heading == pytest.approx(-math.pi / 2)  # along the track direction −y
+    assert body.controller.sample_time == sc.simulation.dt
+    hold = load_scenario(scenario_path("paper_acceleration_depth_hold"))
+    assert hold.lower_end.body.controller.depth == "hold"
+    drop = load_scenario(scenario_path("vehicle_drop"))
+    assert drop.lower_end.body.controller.kind == "none" and drop.motion.trajectory.kind == "rest"
+    assert drop.lower_end.body.net_buoyancy(1006.0, 9.81) == pytest.approx(-50.0)
+    # the reference track is the prescribed vehicle's path: same motion and pay-out as case A
+    base = load_scenario(PAPER)
+    t = np.linspace(0.0, 50.0, 11)
+    assert np.allclose(sc.motion.vehicle_position(t), base.motion.vehicle_position(t))
+    assert np.allclose(sc.motion.length(t), base.motion.length(t))
+
+
+def test_prescribed_vehicle_has_no_body():
+    sc = load_scenario(PAPER)
+    assert sc.lower_end.body is None and not sc.lower_end_body
+
+
+@pytest.mark.parametrize(
+    "text, key, value, expected",
+    [
+        ("mass = -1.0\n", "[lower_end] mass", "-1.0", "positive"),
+        ("mass = 'heavy'\n", "[lower_end] mass", "heavy", "finite number"),
+        ("added_mass = [1.0, 2.0]\n", "[lower_end] added_mass", "[1.0, 2.0]", "3-vector"),
+        ("added_mass = [1.0, -2.0, 3.0]\n", "[lower_end] added_mass", "-2.0", "non-negative"),
+        ("drag_coefficients = [1.0, 1.0, nan]\n", "[lower_end] drag_coefficients", "nan", "3-vector"),
+        ("drag_areas = [0.5, 0.5, -0.1]\n", "[lower_end] drag_areas", "-0.1", "non-negative"),
+        ("max_thrust = 300.0\n", "[lower_end] max_thrust", "300.0", "3-vector"),
+        ("size = [1.0, 0.0, 0.6]\n", "[lower_end] size", "0.0", "positive"),
+        ("displaced_volume = 0.1\n", "[lower_end] displaced_volume", "net_buoyancy", "exactly one of"),
+        ("net_buoyancy = -2000.0\n", "[lower_end] net_buoyancy", "-2000.0", "above −m g"),
+        ("heading = 'north'\n", "[lower_end] heading", "north", "deg"),
+        ("kind = 'boat'\n", "[lower_end] kind", "boat", "one of ['vehicle', 'free', 'body']"),
+        ("ballast = 3.0\n", "[lower_end] ballast", "3.0", "no such key"),
+        ("[lower_end.controller]\nkind = 'pid'\n", "[lower_end.controller] kind", "pid", "one of ['track', 'none']"),
+        ("[lower_end.controller]\nkind = 'track'\ndepth = 'up'\n", "[lower_end.controller] depth", "up", "one of ['hold', 'free']"),
+        ("[lower_end.controller]\nkind = 'track'\ndepth = 'hold'\nbandwidth = 0.0\n", "[lower_end.controller] bandwidth",
+         "0.0", "positive"),
+        ("[lower_end.controller]\nkind = 'track'\ndepth = 'hold'\nspeed_kp = -1.0\n", "[lower_end.controller] speed_kp",
+         "-1.0", "non-negative"),
+        ("[lower_end.controller]\nkind = 'track'\ndepth = 'hold'\nsample_time = 0.15\n",
+         "[lower_end.controller] sample_time", "0.15", "whole multiple of dt"),
+        ("[lower_end.controller]\nkind = 'track'\ndepth = 'hold'\ngain = 1.0\n", "[lower_end.controller] gain", "1.0",
+         "no such key"),
+        ("[lower_end.controller]\nkind = 'none'\ndepth = 'hold'\n", "[lower_end.controller] depth", "hold", "no settings"),
+        ("controller = 3\n", "lower_end.controller", "3", "a table"),
+    ],
+)
+def test_body_keys_validated(tmp_path, text, key, value, expected):
+    head = "" if text.startswith("[") else "[lower_end]\n"
+    err = expect_error(write(tmp_path, head + text, base=FREE_DEPTH), key, value)
+    assert expected in err.expected, err.expected
+
+
+def test_body_without_a_controller_follows_no_track(tmp_path):
+    text = "[lower_end.controller]\nkind = 'none'\n"
+    err = expect_error(write(tmp_path, text, base=FREE_DEPTH), "[lower_end] motion", "accelerate")
+    assert "follows no track" in err.expected
+
+
+def test_body_needs_its_data(tmp_path):
+    path = tmp_path / "case.toml"
+    path.write_text(PAPER.read_text().replace('kind = "vehicle"', 'kind = "body"'))
+    expect_error(path, "[lower_end] mass", "<missing>")
+    path.write_text(PAPER.read_text().replace('kind = "vehicle"', 'kind = "body"\nmass = 100.0'))
+    err = expect_error(path, "[lower_end] displaced_volume", "<missing>")
+    assert "exactly one of displaced_volume" in err.expected
+
+
+@pytest.mark.parametrize("key, value", [("mass", "100.0"), ("max_thrust", "[1.0, 1.0, 1.0]"), ("controller", "{ kind = 'none' }")])
+def test_body_keys_refused_on_a_prescribed_vehicle(tmp_path, key, value):
+    err = expect_error(write(tmp_path, f"[lower_end]\n{key} = {value}\n"), f"[lower_end] {key}", "")
+    assert 'kind = "body"' in err.expected
+
+
+def test_body_displaced_volume_instead_of_net_buoyancy(tmp_path):
+    text = PAPER.read_text().replace('kind = "vehicle"', 'kind = "body"\nmass = 100.0\ndisplaced_volume = 0.1\n'
+                                     'added_mass = [1.0, 1.0, 1.0]\ndrag_coefficients = [1.0, 1.0, 1.0]\n'
+                                     'drag_areas = [0.5, 0.5, 0.5]\nmax_thrust = [100.0, 100.0, 100.0]')
+    path = tmp_path / "case.toml"
+    path.write_text(text)
+    err = expect_error(path, "[lower_end] motion", "accelerate")  # no controller table: kind = "none"
+    assert "follows no track" in err.expected
+    path.write_text(text + "\n[lower_end.controller]\nkind = 'track'\ndepth = 'hold'\nspeed_kp = 10.0\n")
+    sc = load_scenario(path)
+    body = sc.lower_end.body
+    assert body.displaced_volume == 0.1 and body.size is None
+    assert body.controller.speed_kp == 10.0 and body.controller.speed_ki is None and body.controller.bandwidth == 0.5

@@ -230,8 +230,8 @@ def _deep_merge(a: dict[str, Any], b: dict[str, Any]) -> dict[str, Any]:
 
 
 def _is_atomic_table(key: str) -> bool:
-    # tables replaced as a whole by an override (a new motion law is not merged with the old)
-    return key in ("motion", "payout", "current")
+    # tables replaced as a whole by an override (a new motion law or controller is not merged with the old)
+    return key in ("motion", "payout", "current", "controller")
 
 
 # ---------------------------------------------------------------------------------------
