@@ -213,7 +213,7 @@ def render_frames(scenario: Scenario, duration: float | None = None, fps: float 
     from tetherlab.solvers.mujoco_scene import TetherScene, passive_callback
 
     scene = TetherScene(scenario, options)
-    dt = float(scene.opts["dt"])
+    dt = float(scene.dt)  # the step the scene takes (scenario dt split into substeps)
     total = scenario.simulation.duration - scenario.t_start if duration is None else float(duration)
     n_steps = round(total / dt)
     every = max(1, round(1.0 / (fps * dt)))
@@ -346,7 +346,7 @@ def view_cli(args: Any) -> int:
 
     sc = load_scenario(args.scenario)
     scene = TetherScene(sc)
-    dt = float(scene.opts["dt"])
+    dt = float(scene.dt)  # the step the scene takes (scenario dt split into substeps)
     try:
         with passive_callback(scene.callback):
             viewer = mujoco.viewer.launch_passive(scene.model, scene.data)
