@@ -244,3 +244,74 @@ def test_docs_list_the_declared_methods() -> None:
     assert text.split(begin, 1)[1].split(end, 1)[0] == solvers.describe_methods(), (
         "docs/methods.md is out of date with the METHOD declarations: regenerate its generated section"
     )
+
+
+# ---------------------------------------------------------------------------------------
+# a body lower end (#12): declared support, the refusal up front, the vehicle series
+# ---------------------------------------------------------------------------------------
+
+BODY_SCENARIOS = ("paper_acceleration_free_depth", "paper_acceleration_depth_hold", "vehicle_drop")
+
+
+@pytest.mark.parametrize("name", sorted(METHODS))
+def test_every_method_declares_body_support(name: str) -> None:
+    spec = method_spec(name)
+    assert isinstance(spec.supports_body, bool)
+    for scenario in BODY_SCENARIOS:
+        sc = load_scenario(SCENARIOS / f"{scenario}.toml")
+        if spec.supports_body:
+            solvers.resolve(sc, name)
+        else:
+            with pytest.raises(ScenarioError, match=rf"\[lower_end\] kind = 'body'.*method '{name}'.*no equation of motion"):
+                solvers.resolve(sc, name)
+
+
+def test_run_refuses_a_body_before_solving(fake_method) -> None:
+    sc = load_scenario(SCENARIOS / "vehicle_drop.toml")
+    with pytest.raises(ScenarioError, match=r"vehicle_drop.toml: \[lower_end\] kind = 'body'.*method 'fake'") as info:
+        solvers.run(sc, "fake")
+    assert "docs/vehicle.md" in info.value.expected
+    assert fake_method == []
+
+
+def test_a_body_method_must_return_the_vehicle_series(fake_method, monkeypatch) -> None:
+    sc = load_scenario(SCENARIOS / "vehicle_drop.toml")
+    module = sys.modules[solvers.METHODS["fake"]]
+    plain = solvers.method_spec("fake").solve
+    monkeypatch.setattr(module, "METHOD", _spec(solve=plain, supports_body=True))
+    with pytest.raises(SolverError, match="no vehicle series"):
+        solvers.run(sc, "fake")
+
+    def with_body(scenario, *, variant, options, progress):
+        res = plain(scenario, variant=variant, options=options, progress=progress)
+        nt = res.time.shape[0]
+        res.vehicle_position = np.zeros((nt, 3))
+        res.vehicle_velocity = np.zeros((nt, 3))
+        res.thrust = np.full((nt, 3), 3.0)
+        res.tether_force_on_vehicle = np.ones((nt, 3))
+        return res
+
+    monkeypatch.setattr(module, "METHOD", _spec(solve=with_body, supports_body=True))
+    res = solvers.run(sc, "fake")
+    assert np.all(res.thrust == 3.0) and "thrust" not in res.not_modelled  # the method's own, kept
+
+
+def test_run_fills_the_vehicle_series_of_a_prescribed_vehicle(fake_method) -> None:
+    from tetherlab.result import lower_end_force
+
+    sc = load_scenario(SCENARIOS / "paper_acceleration.toml")
+    res = solvers.run(sc, "fake")
+    np.testing.assert_allclose(res.vehicle_position, sc.motion.vehicle_position(res.time))
+    np.testing.assert_allclose(res.vehicle_velocity, sc.motion.vehicle_velocity(res.time))
+    assert res.vehicle_velocity[-1, 1] == pytest.approx(-0.01 * res.time[-1])  # accelerating along −y
+    assert np.all(np.isnan(res.thrust)) and "thrust" in res.not_modelled
+    np.testing.assert_allclose(res.tether_force_on_vehicle, lower_end_force(res))
+    assert np.all(np.isfinite(res.tether_force_on_vehicle))
+
+
+def test_run_fills_the_vehicle_series_of_a_free_end(fake_method) -> None:
+    sc = load_scenario(SCENARIOS / "tank_pinned.toml")
+    res = solvers.run(sc, "fake")
+    np.testing.assert_array_equal(res.vehicle_position, res.position[:, 0])
+    np.testing.assert_allclose(res.vehicle_velocity, 0.0, atol=1e-12)  # the stand-in's shape does not move
+    assert "thrust" in res.not_modelled and np.all(np.isnan(res.thrust))

@@ -270,3 +270,81 @@ def test_load_result_meta_not_a_string(tmp_path) -> None:
 
 def test_result_file_error_is_a_value_error() -> None:
     assert issubclass(ResultFileError, ValueError)
+
+
+# ---------------------------------------------------------------------------------------
+# the vehicle series (#12)
+# ---------------------------------------------------------------------------------------
+
+
+def test_vehicle_series_default_to_absent_and_round_trip(tmp_path) -> None:
+    from tetherlab.result import VEHICLE_FIELDS
+
+    res = _make_result()
+    for name in VEHICLE_FIELDS:
+        assert getattr(res, name).shape == (4, 3) and np.all(np.isnan(getattr(res, name)))
+    assert not res.has_vehicle_series()
+    res.check_finite()  # absent is fine
+    res.vehicle_position = np.arange(12.0).reshape(4, 3)
+    res.vehicle_velocity = np.ones((4, 3))
+    res.tether_force_on_vehicle = np.full((4, 3), 2.0)
+    assert res.has_vehicle_series()
+    back = load_result(res.save(tmp_path / "r.npz"))
+    np.testing.assert_array_equal(back.vehicle_position, res.vehicle_position)
+    np.testing.assert_array_equal(back.tether_force_on_vehicle, res.tether_force_on_vehicle)
+    assert np.all(np.isnan(back.thrust))
+
+
+def test_old_files_without_vehicle_series_load(tmp_path) -> None:
+    from tetherlab.result import VEHICLE_FIELDS
+
+    arrays = _make_result().to_arrays()
+    for name in VEHICLE_FIELDS:
+        del arrays[name]
+    path = tmp_path / "old.npz"
+    np.savez_compressed(path, **arrays)
+    back = load_result(path)
+    assert back.vehicle_position.shape == (4, 3) and np.all(np.isnan(back.vehicle_position))
+
+
+def test_vehicle_series_shape_and_partial_nan_refused() -> None:
+    res = _make_result()
+    arrays = {k: getattr(res, k) for k in ("time", "length", "wet_length", "entry_angle", "sigma", "position",
+                                           *LOAD_FIELDS, "twist")}
+    with pytest.raises(ValueError, match=r"vehicle_velocity has shape \(4,\), expected \(4, 3\)"):
+        Result(**arrays, vehicle_velocity=np.zeros(4))
+    res.vehicle_position = np.zeros((4, 3))
+    res.vehicle_position[2, 1] = np.nan
+    with pytest.raises(ValueError, match="vehicle_position is not finite at t = 1 s"):
+        res.check_finite()
+
+
+def test_recorder_carries_the_vehicle_series() -> None:
+    rec = ResultRecorder(np.linspace(0.0, 1.0, 3))
+    s = np.linspace(0.0, 2.0, 3)
+    pos = np.stack([np.zeros(3), s, s - 1.0], axis=1)
+    for k in range(2):
+        veh = {"vehicle_position": [0.0, k, -1.0], "vehicle_velocity": [0.0, 1.0, 0.0], "thrust": [1.0, 2.0, 3.0],
+               "tether_force_on_vehicle": [0.0, 5.0, 5.0]}
+        rec.record(float(k), 2.0, s, pos, {"tension": np.ones(3)}, vehicle=veh)
+    res = rec.build({"method": "test"})
+    assert res.vehicle_position[1].tolist() == [0.0, 1.0, -1.0] and res.thrust[0].tolist() == [1.0, 2.0, 3.0]
+
+
+def test_lower_end_force_is_the_internal_force_at_the_vehicle() -> None:
+    """T t + S_n n + S_b b at σ = 0 with the tangent of the Result's shape (a straight cable at 30°)."""
+    from tetherlab.result import lower_end_force
+
+    rec = ResultRecorder(np.linspace(0.0, 1.0, 5))
+    s = np.linspace(0.0, 10.0, 11)
+    c, sn = np.cos(np.radians(30.0)), np.sin(np.radians(30.0))
+    pos = np.stack([np.zeros_like(s), c * s, sn * s], axis=1)
+    loads = {"tension": np.full(11, 100.0), "shear_normal": np.full(11, -10.0), "shear_binormal": np.full(11, 4.0)}
+    rec.record(0.0, 10.0, s, pos, loads)
+    rec.record(1.0, 10.0, s, pos, {"tension": np.full(11, 50.0)})  # shears not modelled: count as 0
+    F = lower_end_force(rec.build({"method": "test"}))
+    t = np.array([0.0, c, sn])
+    n = np.array([0.0, -sn, c])  # n0 = b0 × t with b0 = t × z / |t × z| = +x
+    b = np.array([1.0, 0.0, 0.0])
+    np.testing.assert_allclose(F[0], 100.0 * t - 10.0 * n + 4.0 * b, atol=1e-12)
+    np.testing.assert_allclose(F[1], 50.0 * t, atol=1e-12)
