@@ -57,6 +57,9 @@ def test_acceleration_converges_when_dt_is_halved(acceleration_runs, record_prop
     assert acceleration_runs[0.05].meta["kappa_l_max"] > 15.0
     assert acceleration_runs[0.2].meta["step_stats"]["shooting"].count("single") == len(
         acceleration_runs[0.2].meta["step_stats"]["shooting"])
+    for dt, res in acceleration_runs.items():  # the step actually used is the scenario's, every step counted
+        assert res.stats.dt == dt and res.stats.time_steps == round(T_CHECK / dt)
+        assert res.stats.nonlinear_iterations >= sum(res.meta["step_stats"]["iterations"])
     d1 = np.abs(T[0.2] - T[0.1])
     d2 = np.abs(T[0.1] - T[0.05])
     order = np.log2(d1 / d2)
