@@ -430,3 +430,18 @@ def test_published_static_start_converges_by_newton(load_named):
     assert info["relax_method"] == "newton" and info["relax_converged"], info
     assert info["relax_iterations"] <= 15
     assert info["relax_residual"] <= 1e3 * model.settings.relax_tolerance
+
+
+def test_slack_segments_are_flagged(load_named):
+    """Segments that go slack during the run (no compression carried) are a warning in
+    result.stats and meta["slack"]; a static catenary at rest has none."""
+    base = load_named("catenary_air").override({"simulation": {"duration": 0.4, "output_interval": 0.1}})
+    opts = {"segments": 20, "EA_numerical": 1e4}
+    quiet = run(base, "lumped", variant="published", options=opts)
+    assert quiet.stats.warnings == [] and quiet.meta["slack"]["output_times"] == 0
+    # 1 m paid out in 0.4 s: the line cannot take it up, so segments go slack (measured: 9 of 20)
+    fast = base.override({"winch": {"payout": {"time": [0.0, 0.4], "length": [30.0, 31.0]}}})
+    res = run(fast, "lumped", variant="published", options=opts)
+    slack = res.meta["slack"]
+    assert slack["output_times"] > 0 and slack["min_strain"] < 0.0
+    assert any("slack" in w and "no compression" in w for w in res.stats.warnings), res.stats.warnings
