@@ -312,8 +312,8 @@ def solve3(A: FloatArray, rhs: FloatArray, out: FloatArray) -> None:
 
 @numba.njit(cache=True)
 def acceleration(b: BodyParams, p: LoadParams, t: float, pos: FloatArray, vel: FloatArray, thrust: FloatArray,
-                 tether_force: FloatArray, out: FloatArray) -> None:
-    """a = M⁻¹ (F_ext + F_thr + F_teth), m/s², into ``out`` (3,) (explicit methods: M2, M4).
+                 tether_force: FloatArray, out: FloatArray, extra_mass: float = 0.0) -> None:
+    """a = (M + m_e I)⁻¹ (F_ext + F_thr + F_teth), m/s², into ``out`` (3,) (explicit methods: M2, M4).
 
     Parameters
     ----------
@@ -328,6 +328,9 @@ def acceleration(b: BodyParams, p: LoadParams, t: float, pos: FloatArray, vel: F
     tether_force : ndarray, shape (3,)
         F_teth = F(0), the force of the tether on the body, N, world.
     out : ndarray, shape (3,)
+    extra_mass : float
+        m_e, kg: mass lumped onto the body by the method (M2: the half segment at node 0, with
+        its loads added to ``tether_force``); 0 for the body alone.
     """
     R = np.empty((3, 3))
     M = np.empty((3, 3))
@@ -337,6 +340,7 @@ def acceleration(b: BodyParams, p: LoadParams, t: float, pos: FloatArray, vel: F
     external_load(b, p, t, pos, vel, R, f)
     for i in range(3):
         f[i] += thrust[i] + tether_force[i]
+        M[i, i] += extra_mass
     solve3(M, f, out)
 
 
