@@ -275,7 +275,8 @@ def test_shipped_example_and_helpers() -> None:
     spec = load_sweep(EXAMPLE)
     assert spec.grid_keys == ["environment.current.speed"] and spec.grid[0].values == (0.1, 0.2, 0.3, 0.4, 0.5)
     assert [m for m, _ in spec.methods] == ["shooting", "lumped", "boxfd", "mujoco"]
-    assert spec.base_data["simulation"]["duration"] == 20.0
+    assert spec.base_data["simulation"]["duration"] == 25.0 and spec.base_data["environment"]["current"]["ramp_time"] == 5.0
+    assert spec.options == {"lumped": {"EA_numerical": 1.0e5}}
     assert pareto_front([(1.0, 0.5), (2.0, 0.1), (3.0, 0.2), (0.5, 0.9)]) == [3, 0, 1]
     import tomllib
 

@@ -748,7 +748,9 @@ def sweep_cli(args: Any) -> int:
     from tetherlab.sweep_output import summary_text
 
     print(summary_text(run.rows, spec.grid_keys, spec.metrics))
-    print(f"{len(run.tasks)} tasks: {len(run.computed)} computed, {len(run.tasks) - len(run.computed)} from the store {out / 'store'}")
+    before = len(run.tasks) - len(run.computed) - len(run.lost) - sum(r["status"] == "missing" for r in run.rows)
+    print(f"{len(run.tasks)} tasks: {len(run.computed)} computed, {before} from the store {out / 'store'}"
+          + (f", {len(run.lost)} lost (not stored: rerun to compute them)" if run.lost else ""))
     for name, p in run.files.items():
         print(f"{name}: {p}")
     if run.interrupted:
