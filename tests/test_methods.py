@@ -315,3 +315,18 @@ def test_run_fills_the_vehicle_series_of_a_free_end(fake_method) -> None:
     np.testing.assert_array_equal(res.vehicle_position, res.position[:, 0])
     np.testing.assert_allclose(res.vehicle_velocity, 0.0, atol=1e-12)  # the stand-in's shape does not move
     assert "thrust" in res.not_modelled and np.all(np.isnan(res.thrust))
+
+
+def test_vehicle_series_of_a_real_method_match_the_catenary() -> None:
+    """shooting on catenary_two_media (flexible: no shears, no twist): F(0) = (0, H, V_A) of §6.1."""
+    sc = load_scenario(SCENARIOS / "catenary_two_media.toml")
+    res = solvers.run(sc, "shooting")
+    assert {"twist", "shear_normal", "thrust"} <= set(res.not_modelled)
+    from tetherlab import reference
+
+    a, b = sc.lower_end.position, sc.winch.position
+    cat = reference.two_media_catenary(sc.cable.length, float(b[1] - a[1]), float(b[2] - a[2]), float(a[2]),
+                                       sc.loads.net_weight([1.0])[0], sc.loads.net_weight([0.0])[0], sc.cable.EA)
+    F = res.tether_force_on_vehicle[-1]
+    assert abs(F[0]) < 1e-9 and abs(F[1] / cat.H - 1.0) < 5e-3 and abs(F[2] / cat.V_A - 1.0) < 5e-3, (F, cat.H, cat.V_A)
+    np.testing.assert_array_equal(res.vehicle_position[-1], a)

@@ -420,12 +420,13 @@ def lower_end_force(result: Result) -> FloatArray:
 
     The tangent at s = 0 is the one-sided second-order difference of the Result's positions
     (−3 r₀ + 4 r₁ − r₂), the material frame turned by the twist at σ = 0 (:mod:`tetherlab.frames`);
-    shears that are not modelled (NaN) count as 0, i.e. the force of a perfectly flexible cable.
+    shears that are not modelled (NaN) count as 0, i.e. the force of a perfectly flexible cable,
+    and a twist that is not modelled as 0 (the geometric frame).
     """
     r = result.position
     d = -3.0 * r[:, 0] + 4.0 * r[:, 1] - r[:, 2] if r.shape[1] >= 3 else r[:, 1] - r[:, 0]
     t = unit(d)
-    n, b = material_frame(t, result.twist[:, 0])
+    n, b = material_frame(t, np.nan_to_num(result.twist[:, 0]))  # twist not modelled: the zero-twist frame
     sn = np.nan_to_num(result.shear_normal[:, 0])[:, None]
     sb = np.nan_to_num(result.shear_binormal[:, 0])[:, None]
     return result.tension[:, 0][:, None] * t + sn * n + sb * b

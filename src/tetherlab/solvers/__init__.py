@@ -483,6 +483,9 @@ def _fill_vehicle(result: Result, scenario: Scenario, spec: MethodSpec) -> None:
     result.thrust = np.full((t.shape[0], 3), np.nan)
     result.tether_force_on_vehicle = lower_end_force(result)
     result.meta["not_modelled"] = sorted(set(result.meta.get("not_modelled", [])) | {"thrust"})
+    for name in ("vehicle_position", "vehicle_velocity", "tether_force_on_vehicle"):
+        if not np.all(np.isfinite(getattr(result, name))):
+            raise SolverError(spec.name, f"returned a lower end from which {name} is not finite")
 
 
 def _fill_meta(result: Result, scenario: Scenario, method: str, variant: str, opts: dict[str, Any], wall: float) -> None:
