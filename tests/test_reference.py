@@ -316,3 +316,13 @@ def test_held_body_matches_the_integrated_cable_equations():
 def test_held_body_refuses_no_thrust():
     with pytest.raises(ValueError, match="thrust > 0"):
         R.held_body_catenary(10.0, 1.0, 0.0, 5.0, [0.0, 0.0, 0.0])
+
+
+def test_reference_for_a_body_is_none(load_named):
+    """A body at rest on a static catenary scenario may move off its start: no closed form is claimed."""
+    sc = load_named("catenary_two_media")
+    assert R.reference_for(sc) is not None
+    body = sc.override({"lower_end": {"kind": "body", "mass": 100.0, "net_buoyancy": 0.0, "added_mass": [1.0, 1.0, 1.0],
+                                      "drag_coefficients": [1.0, 1.0, 1.0], "drag_areas": [0.5, 0.5, 0.5],
+                                      "max_thrust": [0.0, 0.0, 0.0]}})
+    assert body.lower_end_body and R.reference_for(body) is None

@@ -581,7 +581,7 @@ class Reference:
 def _static_case(sc: "Scenario") -> bool:
     m = sc.motion
     return (
-        not sc.lower_end_free
+        sc.lower_end.kind == "vehicle"  # a body may move off its start (held_body_catenary is its statics)
         and m.trajectory.kind == "rest"
         and sc.winch.payout == "fixed"
         and m.roll.rate == 0.0

@@ -540,7 +540,7 @@ def _build_body(
     if ckind == "none":
         for k in sorted(set(cr.table) - {"kind"}):
             raise cr.err(k, cr.table[k], 'nothing: controller kind = "none" gives no thrust and has no settings')
-        if r.has("motion"):
+        if track.kind != "rest":
             raise r.err("motion", r.table["motion"], 'nothing: a body without a controller (kind = "none") follows no '
                         "track (give the pay-out as a table)")
         controller = ControllerSpec(kind="none", sample_time=sim.dt)
