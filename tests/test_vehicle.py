@@ -309,3 +309,17 @@ def test_controller_none_gives_no_thrust(drop):
 def test_body_params_needs_a_body():
     with pytest.raises(ValueError, match="not a body"):
         V.body_params(load_scenario(scenario_path("paper_acceleration")))
+
+
+def test_body_start_is_an_equilibrium_of_the_static_state(free_depth):
+    sc, b, p = free_depth
+    pull = np.array([0.0, 60.858, -24.684])
+    start = V.body_start(sc, pull)
+    assert start.params == b and np.all(start.velocity == 0.0)
+    np.testing.assert_array_equal(start.position, sc.lower_end.position)
+    assert start.thrust == pytest.approx([0.0, -60.858, 0.0], abs=1e-9)  # free depth: no vertical thrust
+    a = np.empty(3)
+    V.acceleration(b, p, sc.t_start, start.position, start.velocity, start.thrust, pull, a)
+    assert np.max(np.abs(a)) < 1e-5
+    assert V.is_sample_instant(b, 0.0, 0.3) and not V.is_sample_instant(b, 0.0, 0.35)
+    assert V.is_sample_instant(b._replace(sample_time=0.2), -1.0, 0.6) and not V.is_sample_instant(b._replace(sample_time=0.2), -1.0, 0.5)

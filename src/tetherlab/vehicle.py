@@ -537,3 +537,57 @@ def terminal_speed(b: BodyParams, p: LoadParams, axis: int = 2) -> float:
     w = abs((b.mass - p.water_density * b.volume) * p.gravity)
     cda = (b.cda_x, b.cda_y, b.cda_z)[axis]
     return math.sqrt(2.0 * w / (p.water_density * cda)) if cda > 0 else math.inf
+
+
+@numba.njit(cache=True)
+def is_sample_instant(b: BodyParams, t_start: float, t: float) -> bool:
+    """True when t = t_start + k·``sample_time`` (within 1e-9 of a period): update the thrust then.
+
+    A method whose own step divides ``[simulation] dt`` lands on every sample instant; between
+    two instants the thrust computed at the earlier one holds.
+    """
+    k = (t - t_start) / b.sample_time
+    return abs(k - round(k)) <= 1e-9 * max(1.0, abs(k))
+
+
+class BodyStart(typing.NamedTuple):
+    """The body's state at t_start, shared by every method (:func:`body_start`)."""
+
+    params: BodyParams  #: the body record
+    loads: LoadParams  #: the cable's load record (media, gravity, current)
+    position: FloatArray  #: (3,) m, ``[lower_end] position``
+    velocity: FloatArray  #: (3,) m/s, at rest
+    integrator: FloatArray  #: (3,) the controller's state for the second sample instant (the first update is done)
+    thrust: FloatArray  #: (3,) N, world: the thrust of the first sample period [t_start, t_start + T_s)
+
+
+def body_start(scenario: "Scenario", tether_force: FloatArray) -> BodyStart:
+    """Records and initial state of a body scenario, from the static tether force on it.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        A ``[lower_end] kind = "body"`` scenario.
+    tether_force : array_like, shape (3,)
+        F(0) of the static state (``statics.static_state(scenario).force[0]``), N.
+
+    Returns
+    -------
+    BodyStart
+        At rest at ``[lower_end] position``; the integrators balanced
+        (:func:`balanced_integrator`) and updated once at t_start by :func:`controller_update`,
+        which gives the thrust held until the next sample instant (:func:`is_sample_instant`).
+    """
+    from tetherlab.loads import load_params
+
+    b = body_params(scenario)
+    p = load_params(scenario)
+    t0 = float(scenario.t_start)
+    r0 = np.asarray(scenario.lower_end.position, dtype=float).copy()
+    v0 = np.zeros(3)
+    integ = balanced_integrator(b, p, t0, r0, np.asarray(tether_force, dtype=float))
+    ref_pos, ref_vel = reference_track(scenario, np.array([t0]))
+    thrust = np.zeros(3)
+    nxt = np.empty(3)
+    controller_update(b, t0, r0, v0, ref_pos[0], ref_vel[0], integ, thrust, nxt)
+    return BodyStart(params=b, loads=p, position=r0, velocity=v0, integrator=nxt, thrust=thrust)
