@@ -1,18 +1,25 @@
-"""Speed of the MuJoCo scene (M4) on paper_acceleration: steps/s, real-time factor, load-callback share.
+"""Speed of the MuJoCo scene (M4) on paper_acceleration: full step against bare mj_step, scaling, cold start.
 
 Usage::
 
-    python comparisons/speed_mujoco.py [--vertices 20 40 80] [--duration 50] [--dt 0.005]
-                                       [--m1] [--dts 0.002 0.005 0.01 0.02] [--out logs/speed_mujoco.json]
+    python comparisons/speed_mujoco.py [--vertices 20 40 80 160] [--duration 10] [--dt 0.005]
+                                       [--chunk 100] [--cold] [--m1] [--dts 0.002 0.005 0.01 0.02]
+                                       [--out logs/speed_mujoco.json]
 
-``--dt`` and ``--dts`` are the method option ``dt``, the largest MuJoCo step: the scenario's
-dt (0.1 s) is split into equal substeps no longer than it, and the step actually used is reported
-(``result.stats.dt``). ``--m1`` also runs M1 (tetherlab.solvers.shooting) once and reports,
-for each MuJoCo Δt in ``--dts``, the largest relative difference of the two end tensions over
-the whole run (the cross-check holds where it is below 5 %). Timings come from the Result's
-run statistics (wall time of the stepping loop only; statics and settling excluded) and the
-method's meta data (callback share). The strain and path guards are relaxed
-(``max_strain`` = 1) so that a slow run is reported rather than aborted.
+For each vertex count the scene is stepped along the scenario exactly as
+:func:`tetherlab.solvers.mujoco_scene.solve` steps it (pay-out, target, loads, rest lengths,
+strain guard, measuring and recording at the output times), in chunks of ``--chunk`` steps;
+after every chunk the same compiled model is stepped ``--chunk`` times by a bare ``mj_step``
+(no load callback, no bookkeeping) from a copy of the current state. The two are interleaved
+so that the machine's load drifts equally over both, and the report is their ratio
+(``full / bare``, issue #10 target 4: ≤ 1.5) with ``/proc/loadavg`` beside it. The real-time
+factor is simulated time / full stepping wall time (settling excluded).
+
+The scaling exponent (target 7) is the least-squares slope of log(full per-step cost) against
+log(mean vertex count) over the vertex counts given. ``--cold`` times a 1-s run in two fresh
+processes sharing a new, empty ``NUMBA_CACHE_DIR`` (the first compiles, the second loads the
+cache): target 2 asks for cold − warm ≤ 10 s. ``--m1`` also runs M1 once and reports, for each
+MuJoCo Δt in ``--dts``, the largest relative difference of the two end tensions over the run.
 """
 
 from __future__ import annotations
@@ -20,13 +27,22 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import math
 import os
+import subprocess
+import sys
+import tempfile
+import time
 from pathlib import Path
+from typing import Any
 
+import mujoco
 import numpy as np
 
-from tetherlab.scenario import load_scenario
+from tetherlab.result import ResultRecorder
+from tetherlab.scenario import Scenario, load_scenario
 from tetherlab.solvers import SolverError, run
+from tetherlab.solvers.mujoco_scene import TetherScene, _check_step, _settle, passive_callback, record_scene
 
 HERE = Path(__file__).resolve().parent
 SCENARIO = HERE / "scenarios" / "paper_acceleration.toml"
@@ -35,47 +51,151 @@ CROSS_CHECK_TOL = 0.05
 log = logging.getLogger("speed_mujoco")
 
 
+def loadavg() -> str:
+    """The 1-, 5- and 15-minute load averages of the machine (the timings are only ratios within one run)."""
+    try:
+        return " ".join(Path("/proc/loadavg").read_text().split()[:3])
+    except OSError:  # pragma: no cover
+        return "n/a"
+
+
+def _bare(model: mujoco.MjModel, data: mujoco.MjData, steps: int) -> float:
+    """Wall time of ``steps`` bare mj_step calls on a copy of ``data``, s."""
+    d2 = mujoco.MjData(model)
+    mujoco.mj_copyData(d2, model, data)
+    with passive_callback(None):
+        t = time.perf_counter()
+        for _ in range(steps):
+            mujoco.mj_step(model, d2)
+        return time.perf_counter() - t
+
+
+def full_vs_bare(sc: Scenario, options: dict[str, Any], chunk: int) -> dict[str, Any]:
+    """Step like ``solve`` does, interleaved with bare mj_step chunks on the same model; the timings.
+
+    Returns
+    -------
+    dict
+        ``full_s``, ``bare_s`` (total wall times, s), ``steps``, ``ratio`` = full / bare,
+        ``real_time_factor``, ``mean_vertices``, ``rebuilds``, ``loadavg``.
+    """
+    scene = TetherScene(sc, options)
+    dt = scene.dt
+    t0 = sc.t_start
+    n_steps = math.ceil((sc.simulation.duration - t0) / dt - 1e-9)
+    out_times = sc.output_times()
+    rec = ResultRecorder(sc.sigma())
+    motion = sc.motion
+    t_step = np.array([t0 + k * dt for k in range(n_steps + 1)])
+    t_meas = t_step + dt
+    ell, rate = motion.length(t_step), motion.length_rate(t_step)
+    ell_m, rate_m = motion.length(t_meas), motion.length_rate(t_meas)
+    full = bare = 0.0
+    vertices = []
+    with passive_callback(scene.callback):
+        _settle(scene, t0)
+        scene.forward(float(t_meas[0]), length=float(ell_m[0]), length_rate=float(rate_m[0]))
+        k_out = 0
+        k = 1
+        while k <= n_steps:
+            stop = min(n_steps, k + chunk - 1)
+            w = time.perf_counter()
+            for j in range(k, stop + 1):
+                t = float(t_step[j])
+                scene.step(t, length=float(ell[j]), length_rate=float(rate[j]))
+                _check_step(scene, t, j)
+                while k_out < out_times.size and out_times[k_out] <= t + 0.5 * dt:
+                    scene.forward(float(t_meas[j]), length=float(ell_m[j]), length_rate=float(rate_m[j]))
+                    scene.path_error()
+                    record_scene(rec, scene, float(out_times[k_out]))
+                    k_out += 1
+            full += time.perf_counter() - w
+            bare += _bare(scene.model, scene.data, stop - k + 1)
+            vertices.append(scene.layout.n_vertices)
+            k = stop + 1
+    return {"full_s": full, "bare_s": bare, "steps": n_steps, "ratio": full / max(bare, 1e-12),
+            "real_time_factor": (sc.simulation.duration - t0) / max(full, 1e-12),
+            "mean_vertices": float(np.mean(vertices)), "rebuilds": scene.rebuilds, "loadavg": loadavg()}
+
+
+def cold_start(duration: float = 1.0) -> dict[str, Any]:
+    """Wall times of a short run in a process with an empty numba cache, then with that cache filled, s."""
+    code = ("import time; t = time.perf_counter(); "
+            "from tetherlab.scenario import load_scenario; from tetherlab.solvers import run; "
+            f"sc = load_scenario({str(SCENARIO)!r}).override({{'simulation': {{'duration': {duration}}}}}); "
+            "run(sc, 'mujoco', options={'vertices': 21}); print(time.perf_counter() - t)")
+    out: dict[str, Any] = {}
+    with tempfile.TemporaryDirectory() as cache:
+        env = dict(os.environ, NUMBA_CACHE_DIR=cache)
+        for label in ("cold", "warm"):
+            w = time.perf_counter()
+            res = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
+            out[label + "_process_s"] = time.perf_counter() - w
+            out[label + "_run_s"] = float(res.stdout.strip().splitlines()[-1])
+            out[label + "_loadavg"] = loadavg()
+    out["cold_minus_warm_s"] = out["cold_process_s"] - out["warm_process_s"]
+    return out
+
+
+def m1_cross_check(sc: Scenario, dts: list[float]) -> list[dict[str, Any]]:
+    """Largest relative end-tension difference M4 − M1 over the run, per MuJoCo Δt."""
+    m1 = run(sc, "shooting")
+    checks: list[dict[str, Any]] = []
+    for dt in dts:
+        try:
+            r = run(sc, "mujoco", options={"dt": dt, "max_strain": 1.0, "max_path_error": 1.0})
+        except SolverError as exc:
+            checks.append({"dt": dt, "error": str(exc)})
+            continue
+        errs = []
+        for k in (0, -1):
+            a = np.interp(m1.time, r.time, r.tension[:, k])
+            errs.append(float(np.max(np.abs(a / m1.tension[:, k] - 1.0))))
+        checks.append({"dt": r.stats.dt, "vehicle_rel_err": errs[0], "winch_rel_err": errs[1],
+                       "holds": max(errs) < CROSS_CHECK_TOL})
+        log.info("dt=%.4f  max |ΔT|/T vehicle %.3f  winch %.3f  %s", dt, errs[0], errs[1],
+                 "holds" if max(errs) < CROSS_CHECK_TOL else "fails")
+    return checks
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--vertices", type=int, nargs="+", default=[20, 40, 80])
-    ap.add_argument("--duration", type=float, default=50.0)
+    ap.add_argument("--vertices", type=int, nargs="+", default=[20, 40, 80, 160])
+    ap.add_argument("--duration", type=float, default=10.0)
     ap.add_argument("--dt", type=float, default=0.005)
+    ap.add_argument("--chunk", type=int, default=100)
+    ap.add_argument("--cold", action="store_true")
     ap.add_argument("--m1", action="store_true")
     ap.add_argument("--dts", type=float, nargs="+", default=[0.002, 0.005, 0.01, 0.02])
     ap.add_argument("--out", default="logs/speed_mujoco.json")
     args = ap.parse_args()
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     sc = load_scenario(SCENARIO).override({"simulation": {"duration": args.duration}})
+    # warm the compiled kernels (and MuJoCo) before timing anything
+    run(sc.override({"simulation": {"duration": 1.0}}), "mujoco", options={"vertices": 11, "settle": 0.1})
     rows = []
     for n in args.vertices:
-        r = run(sc, "mujoco", options={"vertices": n, "dt": args.dt, "max_strain": 1.0})
-        m, st = r.meta, r.stats
-        row = {k: m[k] for k in ("vertices", "steps_per_second", "real_time_factor",
-                                 "callback_share", "callback_us_per_call", "max_edge_strain")}
-        row.update(dt=st.dt, steps=st.time_steps, rebuilds=st.rebuilds, stepping_wall_time=st.stepping_wall_time)
+        row = {"vertices": n, **full_vs_bare(sc, {"vertices": n, "dt": args.dt, "max_strain": 1.0}, args.chunk)}
+        row["full_us_per_step"] = 1e6 * row["full_s"] / row["steps"]
+        row["bare_us_per_step"] = 1e6 * row["bare_s"] / row["steps"]
         rows.append(row)
-        log.info("N=%3d  %7.0f steps/s  RTF %6.2f  callback %4.1f %% (%4.0f us/call)  rebuilds %d  max strain %.1e",
-                 row["vertices"], row["steps_per_second"], row["real_time_factor"], 100 * row["callback_share"],
-                 row["callback_us_per_call"], row["rebuilds"], row["max_edge_strain"])
-    out: dict = {"scenario": str(SCENARIO), "duration": args.duration, "dt": args.dt, "speed": rows}
+        log.info("N=%3d (mean %5.1f)  full %6.0f us/step  bare %6.0f us/step  full/bare %.2f  RTF %6.2f  "
+                 "rebuilds %d  load %s", n, row["mean_vertices"], row["full_us_per_step"], row["bare_us_per_step"],
+                 row["ratio"], row["real_time_factor"], row["rebuilds"], row["loadavg"])
+    out: dict[str, Any] = {"scenario": str(SCENARIO), "duration": args.duration, "dt": args.dt, "speed": rows}
+    if len(rows) >= 2:
+        x = np.log([r["mean_vertices"] for r in rows])
+        for key in ("full_us_per_step", "bare_us_per_step"):
+            out[key.replace("_us_per_step", "_exponent")] = float(np.polyfit(x, np.log([r[key] for r in rows]), 1)[0])
+        log.info("per-step cost ~ N^%.2f (full), N^%.2f (bare mj_step)", out["full_exponent"], out["bare_exponent"])
+    if args.cold:
+        out["cold_start"] = cold_start()
+        c = out["cold_start"]
+        log.info("cold process %.1f s (load %s), warm %.1f s (load %s): cold - warm = %.1f s", c["cold_process_s"],
+                 c["cold_loadavg"], c["warm_process_s"], c["warm_loadavg"], c["cold_minus_warm_s"])
     if args.m1:
-        m1 = run(sc, "shooting")
-        checks = []
-        for dt in args.dts:
-            try:
-                r = run(sc, "mujoco", options={"dt": dt, "max_strain": 1.0, "max_path_error": 1.0})
-            except SolverError as exc:
-                checks.append({"dt": dt, "error": str(exc)})
-                continue
-            errs = []
-            for k in (0, -1):
-                a = np.interp(m1.time, r.time, r.tension[:, k])
-                errs.append(float(np.max(np.abs(a / m1.tension[:, k] - 1.0))))
-            checks.append({"dt": r.stats.dt, "vehicle_rel_err": errs[0], "winch_rel_err": errs[1],
-                           "holds": max(errs) < CROSS_CHECK_TOL})
-            log.info("dt=%.4f  max |ΔT|/T vehicle %.3f  winch %.3f  %s", dt, errs[0], errs[1],
-                     "holds" if max(errs) < CROSS_CHECK_TOL else "fails")
-        out["m1_cross_check"] = checks
+        out["m1_cross_check"] = m1_cross_check(load_scenario(SCENARIO).override(
+            {"simulation": {"duration": args.duration}}), args.dts)
     path = Path(args.out)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(path.suffix + ".tmp")

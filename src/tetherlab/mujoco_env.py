@@ -41,7 +41,7 @@ from dm_control.suite import base
 from dm_env import specs
 from numpy.typing import NDArray
 
-from tetherlab.loads import point_wet_fraction, rigid_body_hydro
+from tetherlab.loads import current_at, point_wet_fraction, rigid_body_hydro
 from tetherlab.scenario import Scenario, load_scenario
 from tetherlab.solvers.mujoco_scene import TetherScene
 
@@ -144,7 +144,7 @@ class TetheredROVTask(base.Task):
         mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_BODY, scene.rov_id, vel, 1)  # local frame
         centre = d.xipos[scene.rov_id]
         wet = float(point_wet_fraction(np.array([centre[2]]), ROV_HALF_HEIGHT)[0])
-        u_c = scene.env.current.at(scene.time) * wet
+        u_c = np.array(current_at(scene.params, scene.time)) * wet   # the one current rule (loads.py)
         rel_body = vel[3:] - R.T @ u_c
         n = self._rov_numbers
         buoy, drag_b = rigid_body_hydro(rel_body, wet, float(n["volume"][0]), n["drag_area"],

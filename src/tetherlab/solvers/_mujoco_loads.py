@@ -203,3 +203,53 @@ def vertex_added_mass(p: LoadParams, z: FloatArray, half_width: float, share: Fl
     unused = np.empty((0, 3))  # no drag: tangent, velocity and normal are not read
     distributed_load(p, 0.0, wet, unused, unused, wet, unused, force, added, False)
     return added * share
+
+
+@numba.njit(cache=True)
+def vertex_masses(p: LoadParams, rest: FloatArray, with_added: bool, xpos: FloatArray, xmat: FloatArray,
+                  vertex_body: NDArray[np.int32], vertex_local: FloatArray, free: NDArray[np.int64],
+                  free_body: NDArray[np.int64], half_width: float, body_mass: FloatArray) -> None:
+    """Vertex masses m s_i (+ C_a ρ(F_i) A s_i), s_i = ½(l_{i−1} + l_i), into ``body_mass[free_body]``.
+
+    The wet fraction is that of the vertex heights in ``xpos``/``xmat`` as they are (after
+    ``mj_step`` they belong to the step's start); all zero (a fresh MjData) counts as z = 0.
+
+    Parameters
+    ----------
+    p : LoadParams
+    rest : ndarray, shape (N−1,)
+        Unstretched edge lengths, m.
+    with_added : bool
+        Lump the added mass in.
+    xpos, xmat, vertex_body, vertex_local : ndarray
+        As in :func:`vertex_state`.
+    free, free_body : ndarray, shape (n_free,)
+        Vertices with their own slide joints and their bodies.
+    half_width : float
+        Cable radius, m (wet-fraction ramp).
+    body_mass : ndarray, shape (nbody,)
+        ``model.body_mass``, kg (output).
+    """
+    n = rest.shape[0] + 1
+    share = np.zeros(n)
+    for e in range(n - 1):
+        share[e] += 0.5 * rest[e]
+    for e in range(n - 1):
+        share[e + 1] += 0.5 * rest[e]
+    added = np.zeros(n)
+    if with_added:
+        z = np.zeros(n)
+        placed = False
+        for b in range(xpos.shape[0]):
+            for k in range(3):
+                if xpos[b, k] != 0.0:
+                    placed = True
+        if placed:
+            for i in range(n):
+                b = vertex_body[i]
+                z[i] = xpos[b, 2] + (xmat[b, 6] * vertex_local[i, 0] + xmat[b, 7] * vertex_local[i, 1]
+                                     + xmat[b, 8] * vertex_local[i, 2])
+        added = vertex_added_mass(p, z, half_width, share)
+    for j in range(free.shape[0]):
+        i = free[j]
+        body_mass[free_body[j]] = p.mass_per_length * share[i] + added[i]

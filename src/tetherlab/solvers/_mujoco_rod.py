@@ -9,6 +9,8 @@ F⊥ = t × dM/ds on each edge.
 
 from __future__ import annotations
 
+import mujoco
+import numba
 import numpy as np
 from numpy.typing import NDArray
 
@@ -95,3 +97,261 @@ def extrapolated(s_edge: FloatArray, values: FloatArray, length: float) -> tuple
     v1 = values[-1] + (values[-1] - values[-2]) * (length - s_edge[-1]) / (s_edge[-1] - s_edge[-2])
     return np.concatenate([[0.0], s_edge, [length]]), np.concatenate([[v0], values, [v1]])
 
+
+
+# ---------------------------------------------------------------------------------------
+# per-step bookkeeping, compiled (TetherScene.prepare_step / finish_step call these)
+# ---------------------------------------------------------------------------------------
+# Each kernel does, in the same order and with the same floating-point operations, what the
+# numpy code it replaced did, so the trajectories are bit-identical; only the Python path per
+# step is gone (mujoco.md §21: the Python bookkeeping around mj_step cost 1.5–3× the step).
+
+_EQUALITY = int(mujoco.mjtConstraint.mjCNSTR_EQUALITY)
+
+
+@numba.njit(cache=True)
+def _block_sum(a: FloatArray, lo: int, n: int) -> float:
+    """numpy's leaf of the pairwise sum (n ≤ 128): sequential below 8, else 8 partial sums."""
+    if n < 8:
+        res = 0.0
+        for i in range(n):
+            res += a[lo + i]
+        return res
+    r = np.empty(8)
+    for j in range(8):
+        r[j] = a[lo + j]
+    i = 8
+    while i < n - (n % 8):
+        for j in range(8):
+            r[j] += a[lo + i + j]
+        i += 8
+    res = ((r[0] + r[1]) + (r[2] + r[3])) + ((r[4] + r[5]) + (r[6] + r[7]))
+    while i < n:
+        res += a[lo + i]
+        i += 1
+    return res
+
+
+@numba.njit(cache=True)
+def numpy_sum(a: FloatArray) -> float:
+    """Σ a in numpy's own order (pairwise over halves, 8-way unrolled leaves of ≤ 128), so that the
+    sum has numpy's bits. Non-recursive (an explicit stack), as a cached recursive kernel crashed.
+
+    Parameters
+    ----------
+    a : ndarray, shape (n,)
+    """
+    lo_s = np.zeros(64, np.int64)
+    n_s = np.zeros(64, np.int64)
+    state = np.zeros(64, np.int64)   # 0: nothing summed, 1: left half pending, 2: right half pending
+    left = np.zeros(64)
+    top = 0
+    lo_s[0], n_s[0], state[0] = 0, a.shape[0], 0
+    value = 0.0
+    while top >= 0:
+        n = n_s[top]
+        if n <= 128:
+            value = _block_sum(a, lo_s[top], n)
+            top -= 1
+        elif state[top] == 0:
+            h = n // 2
+            h -= h % 8
+            state[top] = 1
+            top += 1
+            lo_s[top], n_s[top], state[top] = lo_s[top - 1], h, 0
+            continue
+        elif state[top] == 1:
+            h = n // 2
+            h -= h % 8
+            left[top] = value
+            state[top] = 2
+            top += 1
+            lo_s[top], n_s[top], state[top] = lo_s[top - 1] + h, n - h, 0
+            continue
+        else:
+            value = left[top] + value
+            top -= 1
+    return value
+
+
+@numba.njit(cache=True)
+def filter_tension(tension: FloatArray, filtered: FloatArray, a: float) -> None:
+    """Low-pass T_f += a (max(T, 0) − T_f) in place (the tension behind l0 (1 + T/EA)).
+
+    Parameters
+    ----------
+    tension, filtered : ndarray, shape (ne,)
+        Edge tensions and their filtered value, N.
+    a : float
+        min(1, dt / elastic_tau).
+    """
+    for e in range(filtered.shape[0]):
+        c = tension[e]
+        if c < 0.0:
+            c = 0.0
+        filtered[e] += a * (c - filtered[e])
+
+
+@numba.njit(cache=True)
+def rest_lengths(rest: FloatArray, filtered: FloatArray, axial: bool, EA: float, ev: int, lead: float,
+                 length0: FloatArray, bending: FloatArray, bend_vertex: NDArray[np.int64], EI: float, GJ: float,
+                 twist_edges: NDArray[np.int64], twist_body: NDArray[np.int64], half_mass_per_length: float,
+                 radius_squared: float, body_inertia: FloatArray) -> None:
+    """Write the rod's runtime parameters: l0_e (1 + max(T_f, 0)/EA), the pay-out edge's records.
+
+    Parameters
+    ----------
+    rest : ndarray, shape (ne,)
+        Unstretched edge lengths l0, m.
+    filtered : ndarray, shape (ne,)
+        Filtered tension, N (read only when ``axial``).
+    axial : bool
+        Axial elasticity on.
+    EA : float
+        N.
+    ev : int
+        The variable (pay-out) edge.
+    lead : float
+        Added to its rest length, m: B/(K imp) · ℓ̇ (cancels the equality damping of a growing edge).
+    length0 : ndarray, shape (ne,)
+        Output: ``model.flexedge_length0`` of the cable, m.
+    bending : ndarray
+        ``model.flex_bending`` (records of 10 after a count; k1 at 4, kt at 8), updated for the
+        vertices next to ``ev``: EI/(l_{v−1} + l_v), GJ/(l_{v−1} + l_v).
+    bend_vertex : ndarray, shape (nrec,)
+        Vertex of each bending record.
+    EI, GJ : float
+        The model's moduli, N m².
+    twist_edges, twist_body : ndarray, shape (nt,)
+        Edges with a twist hinge and its body.
+    half_mass_per_length, radius_squared : float
+        ½ m (kg/m) and r² (m²): the twist body's inertia is ½ m l_ev r².
+    body_inertia : ndarray, shape (nbody, 3)
+        ``model.body_inertia``.
+    """
+    ne = rest.shape[0]
+    for e in range(ne):
+        if axial:
+            f = filtered[e]
+            if f < 0.0:
+                f = 0.0
+            length0[e] = rest[e] * (1.0 + f / EA)
+        else:
+            length0[e] = rest[e]
+    length0[ev] += lead
+    for r in range(bend_vertex.shape[0]):
+        v = bend_vertex[r]
+        if v == ev or v == ev + 1:
+            lsum = rest[v - 1] + rest[v]
+            bending[1 + 10 * r + 4] = EI / lsum
+            bending[1 + 10 * r + 8] = GJ / lsum
+    for k in range(twist_edges.shape[0]):
+        if twist_edges[k] == ev:
+            jr = half_mass_per_length * rest[ev] * radius_squared
+            for c in range(3):
+                body_inertia[twist_body[k], c] = jr
+            break
+
+
+@numba.njit(cache=True)
+def edge_rows(efc_type: NDArray[np.int32], efc_id: NDArray[np.int32], efc_KBIP: FloatArray,
+              efc_force: FloatArray, eq_id: int, weld_id: int, nonrigid: NDArray[np.int64],
+              tension: FloatArray, impedance: FloatArray) -> None:
+    """Edge tensions −efc_force and the equality rows' B/(K imp) from the last constraint solve.
+
+    Parameters
+    ----------
+    efc_type, efc_id, efc_KBIP, efc_force : ndarray
+        MuJoCo's constraint rows (shapes (nefc,), (nefc,), (nefc, 4), (nefc,)).
+    eq_id, weld_id : int
+        The edge equality and the ROV weld (−1: none).
+    nonrigid : ndarray, shape (nr,)
+        Edges with a row, in order (a rigid stub has none: it takes its neighbour's tension).
+    tension : ndarray, shape (ne,)
+        In/out, N: unchanged when the rows do not match the edges.
+    impedance : ndarray, shape (2,)
+        In/out: B/(K imp) of the last edge row and of the first weld row, s (kept where K or
+        imp is not positive).
+    """
+    ne = tension.shape[0]
+    n_rows = 0
+    last = -1
+    first_weld = -1
+    for i in range(efc_type.shape[0]):
+        if efc_type[i] == _EQUALITY:
+            if efc_id[i] == eq_id:
+                n_rows += 1
+                last = i
+            elif efc_id[i] == weld_id and first_weld < 0:
+                first_weld = i
+    if last >= 0:
+        K, B, imp = efc_KBIP[last, 0], efc_KBIP[last, 1], efc_KBIP[last, 2]
+        if K > 0 and imp > 0:
+            impedance[0] = B / (K * imp)
+    if first_weld >= 0:
+        K, B, imp = efc_KBIP[first_weld, 0], efc_KBIP[first_weld, 1], efc_KBIP[first_weld, 2]
+        if K > 0 and imp > 0:
+            impedance[1] = B / (K * imp)
+    if n_rows != ne and (n_rows == 0 or n_rows != nonrigid.shape[0]):
+        return
+    j = 0
+    vals = np.empty(n_rows)
+    for i in range(efc_type.shape[0]):
+        if efc_type[i] == _EQUALITY and efc_id[i] == eq_id:
+            vals[j] = -efc_force[i]
+            j += 1
+    if n_rows == ne:
+        for e in range(ne):
+            tension[e] = vals[e]
+        return
+    # np.interp(arange(ne), nonrigid, vals): exact at the rows, the end value beyond them
+    for e in range(ne):
+        if e <= nonrigid[0]:
+            tension[e] = vals[0]
+        elif e >= nonrigid[-1]:
+            tension[e] = vals[-1]
+        else:
+            for k in range(nonrigid.shape[0]):
+                if nonrigid[k] == e:
+                    tension[e] = vals[k]
+                    break
+
+
+@numba.njit(cache=True)
+def step_strain(length: FloatArray, length0: FloatArray, ev: int, lead: float, qpos: FloatArray) -> float:
+    """max_e |L_e / L0_e − 1| with ``lead`` added to L_ev; NaN when it or ``qpos`` is not finite.
+
+    Parameters
+    ----------
+    length, length0 : ndarray, shape (ne,)
+        ``data.flexedge_length`` and ``model.flexedge_length0`` of the cable, m.
+    ev : int
+        The pay-out edge.
+    lead : float
+        (h + B/(K imp)) ℓ̇, m: the prescribed offset of that edge right after ``mj_step``.
+    qpos : ndarray, shape (nq,)
+        ``data.qpos``.
+    """
+    for i in range(qpos.shape[0]):
+        if not np.isfinite(qpos[i]):
+            return np.nan
+    worst = 0.0
+    for e in range(length.shape[0]):
+        L = length[e]
+        if e == ev:
+            L += lead
+        r = abs(L / length0[e] - 1.0)
+        if not r <= worst:
+            if r != r:
+                return np.nan
+            worst = r
+    return worst
+
+
+@numba.njit(cache=True)
+def solver_iterations(niter: NDArray[np.int32], nisland: int) -> int:
+    """Σ MuJoCo solver iterations over the islands of the last step (at least the first entry)."""
+    n = 0
+    for i in range(max(nisland, 1)):
+        n += niter[i]
+    return n

@@ -25,9 +25,10 @@ from tetherlab.loads import LoadParams, load_params
 from tetherlab.scenario import Scenario
 from tetherlab.solvers import SolverError, validate_options
 from tetherlab.solvers._mujoco_build import CABLE, SceneSpec, build_model, initial_layout
-from tetherlab.solvers._mujoco_loads import passive_loads, vertex_added_mass, vertex_state
+from tetherlab.solvers._mujoco_loads import passive_loads, vertex_masses, vertex_state
 from tetherlab.solvers._mujoco_options import NAME, substeps
-from tetherlab.solvers._mujoco_rod import rod_internal_loads
+from tetherlab.solvers._mujoco_rod import (edge_rows, filter_tension, numpy_sum, rest_lengths, rod_internal_loads,
+                                           solver_iterations, step_strain)
 from tetherlab.statics import StaticState, static_state
 
 FloatArray = NDArray[np.float64]
@@ -143,6 +144,11 @@ class TetherScene:
         self.payout_rate = 0.0      # dℓ/dt of the variable edge, m/s
         self._damping_shift = 0.0   # B / (K imp) of the edge rows, s
         self._weld_lead = 0.0       # B / (K imp) of the weld rows, s (time lead of the ROV target)
+        self._impedance = np.zeros(2)  # the two above, as the compiled row reader's in/out buffer
+        #: gain of the tension low-pass per update, min(1, dt / elastic_tau)
+        self._filter_gain = min(1.0, self.dt / float(opts["elastic_tau"]))
+        self._zero3 = np.zeros(3)
+        self._rov_velocity = np.zeros(6)
         self.rebuilds = 0           # model rebuilds (= nodes_inserted + nodes_removed)
         self.nodes_inserted = 0     # vertices added by pay-out (edge splits)
         self.nodes_removed = 0      # vertices removed by haul-in (edge merges)
@@ -208,6 +214,7 @@ class TetherScene:
         self.vadr = int(m.flex_vertadr[self.flex_id])
         self.eadr = int(m.flex_edgeadr[self.flex_id])
         self.ne = int(m.flex_edgenum[self.flex_id])
+        self._nonrigid = self._nonrigid_edges()   # edges with an equality row
         self.plastic_adr = int(m.flex_plasticadr[self.flex_id]) if hasattr(m, "flex_plasticadr") else -1
         self.rov_id = m.body("rov_hull").id if lay.has_rov else -1
         if lay.has_rov:
@@ -223,11 +230,7 @@ class TetherScene:
         self._cb_V = np.empty((n, 3))
         self._cb_F = np.empty((n, 3))
         self.mocap_id = int(m.body_mocapid[m.body("rov_target").id]) if self.with_target else -1
-        self._rows: NDArray[np.int64] | None = None   # efc rows of the edge equality (cached per nefc)
-        self._rows_nefc = -1
         self.weld_id = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_EQUALITY, "rov_weld") if self.with_target else -1
-        self._weld_rows: NDArray[np.int64] | None = None
-        self._weld_rows_nefc = -1
         # bending records: stride 10 after a leading count; k1 at 4, kt at 8 (mujoco.md §1)
         fb = m.flex_bending
         nrec = round(fb[0]) if fb.size else 0
@@ -347,15 +350,19 @@ class TetherScene:
             # nearly undamped in still fluid, and a residual swing at t = 0 shows in every output
             c += float(self.opts["settle_damping"]) * self.params.mass_per_length * float(np.mean(self.layout.rest))
         X, V, Fv = self._cb_X, self._cb_V, self._cb_F
-        origin, vel = self._rov_motion()
         sd = self.data
+        held = self.rov_vertices
+        if held.size:
+            vel = self._rov_velocity
+            mujoco.mj_objectVelocity(self.model, sd, mujoco.mjtObj.mjOBJ_BODY, self.rov_id, vel, 0)
+            origin = sd.xpos[self.rov_id]
+        else:
+            origin, vel = self._zero3, self._rov_velocity
         # the one compiled call: vertex state, loads (tetherlab.loads.distributed_load), out[free dofs] += F
         passive_loads(self.params, self.time, sd.xpos, sd.xmat, self._vbody, self._vloc, sd.qvel, self.free,
-                      self.free_dof, self.rov_vertices, origin, vel, self.layout.rest, c, X, V, Fv, out)
-        if self.rov_vertices.size:
-            zero = np.zeros(3)
-            for i in self.rov_vertices:
-                mujoco.mj_applyFT(m, d, Fv[i], zero, X[i], self.rov_id, out)
+                      self.free_dof, held, origin, vel, self.layout.rest, c, X, V, Fv, out)
+        for i in held:
+            mujoco.mj_applyFT(m, d, Fv[i], self._zero3, X[i], self.rov_id, out)
         if self.external_rov_wrench is not None and self.rov_id >= 0:
             w = self.external_rov_wrench
             mujoco.mj_applyFT(m, d, w[:3], w[3:], d.xipos[self.rov_id], self.rov_id, out)
@@ -370,18 +377,10 @@ class TetherScene:
 
     # -- runtime parameter updates ------------------------------------------------------
     def _update_masses(self) -> None:
-        """Vertex masses m·l plus (optionally) lumped added mass C_a ρ(wet) A l."""
+        """Vertex masses m·l plus (optionally) lumped added mass C_a ρ(wet) A l (compiled)."""
         m, d = self.model, self.data
-        rest = self.layout.rest
-        share = np.zeros(self.layout.n_vertices)
-        share[:-1] += 0.5 * rest
-        share[1:] += 0.5 * rest
-        mass = self.params.mass_per_length * share
-        added = np.zeros(share.size)
-        if self.opts["added_mass"]:
-            z = np.ascontiguousarray(self.vertex_positions()[:, 2]) if d.xpos.any() else np.zeros(share.size)
-            added = vertex_added_mass(self.params, z, 0.5 * self.params.diameter, share)
-        m.body_mass[self.free_body] = (mass + added)[self.free]
+        vertex_masses(self.params, self.layout.rest, bool(self.opts["added_mass"]), d.xpos, d.xmat, self._vbody,
+                      self._vloc, self.free, self.free_body, 0.5 * self.params.diameter, m.body_mass)
 
     def _initial_filtered_tension(self) -> FloatArray:
         """Start of the rest-length feedback: the settling tension where the layout is unchanged."""
@@ -393,41 +392,28 @@ class TetherScene:
     def _apply_rest_lengths(self) -> None:
         """flexedge_length0 = l0 (1 + T/EA); bending/torsion records and twist inertia of the variable edge."""
         m = self.model
-        rest = self.layout.rest
-        if self.opts["axial_elasticity"]:
+        axial = bool(self.opts["axial_elasticity"])
+        if axial:
             # relaxed towards l0 (1 + T/EA): the constraint answers a rest-length change
             # impulsively, so the explicit update is low-pass filtered (time constant elastic_tau)
             if self._T_filtered is None or self._T_filtered.shape != self.tension_edges.shape:
                 self._T_filtered = self._initial_filtered_tension()
-            a = min(1.0, self.dt / float(self.opts["elastic_tau"]))
-            self._T_filtered += a * (np.clip(self.tension_edges, 0.0, None) - self._T_filtered)
-            L0 = rest * (1.0 + np.maximum(self._T_filtered, 0.0) / self.params.axial_stiffness)
-        else:
-            L0 = rest
-        ev = self.layout.variable_edge
+            filter_tension(self.tension_edges, self._T_filtered, self._filter_gain)
         # MuJoCo's equality damping acts on the rate of the *geometric* edge length, so an edge
         # whose rest length grows at ℓ̇ would feel a spurious tension B·m·ℓ̇ (≈ 2.9 kN per m/s at
         # solref 5e-4 1). Shifting its reference by Δ = B ℓ̇ / (K imp) cancels it exactly:
         # aref = −B v − K imp (r − Δ) = −B (v − ℓ̇) − K imp r.
-        L0 = L0.copy()
-        L0[ev] += self._damping_shift * self.payout_rate
-        m.flexedge_length0[self.eadr:self.eadr + self.ne] = L0
-        if self.bend_rec.shape[0]:
-            r = np.nonzero((self.bend_vertex == ev) | (self.bend_vertex == ev + 1))[0]
-            v = self.bend_vertex[r]
-            lsum = rest[v - 1] + rest[v]
-            m.flex_bending[1 + 10 * r + 4] = self.EI_model / lsum
-            m.flex_bending[1 + 10 * r + 8] = self.GJ_model / lsum
-        k = np.nonzero(self.tw_edges == ev)[0]
-        if k.size:
-            jr = 0.5 * self.params.mass_per_length * rest[ev] * (0.5 * self.params.diameter) ** 2
-            m.body_inertia[self.tw_body[k[0]]] = jr
+        rest_lengths(self.layout.rest, self._T_filtered if axial else self.layout.rest, axial,
+                     self.params.axial_stiffness, self.layout.variable_edge, self._damping_shift * self.payout_rate,
+                     m.flexedge_length0[self.eadr:self.eadr + self.ne], m.flex_bending, self.bend_vertex,
+                     self.EI_model, self.GJ_model, self.tw_edges, self.tw_body, 0.5 * self.params.mass_per_length,
+                     (0.5 * self.params.diameter) ** 2, m.body_inertia)
 
     def set_length(self, ell: float) -> None:
         """Pay out / haul in to deployed length ℓ (split/merge the variable edge when needed)."""
         lay = self.layout
         ev = lay.variable_edge
-        others = float(np.sum(lay.rest) - lay.rest[ev])
+        others = numpy_sum(lay.rest) - float(lay.rest[ev])
         lv = ell - others
         l = lay.nominal
         if lv >= 1.5 * l:
@@ -522,7 +508,7 @@ class TetherScene:
         """Everything after ``mj_step``: the clock, the tension, the elastic rest lengths (and the counts)."""
         d = self.data
         self.mj_steps += 1
-        self.newton_iterations += int(np.sum(d.solver_niter[:max(int(d.nisland), 1)]))
+        self.newton_iterations += solver_iterations(d.solver_niter, int(d.nisland))
         if hold:
             # settling: keep the rest lengths of the shared static tension (no feedback yet)
             self._read_tension()
@@ -535,15 +521,18 @@ class TetherScene:
         if self.opts["axial_elasticity"]:
             self._apply_rest_lengths()
 
-    def step(self, t_next: float, *, hold: bool = False) -> None:
+    def step(self, t_next: float, *, hold: bool = False, length: float | None = None,
+             length_rate: float | None = None) -> None:
         """Advance one MuJoCo step to ``t_next`` (the scenario clock).
 
         Parameters
         ----------
         hold : bool
             Keep the ends and ℓ where they are (settling).
+        length, length_rate : float, optional
+            ℓ(t_next) and dℓ/dt there, when the caller has them (the scenario's law otherwise).
         """
-        self.prepare_step(t_next, hold=hold)
+        self.prepare_step(t_next, hold=hold, length=length, length_rate=length_rate)
         self.settling = hold
         try:
             mujoco.mj_step(self.model, self.data)
@@ -552,30 +541,17 @@ class TetherScene:
         self.finish_step(t_next, hold=hold)
 
     def _read_tension(self) -> None:
+        """Edge tensions and the rows' B/(K imp) from the last constraint solve (compiled)."""
         d = self.data
-        rows = self._rows
-        if rows is None or self._rows_nefc != d.nefc or (rows.size and rows[-1] >= d.nefc):
-            rows = np.nonzero((d.efc_type == mujoco.mjtConstraint.mjCNSTR_EQUALITY) & (d.efc_id == self.eq_id))[0]
-            self._rows, self._rows_nefc = rows, int(d.nefc)
-        if rows.size:
-            K, B, imp = d.efc_KBIP[rows[-1], 0], d.efc_KBIP[rows[-1], 1], d.efc_KBIP[rows[-1], 2]
-            if K > 0 and imp > 0:
-                self._damping_shift = float(B / (K * imp))
-        if self.with_target and self.layout.has_rov:
-            if self._weld_rows is None or self._weld_rows_nefc != d.nefc:
-                self._weld_rows = np.nonzero((d.efc_type == mujoco.mjtConstraint.mjCNSTR_EQUALITY)
-                                             & (d.efc_id == self.weld_id))[0]
-                self._weld_rows_nefc = int(d.nefc)
-            if self._weld_rows.size:
-                K, B, imp = d.efc_KBIP[self._weld_rows[0], :3]
-                if K > 0 and imp > 0:
-                    self._weld_lead = float(B / (K * imp))
-        if rows.size == self.ne:
-            self.tension_edges = -d.efc_force[rows]
-        elif rows.size:
-            # rigid stubs produce no row: fill the non-rigid edges in order
-            T = np.interp(np.arange(self.ne), self._nonrigid_edges(), -d.efc_force[rows]) if rows.size == self._nonrigid_edges().size else self.tension_edges
-            self.tension_edges = T
+        T = self.tension_edges.copy()   # a new array: earlier readings may be held by callers
+        self._impedance[0] = self._damping_shift
+        self._impedance[1] = self._weld_lead
+        edge_rows(d.efc_type, d.efc_id, d.efc_KBIP, d.efc_force, self.eq_id,
+                  self.weld_id if (self.with_target and self.layout.has_rov) else -1, self._nonrigid, T,
+                  self._impedance)
+        self._damping_shift = float(self._impedance[0])
+        self._weld_lead = float(self._impedance[1])
+        self.tension_edges = T
 
     def _nonrigid_edges(self) -> NDArray[np.int64]:
         skip = set()
@@ -586,7 +562,8 @@ class TetherScene:
         return np.array([e for e in range(self.ne) if e not in skip], dtype=np.int64)
 
     # -- measurements -------------------------------------------------------------------
-    def forward(self, t_next: float | None = None) -> None:
+    def forward(self, t_next: float | None = None, *, length: float | None = None,
+                length_rate: float | None = None) -> None:
         """mj_forward at the current state (positions, constraint forces); refreshes the tension.
 
         Parameters
@@ -602,9 +579,11 @@ class TetherScene:
             loads are measured with the parameters of the next step (``prepare_step(t_next)``,
             idempotent: the following :meth:`step` to ``t_next`` applies the same values), which
             is exactly the constraint solve of that step.
+        length, length_rate : float, optional
+            ℓ(t_next) and dℓ/dt there, as in :meth:`step`.
         """
         if t_next is not None:
-            self.prepare_step(t_next)
+            self.prepare_step(t_next, length=length, length_rate=length_rate)
         mujoco.mj_forward(self.model, self.data)
         self._read_tension()
 
@@ -639,12 +618,12 @@ class TetherScene:
         After ``mj_step`` the edge lengths belong to the state before the step, while the
         rest length of the growing edge is already that of the new time plus the damping shift
         B/(K imp)·ℓ̇ (see :meth:`forward`); that lead, (h + B/(K imp))·ℓ̇, is a prescribed
-        offset, not a stretch, and is added back before comparing.
+        offset, not a stretch, and is added back before comparing. NaN when the strain or
+        ``qpos`` is not finite.
         """
-        L = self.data.flexedge_length[self.eadr:self.eadr + self.ne].copy()
-        L0 = self.model.flexedge_length0[self.eadr:self.eadr + self.ne]
-        L[self.layout.variable_edge] += (self.dt + self._damping_shift) * self.payout_rate
-        return float(np.max(np.abs(L / L0 - 1.0)))
+        return float(step_strain(self.data.flexedge_length[self.eadr:self.eadr + self.ne],
+                                 self.model.flexedge_length0[self.eadr:self.eadr + self.ne], self.layout.variable_edge,
+                                 (self.dt + self._damping_shift) * self.payout_rate, self.data.qpos))
 
     def path_error(self) -> float:
         """Distance of the ROV attachment point from the prescribed position, m (0 without ROV)."""

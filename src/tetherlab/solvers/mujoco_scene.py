@@ -143,8 +143,8 @@ def _settle(scene: TetherScene, t0: float) -> int:
 def _check_step(scene: TetherScene, t: float, k: int) -> float:
     """The step's edge strain, after the finiteness and strain guards."""
     opts = scene.opts
-    strain = scene.step_strain()
-    if not math.isfinite(strain) or not np.all(np.isfinite(scene.data.qpos)):
+    strain = scene.step_strain()   # NaN when the state is not finite
+    if not math.isfinite(strain):
         raise SolverError(NAME, "non-finite state", time=t, step=k)
     if strain > float(opts["max_strain"]):
         raise SolverError(NAME, f"edge strain {strain:.3e} exceeds max_strain = {opts['max_strain']:.1e} "
@@ -167,18 +167,25 @@ def _march(scene: TetherScene, rec: ResultRecorder, out_times: FloatArray, t0: f
     max_path_error = float(scene.opts["max_path_error"])
     max_strain = max_path = 0.0
     k_out = 0
-    scene.forward(t0 + dt)
+    # the pay-out law at every step time and at every measuring time (t + dt, see
+    # TetherScene.forward), evaluated once: the same values as one call per step, bit for bit
+    motion = scene.sc.motion
+    t_step = np.array([t0 + k * dt for k in range(n_steps + 1)])
+    t_meas = np.array([t + dt for t in t_step])
+    ell, rate = motion.length(t_step), motion.length_rate(t_step)
+    ell_m, rate_m = motion.length(t_meas), motion.length_rate(t_meas)
+    scene.forward(float(t_meas[0]), length=float(ell_m[0]), length_rate=float(rate_m[0]))
     if out_times.size and abs(out_times[0] - t0) < 0.5 * dt:
         record_scene(rec, scene, float(out_times[0]))
         k_out = 1
     for k in range(1, n_steps + 1):
-        t = t0 + k * dt
-        scene.step(t)
+        t = float(t_step[k])
+        scene.step(t, length=float(ell[k]), length_rate=float(rate[k]))
         if bar is not None:
             bar.update(1)
         max_strain = max(max_strain, _check_step(scene, t, k))
         while k_out < out_times.size and out_times[k_out] <= t + 0.5 * dt:
-            scene.forward(t + dt)
+            scene.forward(float(t_meas[k]), length=float(ell_m[k]), length_rate=float(rate_m[k]))
             perr = scene.path_error()
             max_path = max(max_path, perr)
             if perr > max_path_error:
@@ -190,10 +197,14 @@ def _march(scene: TetherScene, rec: ResultRecorder, out_times: FloatArray, t0: f
 
 
 def _warnings(scene: TetherScene) -> list[str]:
-    """Modelling substitutions the user should see in the Result."""
+    """What the user should see in the Result: the shared static state's own warnings (e.g. a
+    relaxation fallback; it is the initial shape) and M4's modelling substitutions."""
     p = scene.params
-    return [f"{name} = {value:g} N·m² is modelled as {FLEXIBLE_FLOOR:g} N·m² in MuJoCo's rod (it needs positive moduli)"
-            for name, value in (("EI", p.bending_stiffness), ("GJ", p.torsional_stiffness)) if value < FLEXIBLE_FLOOR]
+    out = [str(w) for w in scene.static.info.get("warnings", [])]
+    out += [f"{name} = {value:g} N·m² is modelled as {FLEXIBLE_FLOOR:g} N·m² in MuJoCo's rod (it needs positive "
+            f"moduli)" for name, value in (("EI", p.bending_stiffness), ("GJ", p.torsional_stiffness))
+            if value < FLEXIBLE_FLOOR]
+    return out
 
 
 def solve(scenario: Scenario, *, variant: str | None = None, options: dict[str, Any] | None = None,
