@@ -434,3 +434,41 @@ def test_free_hanging_rod_with_tiny_bending_stiffness_is_refused_up_front(load_n
     with pytest.raises(ScenarioError, match="bending_stiffness = 0") as exc:
         run(sc, "shooting")
     assert "[cable] bending_stiffness" in str(exc.value) and "lumped" in str(exc.value)
+
+
+# ---------------------------------------------------------------------------------------
+# issue 10: the compiled boundary conditions and the tabulated history
+# ---------------------------------------------------------------------------------------
+
+BOUNDARY_KERNEL_TOL = 1e-12  # compiled lower_state / end_residual vs their numpy specification (relative)
+
+
+@pytest.mark.parametrize("lower", ["pinned", "clamped", "free"])
+@pytest.mark.parametrize("upper", [("clamped", "fixed"), ("pinned", "swivel"), ("clamped", "swivel")])
+@pytest.mark.parametrize("flexible", [False, True])
+def test_compiled_boundary_conditions_match_the_numpy_specification(lower, upper, flexible):
+    from tetherlab.loads import load_params
+    from tetherlab.solvers._shooting_history import _NO_HISTORY
+    from tetherlab.solvers._shooting_node import NodeProblem
+    from tetherlab.scenario import load_scenario
+
+    sc = load_scenario(Path(__file__).resolve().parents[1] / "comparisons" / "scenarios" / "paper_acceleration.toml")
+    rng = np.random.default_rng(7)
+    t_ref = np.array([0.1, 0.8, 0.55]) / np.linalg.norm([0.1, 0.8, 0.55])
+    t_up = np.array([0.0, 0.3, 0.95]) / np.linalg.norm([0.0, 0.3, 0.95])
+    pb = NodeProblem(length=30.0, n_steps=40, lower=lower, upper_bending=upper[0], upper_torsion=upper[1],
+                     flexible=flexible, r_lower=np.array([0.0, -27.0, -9.0]), r_upper=np.array([0.0, 0.0, 2.0]),
+                     t_lower_ref=t_ref, t_upper=t_up, twist_lower=0.3, lp=load_params(sc), par=np.zeros(7),
+                     hist=_NO_HISTORY, breaks=np.zeros(0), EI=0.0 if flexible else 1.6e4, GJ=0.0 if flexible else 1.2e4,
+                     force_scale=100.0, tol_position=1e-8, tol_angle=1e-9, tol_continuity=1e-10)
+    for _ in range(5):
+        p = rng.normal(size=pb.n_unknowns) * np.where(np.arange(pb.n_unknowns) < 3, 50.0, 0.2)
+        y0 = pb.lower_state(p)
+        assert np.allclose(y0, pb.lower_state_reference(p), rtol=BOUNDARY_KERNEL_TOL, atol=1e-14)
+        y = y0 + rng.normal(size=y0.size)
+        ref_res = pb.end_residual_reference(y)
+        assert np.allclose(pb.end_residual(y), ref_res, rtol=BOUNDARY_KERNEL_TOL, atol=1e-12 * np.max(np.abs(ref_res)))
+    # the compiled record follows a field changed after construction (static_solve does so)
+    before = pb.end_residual(y)
+    pb.tol_position = 1e-6
+    assert np.allclose(pb.end_residual(y)[:3], before[:3] / 100.0, rtol=1e-12)

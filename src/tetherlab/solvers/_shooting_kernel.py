@@ -109,16 +109,23 @@ def _history(s: float, hk: np.ndarray, hc: np.ndarray, he: np.ndarray, par: np.n
 def _load_and_inertia(
     s: float, r: np.ndarray, t: np.ndarray, eps: float, wet: int, lp: LoadParams, par: np.ndarray,
     hk: np.ndarray, hc: np.ndarray, he: np.ndarray, dvec: np.ndarray, work: np.ndarray, out: np.ndarray,
+    hrow: np.ndarray,
 ) -> None:
     """out = μ a − f (3 values): inertia minus the external load at one point.
+
+    ``hrow`` is the history (h_v, h_a) at s when it was tabulated (:func:`history_table`,
+    shape (6,)), else an empty array and the history is evaluated here.
 
     f and the normal added mass come from :func:`tetherlab.loads.point_load` with the wet
     fraction 1.0 (water, ``wet`` = 1) or 0.0 (air): M1 switches the medium sharply at z = 0.
     μ a = m (a·t) t + (m + C_a ρ A)(a − (a·t) t) with V = c_v r + h_v, a = c_a V + h_a.
     """
     if par[P_DYN] > 0.0:
-        hist = work[0:6]
-        _history(s, hk, hc, he, par, work, hist)
+        if hrow.shape[0] == 6:
+            hist = hrow
+        else:
+            hist = work[0:6]
+            _history(s, hk, hc, he, par, work, hist)
         cv = par[P_CV]
         ca = par[P_BDF_A]
         vx = cv * r[0] + hist[0]
@@ -152,8 +159,11 @@ def _load_and_inertia(
 
 @numba.njit(cache=True)
 def rhs(s: float, y: np.ndarray, wet: int, flex: int, lp: LoadParams, par: np.ndarray, hk: np.ndarray,
-        hc: np.ndarray, he: np.ndarray, work: np.ndarray, dy: np.ndarray) -> None:
-    """dy/ds of the rod (15) or flexible (6) state at s in medium ``wet`` (1 water, 0 air)."""
+        hc: np.ndarray, he: np.ndarray, work: np.ndarray, dy: np.ndarray, hrow: np.ndarray) -> None:
+    """dy/ds of the rod (15) or flexible (6) state at s in medium ``wet`` (1 water, 0 air).
+
+    ``hrow``: the tabulated history at s (shape (6,)) or an empty array (see :func:`_load_and_inertia`).
+    """
     tmp = work[6:9]
     if flex == 1:
         Fx, Fy, Fz = y[3], y[4], y[5]
@@ -166,7 +176,7 @@ def rhs(s: float, y: np.ndarray, wet: int, flex: int, lp: LoadParams, par: np.nd
         dy[0] = (1.0 + eps) * t[0]
         dy[1] = (1.0 + eps) * t[1]
         dy[2] = (1.0 + eps) * t[2]
-        _load_and_inertia(s, y[0:3], t, eps, wet, lp, par, hk, hc, he, t, work, tmp)
+        _load_and_inertia(s, y[0:3], t, eps, wet, lp, par, hk, hc, he, t, work, tmp, hrow)
         dy[3] = tmp[0]
         dy[4] = tmp[1]
         dy[5] = tmp[2]
@@ -188,7 +198,7 @@ def rhs(s: float, y: np.ndarray, wet: int, flex: int, lp: LoadParams, par: np.nd
     dy[3] = ky * tz - kz * ty
     dy[4] = kz * tx - kx * tz
     dy[5] = kx * ty - ky * tx
-    _load_and_inertia(s, y[0:3], y[3:6], eps, wet, lp, par, hk, hc, he, y[12:15], work, tmp)
+    _load_and_inertia(s, y[0:3], y[3:6], eps, wet, lp, par, hk, hc, he, y[12:15], work, tmp, hrow)
     dy[6] = tmp[0]
     dy[7] = tmp[1]
     dy[8] = tmp[2]
@@ -208,24 +218,32 @@ def rhs(s: float, y: np.ndarray, wet: int, flex: int, lp: LoadParams, par: np.nd
 @numba.njit(cache=True)
 def rk4_step(s: float, y: np.ndarray, hs: float, wet: int, flex: int, lp: LoadParams, par: np.ndarray,
              hk: np.ndarray, hc: np.ndarray, he: np.ndarray, work: np.ndarray, k: np.ndarray,
-             out: np.ndarray) -> None:
-    """One classical RK4 step of length hs from (s, y) into ``out``; k is (5, ny) scratch."""
+             out: np.ndarray, htab: np.ndarray, it: int) -> None:
+    """One classical RK4 step of length hs from (s, y) into ``out``; k is (5, ny) scratch.
+
+    ``htab[it]`` holds the history at s, s + hs/2 and s + hs (shape (m, 3, 6), from
+    :func:`history_table`), or ``htab`` is an empty (1, 3, 0) array and the history is
+    evaluated at each stage.
+    """
     ny = y.shape[0]
     k1 = k[0]
     k2 = k[1]
     k3 = k[2]
     k4 = k[3]
     yt = k[4]
-    rhs(s, y, wet, flex, lp, par, hk, hc, he, work, k1)
+    h0 = htab[it, 0]
+    h1 = htab[it, 1]
+    h2 = htab[it, 2]
+    rhs(s, y, wet, flex, lp, par, hk, hc, he, work, k1, h0)
     for j in range(ny):
         yt[j] = y[j] + 0.5 * hs * k1[j]
-    rhs(s + 0.5 * hs, yt, wet, flex, lp, par, hk, hc, he, work, k2)
+    rhs(s + 0.5 * hs, yt, wet, flex, lp, par, hk, hc, he, work, k2, h1)
     for j in range(ny):
         yt[j] = y[j] + 0.5 * hs * k2[j]
-    rhs(s + 0.5 * hs, yt, wet, flex, lp, par, hk, hc, he, work, k3)
+    rhs(s + 0.5 * hs, yt, wet, flex, lp, par, hk, hc, he, work, k3, h1)
     for j in range(ny):
         yt[j] = y[j] + hs * k3[j]
-    rhs(s + hs, yt, wet, flex, lp, par, hk, hc, he, work, k4)
+    rhs(s + hs, yt, wet, flex, lp, par, hk, hc, he, work, k4, h2)
     for j in range(ny):
         out[j] = y[j] + hs / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
 
@@ -250,7 +268,7 @@ def free_tip_tangent(s: float, y: np.ndarray, lp: LoadParams, par: np.ndarray, h
     t[2] = 1.0
     g = np.empty(3)
     for _it in range(500):
-        _load_and_inertia(s, y[0:3], t, 0.0, wet, lp, par, hk, hc, he, t, work, g)
+        _load_and_inertia(s, y[0:3], t, 0.0, wet, lp, par, hk, hc, he, t, work, g, np.empty((1, 3, 0))[0, 0])
         n = math.sqrt(g[0] * g[0] + g[1] * g[1] + g[2] * g[2])
         if not n > 0.0:
             break
@@ -275,14 +293,14 @@ def _start_medium(s: float, y: np.ndarray, flex: int, lp: LoadParams, par: np.nd
         return 1
     if z > 0.0:
         return 0
-    rhs(s, y, 1, flex, lp, par, hk, hc, he, work, scratch)
+    rhs(s, y, 1, flex, lp, par, hk, hc, he, work, scratch, np.empty((1, 3, 0))[0, 0])
     return 1 if scratch[2] < 0.0 else 0
 
 
 @numba.njit(cache=True)
 def _surface_step(s: float, y: np.ndarray, rem: float, h: float, wet: int, flex: int, lp: LoadParams,
                   par: np.ndarray, hk: np.ndarray, hc: np.ndarray, he: np.ndarray, work: np.ndarray,
-                  k: np.ndarray, zn: float, ytry: np.ndarray) -> float:
+                  k: np.ndarray, zn: float, ytry: np.ndarray, notab: np.ndarray) -> float:
     """Length x ∈ (0, rem) of the RK4 step from (s, y) that ends on z = 0; ytry holds its end state.
 
     Illinois regula falsi on z(x), started from z(0) = y[2] and z(rem) = zn (opposite signs).
@@ -297,7 +315,7 @@ def _surface_step(s: float, y: np.ndarray, rem: float, h: float, wet: int, flex:
         if fb == fa:
             break
         x = b - fb * (b - a) / (fb - fa)
-        rk4_step(s, y, x, wet, flex, lp, par, hk, hc, he, work, k, ytry)
+        rk4_step(s, y, x, wet, flex, lp, par, hk, hc, he, work, k, ytry, notab, 0)
         fx = ytry[2]
         if abs(fx) < 1e-14 or abs(b - a) < 1e-15 * h:
             break
@@ -313,7 +331,7 @@ def _surface_step(s: float, y: np.ndarray, rem: float, h: float, wet: int, flex:
             if side == 1:
                 fb *= 0.5
             side = 1
-    rk4_step(s, y, x, wet, flex, lp, par, hk, hc, he, work, k, ytry)
+    rk4_step(s, y, x, wet, flex, lp, par, hk, hc, he, work, k, ytry, notab, 0)
     ytry[2] = 0.0
     return x
 
@@ -340,7 +358,7 @@ def _record_crossing(sc: float, y: np.ndarray, flex: int, record: int, cross: np
 @numba.njit(cache=True)
 def integrate(y0: np.ndarray, i0: int, i1: int, h: float, flex: int, lp: LoadParams, par: np.ndarray,
               hk: np.ndarray, hc: np.ndarray, he: np.ndarray, brk: np.ndarray, rec: np.ndarray, record: int,
-              cross: np.ndarray, xrec: np.ndarray) -> np.ndarray:
+              cross: np.ndarray, xrec: np.ndarray, htab: np.ndarray) -> np.ndarray:
     """Integrate from grid node i0 to node i1 (s = i h) with the sharp waterline switch.
 
     Parameters
@@ -363,6 +381,9 @@ def integrate(y0: np.ndarray, i0: int, i1: int, h: float, flex: int, lp: LoadPar
         Output: [number of crossings, s of the first, t_z (rod) or F_z/|F| (flexible) there, 0].
     xrec : ndarray, shape (m, 1 + ny)
         Output: s and the state at each crossing (the first m), when ``record`` is 1.
+    htab : ndarray, shape (n_steps, 3, 6) or (1, 3, 0)
+        The history at the stages of every whole grid step (:func:`history_table`), or an
+        empty table (evaluated at each stage). Split steps always evaluate it.
 
     Returns
     -------
@@ -375,6 +396,8 @@ def integrate(y0: np.ndarray, i0: int, i1: int, h: float, flex: int, lp: LoadPar
     ytry = np.empty(ny)
     k = np.empty((5, ny))
     work = np.empty(24)
+    notab = np.empty((1, 3, 0))
+    tabbed = htab.shape[2] == 6
     cross[0] = 0.0
     cross[1] = np.nan
     cross[2] = np.nan
@@ -397,13 +420,18 @@ def integrate(y0: np.ndarray, i0: int, i1: int, h: float, flex: int, lp: LoadPar
                 if s + 1e-9 * h < bk < target - 1e-9 * h:
                     target = bk
             rem = target - s
+            whole = tabbed and target >= s_end and s == i * h
             for _guard in range(8):
-                rk4_step(s, y, rem, wet, flex, lp, par, hk, hc, he, work, k, ynew)
+                if whole:
+                    rk4_step(s, y, rem, wet, flex, lp, par, hk, hc, he, work, k, ynew, htab, i)
+                    whole = False
+                else:
+                    rk4_step(s, y, rem, wet, flex, lp, par, hk, hc, he, work, k, ynew, notab, 0)
                 zn = ynew[2]
                 crossed = (wet == 1 and zn > 0.0) or (wet == 0 and zn < 0.0)
                 if not crossed:
                     break
-                x = _surface_step(s, y, rem, h, wet, flex, lp, par, hk, hc, he, work, k, zn, ytry)
+                x = _surface_step(s, y, rem, h, wet, flex, lp, par, hk, hc, he, work, k, zn, ytry, notab)
                 _record_crossing(s + x, ytry, flex, record, cross, xrec)
                 for j in range(ny):
                     y[j] = ytry[j]
@@ -426,3 +454,163 @@ def integrate(y0: np.ndarray, i0: int, i1: int, h: float, flex: int, lp: LoadPar
             for j in range(ny):
                 rec[i + 1, j] = y[j]
     return y
+
+
+@numba.njit(cache=True)
+def history_table(n_steps: int, h: float, par: np.ndarray, hk: np.ndarray, hc: np.ndarray, he: np.ndarray,
+                  brk: np.ndarray) -> np.ndarray:
+    """The history (h_v, h_a) at the three RK4 stage points of every whole grid step.
+
+    The stage points are computed as :func:`integrate` computes them (s = i h, s + rem/2,
+    s + rem with rem = (i + 1) h − i h), so the tabulated values are the ones the stages would
+    evaluate, bit for bit; one table serves every shot of a time step.
+
+    Returns
+    -------
+    ndarray, shape (n_steps, 3, 6)
+        Rows of steps split by a history kink (``brk``) are never read.
+    """
+    out = np.empty((n_steps, 3, 6))
+    work = np.empty(24)
+    for i in range(n_steps):
+        s = i * h
+        rem = (i + 1) * h - s
+        _history(s, hk, hc, he, par, work, out[i, 0])
+        _history(s + 0.5 * rem, hk, hc, he, par, work, out[i, 1])
+        _history(s + rem, hk, hc, he, par, work, out[i, 2])
+    return out
+
+
+# ---------------------------------------------------------------------------------------
+# boundary conditions (compiled: they run once per shot)
+# ---------------------------------------------------------------------------------------
+
+#: layout of the boundary record ``bc`` (float64): lower end kind (0 pinned, 1 clamped, 2 free),
+#: winch bending (0 clamped, 1 pinned), winch torsion (0 fixed, 1 swivel), flexible (0/1),
+#: r_lower (3), r_upper (3), t_lower_ref (3), the lower basis e1, e2 (3 + 3), the winch basis
+#: e1, e2 (3 + 3), γ_v, EI, GJ, ℓ, tol_position, tol_angle, number of unknowns at s = 0
+(BC_LOWER, BC_UPPER_BEND, BC_UPPER_TORS, BC_FLEX, BC_R_LOWER, BC_R_UPPER, BC_T_REF, BC_EL1, BC_EL2, BC_EU1,
+ BC_EU2) = (0, 1, 2, 3, 4, 7, 10, 13, 16, 19, 22)
+BC_TWIST, BC_EI, BC_GJ, BC_LENGTH, BC_TOL_POS, BC_TOL_ANG, BC_NPAR = range(25, 32)
+N_BC = 32
+LOWER_CODES = {"pinned": 0, "clamped": 1, "free": 2}
+
+
+@numba.njit(cache=True, inline="always")
+def _norm3(x: float, y: float, z: float) -> float:
+    """|v| summed as numpy sums three squares ((x² + y²) + z²)."""
+    return math.sqrt(x * x + y * y + z * z)
+
+
+@numba.njit(cache=True)
+def geometric_frame_1(tx: float, ty: float, tz: float) -> tuple[float, float, float, float, float, float]:
+    """Zero-twist (n0, b0) of one tangent, as :func:`tetherlab.frames.geometric_frame` computes it.
+
+    b0 = t × ẑ/|t × ẑ| (the x axis made orthogonal to t for a vertical tangent), n0 = b0 × t,
+    with t normalised first.
+
+    Returns
+    -------
+    n0x, n0y, n0z, b0x, b0y, b0z : float
+    """
+    nt = _norm3(tx, ty, tz)
+    tx, ty, tz = tx / nt, ty / nt, tz / nt
+    bx, by, bz = ty * 1.0 - tz * 0.0, tz * 0.0 - tx * 1.0, tx * 0.0 - ty * 0.0
+    if _norm3(bx, by, bz) < 1e-12:
+        dt = 1.0 * tx + 0.0 * ty + 0.0 * tz
+        bx, by, bz = 1.0 - dt * tx, 0.0 - dt * ty, 0.0 - dt * tz
+    nb = _norm3(bx, by, bz)
+    bx, by, bz = bx / nb, by / nb, bz / nb
+    return by * tz - bz * ty, bz * tx - bx * tz, bx * ty - by * tx, bx, by, bz
+
+
+@numba.njit(cache=True)
+def _tangent_lower(bc: np.ndarray, a: float, b: float) -> tuple[float, float, float]:
+    """unit(t_ref + a e1 + b e2) at the lower end."""
+    x = bc[BC_T_REF] + a * bc[BC_EL1] + b * bc[BC_EL2]
+    y = bc[BC_T_REF + 1] + a * bc[BC_EL1 + 1] + b * bc[BC_EL2 + 1]
+    z = bc[BC_T_REF + 2] + a * bc[BC_EL1 + 2] + b * bc[BC_EL2 + 2]
+    n = _norm3(x, y, z)
+    return x / n, y / n, z / n
+
+
+@numba.njit(cache=True)
+def lower_state(bc: np.ndarray, p: np.ndarray, out: np.ndarray) -> None:
+    """The state at s = 0 (``out``, shape (ny,)) from the unknowns p (see :class:`.NodeProblem`).
+
+    Pinned: p = (F, M_t, a, b), t = unit(t_ref + a e1 + b e2), M = M_t t; clamped: p = (F, M),
+    t = t_ref; both with d = cos γ_v n0 + sin γ_v b0. Free rod: p = (r, a, b), F = M = 0 and d
+    the first perpendicular of t. Flexible: p = F (r = r_lower), or p = r with F = 0 (free).
+    """
+    lower = int(bc[BC_LOWER])
+    if bc[BC_FLEX] > 0.0:
+        for j in range(3):
+            if lower == 2:
+                out[j] = p[j]
+                out[3 + j] = 0.0
+            else:
+                out[j] = bc[BC_R_LOWER + j]
+                out[3 + j] = p[j]
+        return
+    for j in range(15):
+        out[j] = 0.0
+    if lower == 2:
+        tx, ty, tz = _tangent_lower(bc, p[3], p[4])
+        ax, ay = (1.0, 0.0) if abs(tx) < 0.9 else (0.0, 1.0)
+        at = ax * tx + ay * ty
+        ex, ey, ez = ax - at * tx, ay - at * ty, 0.0 - at * tz
+        ne = _norm3(ex, ey, ez)
+        for j in range(3):
+            out[j] = p[j]
+        out[3], out[4], out[5] = tx, ty, tz
+        out[12], out[13], out[14] = ex / ne, ey / ne, ez / ne
+        return
+    if lower == 0:
+        tx, ty, tz = _tangent_lower(bc, p[4], p[5])
+        out[9], out[10], out[11] = p[3] * tx, p[3] * ty, p[3] * tz
+    else:
+        tx, ty, tz = bc[BC_T_REF], bc[BC_T_REF + 1], bc[BC_T_REF + 2]
+        out[9], out[10], out[11] = p[3], p[4], p[5]
+    n0x, n0y, n0z, b0x, b0y, b0z = geometric_frame_1(tx, ty, tz)
+    c = math.cos(bc[BC_TWIST])
+    sn = math.sin(bc[BC_TWIST])
+    for j in range(3):
+        out[j] = bc[BC_R_LOWER + j]
+        out[6 + j] = p[j]
+    out[3], out[4], out[5] = tx, ty, tz
+    out[12], out[13], out[14] = c * n0x + sn * b0x, c * n0y + sn * b0y, c * n0z + sn * b0z
+
+
+@numba.njit(cache=True)
+def end_residual(bc: np.ndarray, y: np.ndarray, out: np.ndarray) -> None:
+    """Winch-end residuals divided by their tolerances into ``out`` (shape (n_unknowns,)).
+
+    Position r(ℓ) − r_w; then (rod) the tangent's components on the winch basis (clamped)
+    or M⊥·ℓ/EI on it (pinned); then (6 unknowns) the twist γ(ℓ) (fixed) or M_t ℓ/GJ (swivel).
+    """
+    tp = bc[BC_TOL_POS]
+    for j in range(3):
+        out[j] = (y[j] - bc[BC_R_UPPER + j]) / tp
+    if bc[BC_FLEX] > 0.0:
+        return
+    nt = math.sqrt(y[3] * y[3] + y[4] * y[4] + y[5] * y[5])
+    tx, ty, tz = y[3] / nt, y[4] / nt, y[5] / nt
+    ta = bc[BC_TOL_ANG]
+    ell = bc[BC_LENGTH]
+    e1 = bc[BC_EU1:BC_EU1 + 3]
+    e2 = bc[BC_EU2:BC_EU2 + 3]
+    mt = y[9] * tx + y[10] * ty + y[11] * tz
+    if int(bc[BC_UPPER_BEND]) == 0:
+        out[3] = (tx * e1[0] + ty * e1[1] + tz * e1[2]) / ta
+        out[4] = (tx * e2[0] + ty * e2[1] + tz * e2[2]) / ta
+    else:
+        mx, my, mz = y[9] - mt * tx, y[10] - mt * ty, y[11] - mt * tz
+        out[3] = (mx * e1[0] + my * e1[1] + mz * e1[2]) * ell / bc[BC_EI] / ta
+        out[4] = (mx * e2[0] + my * e2[1] + mz * e2[2]) * ell / bc[BC_EI] / ta
+    if int(bc[BC_NPAR]) == 6:
+        if int(bc[BC_UPPER_TORS]) == 0:
+            n0x, n0y, n0z, b0x, b0y, b0z = geometric_frame_1(tx, ty, tz)
+            tors = math.atan2(y[12] * b0x + y[13] * b0y + y[14] * b0z, y[12] * n0x + y[13] * n0y + y[14] * n0z)
+        else:
+            tors = mt * ell / max(bc[BC_GJ], 1e-300)
+        out[5] = tors / ta

@@ -70,7 +70,7 @@ class _Shooter:
         hk, hc, he = pb.hist
         self.shots += 1
         return K.integrate(y0, i0, i1, pb.h, 1 if pb.flexible else 0, pb.lp, pb.par, hk, hc, he, pb.breaks, buf, record,
-                           self.cross, self.xrec)
+                           self.cross, self.xrec, pb.htab)
 
     def _residual(self, lay: _Layout, x: FloatArray) -> tuple[FloatArray, list[FloatArray]]:
         """Scaled residuals of all segments and the segment end states."""

@@ -15,6 +15,7 @@ from numpy.typing import NDArray
 
 from tetherlab.frames import geometric_frame, project_loads, unit
 from tetherlab.loads import LoadParams
+from tetherlab.solvers import _shooting_kernel as K
 
 FloatArray = NDArray[np.float64]
 
@@ -103,10 +104,34 @@ class NodeProblem:
     tol_continuity: float
     e_lower: tuple[FloatArray, FloatArray] = field(init=False)
     e_upper: tuple[FloatArray, FloatArray] = field(init=False)
+    _htab: FloatArray | None = field(init=False, default=None, repr=False)
+    _bc: FloatArray | None = field(init=False, default=None, repr=False)
+
+    def __setattr__(self, name: str, value: object) -> None:
+        # the compiled boundary record and the history table follow the fields they are built from
+        if not name.startswith("_"):
+            object.__setattr__(self, "_bc", None)
+            object.__setattr__(self, "_htab", None)
+        object.__setattr__(self, name, value)
 
     def __post_init__(self) -> None:
         self.e_lower = _perp_basis(self.t_lower_ref)
         self.e_upper = _perp_basis(self.t_upper)
+
+    @property
+    def htab(self) -> FloatArray:
+        """The history at the RK4 stages of every grid step, shape (n_steps, 3, 6); (1, 3, 0) when static.
+
+        Computed once per node problem (:func:`._shooting_kernel.history_table`) and shared by
+        every shot of the time step.
+        """
+        if self._htab is None:
+            if self.par[K.P_DYN] > 0.0:
+                hk, hc, he = self.hist
+                self._htab = K.history_table(self.n_steps, self.h, self.par, hk, hc, he, self.breaks)
+            else:
+                self._htab = np.empty((1, 3, 0))
+        return self._htab
 
     @property
     def h(self) -> float:
@@ -124,6 +149,27 @@ class NodeProblem:
             # F = M = 0 at a free end: M_t ≡ 0, the twist is a rigid rotation fixed after the solve
             return 5
         return 6
+
+    @property
+    def bc(self) -> FloatArray:
+        """The boundary record of the compiled :func:`._shooting_kernel.lower_state` and ``end_residual``."""
+        if self._bc is None:
+            bc = np.zeros(K.N_BC)
+            bc[K.BC_LOWER] = K.LOWER_CODES[self.lower]
+            bc[K.BC_UPPER_BEND] = 0.0 if self.upper_bending == "clamped" else 1.0
+            bc[K.BC_UPPER_TORS] = 0.0 if self.upper_torsion == "fixed" else 1.0
+            bc[K.BC_FLEX] = 1.0 if self.flexible else 0.0
+            bc[K.BC_R_LOWER:K.BC_R_LOWER + 3] = self.r_lower
+            bc[K.BC_R_UPPER:K.BC_R_UPPER + 3] = self.r_upper
+            bc[K.BC_T_REF:K.BC_T_REF + 3] = self.t_lower_ref
+            bc[K.BC_EL1:K.BC_EL1 + 3], bc[K.BC_EL2:K.BC_EL2 + 3] = self.e_lower
+            bc[K.BC_EU1:K.BC_EU1 + 3], bc[K.BC_EU2:K.BC_EU2 + 3] = self.e_upper
+            bc[K.BC_TWIST] = self.twist_lower
+            bc[K.BC_EI], bc[K.BC_GJ], bc[K.BC_LENGTH] = self.EI, self.GJ, self.length
+            bc[K.BC_TOL_POS], bc[K.BC_TOL_ANG] = self.tol_position, self.tol_angle
+            bc[K.BC_NPAR] = self.n_unknowns
+            self._bc = bc
+        return self._bc
 
     # -- unknowns at s = 0 ----------------------------------------------------------------
     def p_scale(self) -> FloatArray:
@@ -143,7 +189,13 @@ class NodeProblem:
         return unit(self.t_lower_ref + a * e1 + b * e2)
 
     def lower_state(self, p: FloatArray) -> FloatArray:
-        """The state at s = 0 from the unknowns p; shape (ny,)."""
+        """The state at s = 0 from the unknowns p; shape (ny,) (compiled: :func:`._shooting_kernel.lower_state`)."""
+        out = np.empty(self.ny)
+        K.lower_state(self.bc, np.ascontiguousarray(p, dtype=float), out)
+        return out
+
+    def lower_state_reference(self, p: FloatArray) -> FloatArray:
+        """:meth:`lower_state` in numpy (the specification the compiled one is tested against)."""
         if self.flexible:
             if self.lower == "free":
                 # F = 0 at the tip: the kernel starts from the series solution (free_tip_tangent)
@@ -179,7 +231,13 @@ class NodeProblem:
 
     # -- residuals at s = ℓ ---------------------------------------------------------------
     def end_residual(self, y: FloatArray) -> FloatArray:
-        """Winch-end residuals divided by their tolerances (converged when all |·| ≤ 1)."""
+        """Winch-end residuals divided by their tolerances (converged when all |·| ≤ 1); compiled."""
+        out = np.empty(self.n_unknowns)
+        K.end_residual(self.bc, np.ascontiguousarray(y, dtype=float), out)
+        return out
+
+    def end_residual_reference(self, y: FloatArray) -> FloatArray:
+        """:meth:`end_residual` in numpy (the specification the compiled one is tested against)."""
         dr = (y[0:3] - self.r_upper) / self.tol_position
         if self.flexible:
             return dr
