@@ -120,6 +120,10 @@ def test_a_local_cluster_matches_tetherlab_run(six: dict, tmp_path: Path, capsys
     csv_rows = (six["folder"] / "out" / "table.csv").read_text().splitlines()
     assert len(csv_rows) == 7 and csv_rows[0].startswith("case,cable.length,environment.water_density,method")
     assert (six["folder"] / "out" / "figures" / "tension_error__cable.length.png").stat().st_size > 1000
+    from tetherlab.sweep_output import write_recordings
+
+    rrd = write_recordings(run.cases[:1], run.tasks, store, tmp_path)  # what --rrd writes, for one case
+    assert [p.name for p in rrd] == ["case_0.rrd"] and rrd[0].stat().st_size > 1000
 
 
 def test_d_resume_recomputes_exactly_the_deleted(six: dict) -> None:

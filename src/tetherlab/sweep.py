@@ -24,6 +24,8 @@ import json
 import logging
 import math
 import os
+import re
+import time
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -49,9 +51,11 @@ METRICS: dict[str, tuple[str, str]] = {
                        "NaN for a free lower end (no body)"),
     "wall_time": ("s", "wall time of the method's solve in its worker (tetherlab.solvers.run)"),
     "steps": ("1", "time steps taken (Result.stats.time_steps)"),
+    "cpu_time": ("s", "CPU time of the worker process over the task (solve and metrics): the cost on a machine "
+                      "shared with other work, where the wall time also counts the waiting"),
 }
 #: metrics that are the same on every rerun of a task (wall time is not)
-DETERMINISTIC_METRICS: tuple[str, ...] = tuple(m for m in METRICS if m != "wall_time")
+DETERMINISTIC_METRICS: tuple[str, ...] = tuple(m for m in METRICS if m not in ("wall_time", "cpu_time"))
 #: environment variable pinning the code part of the task keys (see :func:`code_version`)
 CODE_VERSION_ENV: str = "TETHERLAB_CODE_VERSION"
 #: reference modes of a sweep
@@ -516,6 +520,7 @@ def case_metrics(scenario: Scenario, result: Any, metrics: tuple[str, ...], refe
     out["wall_time"] = float(result.meta.get("wall_time_s", float("nan")))
     stats = result.stats
     out["steps"] = float(stats.time_steps) if stats is not None else float("nan")
+    out["cpu_time"] = float("nan")  # measured around the task by run_task
     return {m: out[m] for m in metrics}
 
 
@@ -556,11 +561,15 @@ def run_task(payload: tuple[dict[str, Any], str | None], method: str, variant: s
                 f"({version['code'][:12]}): files changed since the sweep started, or another installation",
                 "wall_time": float("nan"), "metrics": {}, "lost": True}
     with one_at_a_time():
+        cpu = time.process_time()
         out = execute(payload, Job(method, variant, options or None))
-    out["metrics"] = {}
-    if out["result"] is not None:
-        scenario = Scenario.from_dict(payload[0], payload[1])
-        out["metrics"] = case_metrics(scenario, out["result"], metrics, reference)
+        out["metrics"] = {}
+        if out["result"] is not None:
+            scenario = Scenario.from_dict(payload[0], payload[1])
+            out["metrics"] = case_metrics(scenario, out["result"], metrics, reference)
+        out["metrics"]["cpu_time"] = time.process_time() - cpu
+    if out["error"]:
+        out["error"] = re.sub(r"\x1b\[[0-9;]*m", "", str(out["error"]))  # numba's colour codes
     return out
 
 

@@ -5,8 +5,8 @@
   ``failed``, ``lost``, ``missing``), ``message``, the chosen metrics, ``key`` (the store key).
 * ``figures/<metric>__<grid key>.png``: each metric against each grid key, one line per method
   (per method and value of the other keys when the grid has several); ``figures/pareto.png``:
-  the error–cost Pareto over the sweep (tension error against wall time, the non-dominated
-  rows joined).
+  the error–cost Pareto over the sweep (every row faint; per method its mean wall time
+  against its worst tension error over the cases, the non-dominated methods joined).
 * ``rrd/case_<n>.rrd`` on request: one rerun recording per case with every method's Result.
 """
 
@@ -151,20 +151,31 @@ def pareto_front(points: Sequence[tuple[float, float]]) -> list[int]:
 
 
 def _pareto_figure(ok: Sequence[dict[str, Any]], path: Path, plt: Any) -> Path | None:
+    """Every row faint; per method: mean wall time against the worst error over the sweep's
+    cases (large markers), the non-dominated methods joined."""
+    from matplotlib.ticker import NullFormatter
+
     pts = [(float(r["wall_time"]), float(r["tension_error"]), _label(r)) for r in ok
            if all(isinstance(r.get(m), float) and math.isfinite(r[m]) and r[m] > 0 for m in ("wall_time", "tension_error"))]
     if not pts:
         return None
     fig, ax = plt.subplots(figsize=(6.4, 4.4))
-    for label in sorted({p[2] for p in pts}):
+    labels = sorted({p[2] for p in pts})
+    agg = []
+    for k, label in enumerate(labels):
         sel = [p for p in pts if p[2] == label]
-        ax.scatter([p[0] for p in sel], [p[1] for p in sel], label=label, s=18)
-    front = pareto_front([(p[0], p[1]) for p in pts])
-    ax.plot([pts[i][0] for i in front], [pts[i][1] for i in front], "k--", lw=1, label="Pareto front")
+        colour = f"C{k % 10}"
+        ax.scatter([p[0] for p in sel], [p[1] for p in sel], s=12, alpha=0.35, color=colour)
+        agg.append((float(np.mean([p[0] for p in sel])), float(max(p[1] for p in sel))))
+        ax.scatter([agg[-1][0]], [agg[-1][1]], s=70, color=colour, edgecolor="k", label=f"{label} (mean cost, worst error)")
+    front = pareto_front(agg)
+    ax.plot([agg[i][0] for i in front], [agg[i][1] for i in front], "k--", lw=1, label="Pareto front of the methods")
     ax.set_xscale("log")
     ax.set_yscale("log")
+    ax.xaxis.set_minor_formatter(NullFormatter())
     ax.set_xlabel("wall time per case (s)")
     ax.set_ylabel("end-tension error against the closed form (1)")
+    ax.set_title(f"error-cost over the sweep ({len(pts)} rows; small: each case)", fontsize=9)
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=7)
     out = atomic_savefig(fig, path)
