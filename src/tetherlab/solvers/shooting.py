@@ -11,8 +11,10 @@ medium switches sharply at z = 0 inside the step that crosses the surface.
 
 The unknowns at s = 0 (physics.md §2.6) are found by damped Newton on the winch-end
 residuals (position, tangent or moments, twist or torsion), with a forward-difference
-Jacobian that is reused across steps while it keeps converging, a linear predictor from the
-two previous steps and residuals scaled by their tolerances. Implicit inertia makes single
+Jacobian that is reused (frozen) across steps while it keeps converging (each iteration must
+halve the residual, else it is recomputed), a quadratic predictor from the three previous steps
+and residuals scaled by their tolerances; the residual evaluation that converges records the
+solution, so no extra integration finishes a step. Implicit inertia makes single
 shooting ill-conditioned when κℓ is large (EI κ⁴ − T κ² − c μ_n/Δt² = 0); multiple shooting
 (segments ≲ 8/κ by default — 12/κ proved too long for the forward-difference Jacobian at
 Δt = 0.025 s —, full states at the interior nodes, continuity residuals) is used then, chosen
@@ -74,7 +76,7 @@ from tetherlab.solvers._shooting_setup import (
     static_start,
     validate,
 )
-from tetherlab.statics import StaticsError
+from tetherlab.statics import StaticsError, static_state
 
 __all__ = ["METHOD", "OPTIONS", "VARIANTS", "NodeSolution", "kappa_length", "solve", "static_solve"]
 
@@ -88,6 +90,12 @@ _FLEXIBLE_FIELDS: frozenset[str] = frozenset({"tension"})
 #: ∫κ ds ≈ 33), segments 2.5 times shorter cut the Newton iterations from 18 to 7 per step
 #: and remove every retry
 _FREE_TIP_KAPPA_FACTOR = 2.5
+#: flexible cable with both ends held: multiple-shooting segments this many times shorter than
+#: segment_kappa/κ. Its κ = √(c μ_n/T)/Δt is the inertia of the implicit step (no bending): on
+#: issue 10's flexible line (30 m, Δt = 0.1 s, κℓ ≈ 60) 8 segments failed at every step and were
+#: retried with 16 (25 Newton iterations, ~950 shots a step); 15 segments converge first time
+#: in 4 iterations (90 shots a step), same end tensions
+_FLEXIBLE_SEGMENT_FACTOR = 2.0
 #: at most this many per-step retry lines in Result.stats.warnings (then a count)
 _MAX_RETRY_LINES = 10
 
@@ -204,8 +212,10 @@ class _TimeMarch:
         mode = self.opts["shooting"]
         if mode == "auto":
             mode = "single" if kl <= self.opts["kappa_l_max"] else "multiple"
-        segments = 1 if mode == "single" else (self.opts["ms_segments"]
-                                               or max(2, math.ceil(kl / self.opts["segment_kappa"])))
+        seg_kappa = self.opts["segment_kappa"]
+        if self.flexible and not self.free_flex:
+            seg_kappa /= _FLEXIBLE_SEGMENT_FACTOR
+        segments = 1 if mode == "single" else (self.opts["ms_segments"] or max(2, math.ceil(kl / seg_kappa)))
         try:
             sol = _solve_with_fallback(self.shooter, pb, self.sols, segments, kl, self.opts)
         except _NewtonFailure as exc:
@@ -267,7 +277,8 @@ def solve(scenario: Scenario, *, variant: str | None = None, options: dict[str, 
     except StaticsError as exc:
         raise SolverError(NAME, f"static start-up: the shared static state failed: {exc}", time=scenario.t_start,
                           step=0) from None
-    warnings: list[str] = []
+    # the shared static state's own warnings (e.g. its relaxation fallback) are the run's too
+    warnings: list[str] = [str(w) for w in static_state(scenario).info.get("warnings", [])]
     start_shooter = _Shooter(opts)
     sol0 = static_start(scenario, opts, n_steps, start_shooter, warnings)
     march = _TimeMarch(scenario, opts, grid, n_steps, sol0)
