@@ -191,7 +191,7 @@ def material_load(
     )
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _level_positions(
     X: np.ndarray, fn: np.ndarray, Vn: np.ndarray, Xo: np.ndarray, fo: np.ndarray, Vo: np.ndarray,
     r_old: np.ndarray, prm: np.ndarray, EA: float, flex: bool, static: bool,
@@ -203,7 +203,11 @@ def _level_positions(
     """
     if static:
         ip = 1 if flex else 9
-        return X[:, ip:ip + 3].copy()
+        out = np.empty((X.shape[0], 3))
+        for j in range(X.shape[0]):
+            for k in range(3):
+                out[j, k] = X[j, ip + k]
+        return out
     th = prm[P_THETA]
     r_new = _advance(X, fn, Vn, Xo, fo, Vo, r_old, prm[P_DT], prm[P_LDOT_N], prm[P_LDOT_O], EA)
     for j in range(r_new.shape[0]):
@@ -212,7 +216,7 @@ def _level_positions(
     return r_new
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _cell_averages(
     X: np.ndarray, Xo: np.ndarray, ds_n: np.ndarray, ds_o: np.ndarray, cmove: np.ndarray,
     th: float, dt: float, static: bool,
@@ -240,7 +244,7 @@ def _cell_averages(
     return Yb, Ys, Yt
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _cell_loads(
     Yb: np.ndarray, wet: np.ndarray, lp: LoadParams, Pm: np.ndarray, uc: tuple, flex: bool, static: bool
 ) -> tuple:
@@ -272,7 +276,7 @@ def _cell_loads(
     return out, added
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _flexible_cells(
     R: np.ndarray, Yb: np.ndarray, Ys: np.ndarray, Yt: np.ndarray, load: np.ndarray, added: np.ndarray,
     lp: LoadParams, static: bool,
@@ -322,7 +326,7 @@ def _flexible_cells(
             R[r0 + 5] = Ys[j, 3] + (1.0 + eps) * wn + Ot * v - On * u
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _bending_cells(
     R: np.ndarray, Yb: np.ndarray, Ys: np.ndarray, Yt: np.ndarray, load: np.ndarray, added: np.ndarray,
     lp: LoadParams, static: bool,
@@ -397,7 +401,7 @@ def _bending_cells(
         R[r0 + 11] = Ys[j, 8] + Ys[j, 6] * sp - Ot
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _boundary_rows(
     R: np.ndarray, X: np.ndarray, Xo: np.ndarray, fn: np.ndarray, Vnode: np.ndarray, wet0: float, lp: LoadParams,
     Pm: np.ndarray, uc: tuple, prm: np.ndarray, vec: np.ndarray, flg: np.ndarray,
@@ -414,13 +418,14 @@ def _boundary_rows(
     ip = 1 if flex else 9  # first velocity / position component
     N = nn - 1
     ru = nb0 + N * nc  # first upper-end row
-    if static:
-        Vl = X[0, ip:ip + 3] - vec[V_RV]
-        Vu = X[N, ip:ip + 3] - vec[V_RW]
-    else:
-        Vl = Vnode[0] - vec[V_VV]
-        Vu = np.empty(3)
-        for k in range(3):
+    Vl = np.empty(3)
+    Vu = np.empty(3)
+    for k in range(3):  # explicit loops: no array expressions (they compile slowly)
+        if static:
+            Vl[k] = X[0, ip + k] - vec[V_RV, k]
+            Vu[k] = X[N, ip + k] - vec[V_RW, k]
+        else:
+            Vl[k] = Vnode[0, k] - vec[V_VV, k]
             Vu[k] = Vnode[N, k] + prm[P_LDOT_N] * fn[N, k]
     if free and flex:
         R[0] = X[0, 0]  # T = 0; the end's normal balance μ_n a_n = f_n, μ_n a_b = f_b (the T → 0 limit)
@@ -554,7 +559,7 @@ def residual_core(
     return R
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _free_end_balance(
     X: np.ndarray, Xo: np.ndarray, wet0: float, static: bool, th: float, dt: float,
     lp: LoadParams, Pm: np.ndarray, uc: tuple,
@@ -564,12 +569,15 @@ def _free_end_balance(
     Returns (μ_n a_n, μ_n a_b, f_n, f_b) at node 0; the wet fraction is that of the first
     cell, the stretch is taken as 1 (T = 0 there).
     """
-    if static:
-        Y = X[0].copy()
-        Yt = np.zeros(X.shape[1])
-    else:
-        Y = th * X[0] + (1.0 - th) * Xo[0]
-        Yt = (X[0] - Xo[0]) / dt
+    nc = X.shape[1]
+    Y = np.empty(nc)
+    Yt = np.zeros(nc)
+    for c in range(nc):
+        if static:
+            Y[c] = X[0, c]
+        else:
+            Y[c] = th * X[0, c] + (1.0 - th) * Xo[0, c]
+            Yt[c] = (X[0, c] - Xo[0, c]) / dt
     f = frame(Y[4], Y[5], 0.0)
     if static:
         _, fn, fb, _ = material_load(lp, Pm, uc, wet0, f, 0.0, 0.0, 0.0, 1.0)
@@ -586,7 +594,7 @@ def _free_end_balance(
     return an, ab, fn, fb
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def fd_jacobian(
     ab: np.ndarray, row0: int, X: np.ndarray, R0: np.ndarray, xsc: np.ndarray, Xo: np.ndarray, fo: np.ndarray,
     Vo: np.ndarray, ds_n: np.ndarray, ds_o: np.ndarray, cmove: np.ndarray, r_old: np.ndarray, lp: LoadParams,
@@ -619,9 +627,14 @@ def fd_jacobian(
     ku = 2 * nc - 1 - nb0
     nrow = nn * nc
     N = nn - 1
-    ab[:, :] = 0.0
+    for i in range(ab.shape[0]):
+        for k in range(ab.shape[1]):
+            ab[i, k] = 0.0
     h = np.empty(nn)
-    Xp = X.copy()
+    Xp = np.empty((nn, nc))
+    for n in range(nn):
+        for c in range(nc):
+            Xp[n, c] = X[n, c]
     for c in range(nc):
         for parity in range(2):
             for n in range(parity, nn, 2):

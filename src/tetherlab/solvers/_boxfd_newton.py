@@ -142,6 +142,14 @@ def _norm_inf(R: np.ndarray) -> float:
 
 
 @numba.njit(cache=True)
+def _all_finite(a: np.ndarray) -> bool:
+    for k in range(a.shape[0]):
+        if not math.isfinite(a[k]):
+            return False
+    return True
+
+
+@numba.njit(cache=True)
 def _dot(a: np.ndarray) -> float:
     s = 0.0
     for k in range(a.shape[0]):
@@ -193,11 +201,14 @@ def newton_kernel(
     else:
         fo = K.node_frames(Xo, flex)
         Vo = K.frame_velocities(Xo, fo, flex)
-    X = X0.copy()
+    X = np.empty((nn, nc))
+    for j in range(nn):
+        for c in range(nc):
+            X[j, c] = X0[j, c]
     R = K.residual_core(X, Xo, fo, Vo, ds_n, ds_o, cmove, r_old, lp, Pm, prm, vec, flg, rsc)
     counts[C_RESIDUALS] += 1
     rnorm = _norm_inf(R)
-    if not np.all(np.isfinite(R)):
+    if not _all_finite(R):
         return X, 0, rnorm, math.inf, 1.0, BAD_PREDICTOR, have_lu
     force_fresh = (not reuse) or (not have_lu)
     prev_dnorm = math.inf
@@ -220,7 +231,7 @@ def newton_kernel(
         for k in range(nn * nc):
             dx[k] = -R[k]
         band_solve(lu, kl, ku, piv, dx)
-        if not np.all(np.isfinite(dx)):
+        if not _all_finite(dx):
             return X, it, rnorm, dnorm, lam, SINGULAR_SOLVE, have_lu
         merit0 = _dot(R)
         lam = 1.0
@@ -233,7 +244,7 @@ def newton_kernel(
             Rt = K.residual_core(Xt, Xo, fo, Vo, ds_n, ds_o, cmove, r_old, lp, Pm, prm, vec, flg, rsc)
             counts[C_RESIDUALS] += 1
             mt = _dot(Rt)
-            if np.isfinite(mt) and mt <= (1.0 - ARMIJO * lam) * merit0:
+            if math.isfinite(mt) and mt <= (1.0 - ARMIJO * lam) * merit0:
                 accepted = True
                 break
             lam *= 0.5
@@ -245,7 +256,9 @@ def newton_kernel(
                 force_fresh = True
                 continue
             return X, it, rnorm, dnorm, lam, LINE_SEARCH, have_lu
-        X[:, :] = Xt
+        for j in range(nn):
+            for c in range(nc):
+                X[j, c] = Xt[j, c]
         R = Rt
         rnorm = _norm_inf(R)
         dnorm = 0.0
