@@ -255,10 +255,12 @@ def point_drag(
     p: LoadParams, ux: float, uy: float, uz: float, wet: float, tx: float, ty: float, tz: float,
     vx: float, vy: float, vz: float, stretch: float, nx: float, ny: float, nz: float,
 ) -> tuple[float, float, float]:
-    """Drag with partial submergence, F·D(ρ_w, U_c − V) + (1 − F)·D(ρ_a, −V), N/m.
-
-    Arguments as in :func:`point_load`; returns (fx, fy, fz).
-    """
+    """Drag with partial submergence, F·D(ρ_w, U_c − V) + (1 − F)·D(ρ_a, −V), N/m: (fx, fy, fz);
+    arguments as in :func:`point_load`."""
+    if wet == 1.0:  # wholly in water (or, below, in air): the other share is exactly 0, the same sum
+        return _drag_in(p, p.water_density, tx, ty, tz, nx, ny, nz, ux - vx, uy - vy, uz - vz, stretch)
+    if wet == 0.0:
+        return _drag_in(p, p.air_density, tx, ty, tz, nx, ny, nz, -vx, -vy, -vz, stretch)
     wx, wy, wz = _drag_in(p, p.water_density, tx, ty, tz, nx, ny, nz, ux - vx, uy - vy, uz - vz, stretch)
     ax, ay, az = _drag_in(p, p.air_density, tx, ty, tz, nx, ny, nz, -vx, -vy, -vz, stretch)
     dry = 1.0 - wet
@@ -386,20 +388,19 @@ def segment_wet_fraction(z0: FloatArray, z1: FloatArray) -> FloatArray:
     Returns
     -------
     ndarray, shape (n,)
-        1 for a segment fully in water, 0 fully in air, linear share otherwise.
-    """
-    n = z0.shape[0]
-    out = np.empty(n)
-    for i in range(n):
-        a = z0[i]
-        b = z1[i]
-        if a <= 0.0 and b <= 0.0:
-            out[i] = 1.0
-        elif a >= 0.0 and b >= 0.0:
-            out[i] = 0.0
-        else:
-            out[i] = -min(a, b) / abs(b - a)
+        1 for a segment fully in water, 0 fully in air, linear share otherwise."""
+    out = np.empty(z0.shape[0])
+    for i in range(z0.shape[0]):
+        out[i] = segment_wet_fraction_at(z0[i], z1[i])
     return out
+
+
+@numba.njit(cache=True)
+def segment_wet_fraction_at(z0: float, z1: float) -> float:
+    """:func:`segment_wet_fraction` of one segment from its end heights, m (scalar, no allocation)."""
+    if z0 <= 0.0 and z1 <= 0.0:
+        return 1.0
+    return 0.0 if z0 >= 0.0 and z1 >= 0.0 else -min(z0, z1) / abs(z1 - z0)
 
 
 @numba.njit(cache=True)

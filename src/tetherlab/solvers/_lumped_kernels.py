@@ -23,7 +23,7 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
-from tetherlab.loads import LoadParams, point_load, segment_wet_fraction
+from tetherlab.loads import LoadParams, point_load, segment_wet_fraction_at
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -59,6 +59,9 @@ MAX_SPEED = 1.0e3
 #: nodes re-placed after an insertion (the new one and those below it); with bending the
 #: correction is not local (16 nodes left 15 % transients at N = 60), so by default all free nodes
 INSERT_NODES = 10**6
+#: a node's acceleration depends on the positions of the nodes at most this many away (its
+#: tangent and wet share: ±1; the bending joints next to it: ±2), so ∂a/∂r is banded
+REACH = 2
 
 
 @numba.njit(cache=True, error_model="numpy", fastmath=_FASTMATH)
@@ -112,28 +115,25 @@ def nodal_forces(
     seg_tension : ndarray, shape (cap − 1,)
         Output: segment tensions T_k, N.
     """
-    force, mass_axial, mass_added, node_tangent, seg_dir, seg_stretch, seg_tension = work
-    ns = n - 1
-    _segment_tensions(r, v, n, seg_len, top_rate, par, ipar, seg_dir, seg_stretch, seg_tension)
-    _node_loads(r, v, n, seg_len, uc, lp, seg_dir, seg_stretch, force, mass_axial, mass_added, node_tangent)
-    # axial forces
-    for k in range(ns):
-        tk = seg_tension[k]
-        for c in range(3):
-            force[k, c] += tk * seg_dir[k, c]
-            force[k + 1, c] -= tk * seg_dir[k, c]
+    force, mass_axial, mass_added, node_tangent, seg_dir, seg_stretch, seg_tension, seg_strain, seg_wet, seg_inv = work
+    _segment_tensions(r, v, n, seg_len, top_rate, par, ipar, seg_dir, seg_stretch, seg_tension, seg_strain, seg_wet,
+                      seg_inv)
+    _node_loads(r, v, n, seg_len, uc, lp, seg_dir, seg_tension, seg_strain, seg_wet, force, mass_axial, mass_added,
+                node_tangent)
     if ipar[I_BENDING] != 0:
-        _bending_forces(force, seg_dir, seg_stretch, seg_len, n, lp.bending_stiffness, par, ipar, t_top, t_bot)
+        _bending_forces(force, seg_dir, seg_inv, seg_len, n, lp.bending_stiffness, par, ipar, t_top, t_bot)
 
 
 @numba.njit(cache=True, inline="always", error_model="numpy", fastmath=_FASTMATH)
 def _segment_tensions(
     r: FloatArray, v: FloatArray, n: int, seg_len: FloatArray, top_rate: float, par: FloatArray, ipar: IntArray,
-    seg_dir: FloatArray, seg_stretch: FloatArray, seg_tension: FloatArray,
+    seg_dir: FloatArray, seg_stretch: FloatArray, seg_tension: FloatArray, seg_strain: FloatArray,
+    seg_wet: FloatArray, seg_inv: FloatArray,
 ) -> None:
-    """Stage 1 of :func:`nodal_forces`: segment directions q_k, lengths λ_k and tensions
-    T_k = EA ε_k (0 for ε_k ≤ 0 with the no-compression switch) + B_A l_k ε̇_k, with
-    ε_k = λ_k/l_k − 1 and ε̇_k = q_k·(v_{k+1} − v_k)/l_k (− λ l̇/l² for the top segment)."""
+    """Stage 1 of :func:`nodal_forces`: segment directions q_k, lengths λ_k (and 1/λ_k), strains
+    ε_k = λ_k/l_k − 1, wet fractions (:func:`tetherlab.loads.segment_wet_fraction_at`) and
+    tensions T_k = EA ε_k (0 for ε_k ≤ 0 with the no-compression switch) + B_A l_k ε̇_k, with
+    ε̇_k = q_k·(v_{k+1} − v_k)/l_k (− λ l̇/l² for the top segment)."""
     ns = n - 1
     EA = par[P_EA]
     damp = par[P_DAMP]
@@ -142,42 +142,45 @@ def _segment_tensions(
         dy = r[k + 1, 1] - r[k, 1]
         dz = r[k + 1, 2] - r[k, 2]
         lam = math.sqrt(dx * dx + dy * dy + dz * dz)
+        inv = 1.0 / lam
         seg_stretch[k] = lam
-        qx = dx / lam
-        qy = dy / lam
-        qz = dz / lam
+        seg_inv[k] = inv
+        qx = dx * inv
+        qy = dy * inv
+        qz = dz * inv
         seg_dir[k, 0] = qx
         seg_dir[k, 1] = qy
         seg_dir[k, 2] = qz
         lk = seg_len[k]
-        eps = lam / lk - 1.0
-        deps = (qx * (v[k + 1, 0] - v[k, 0]) + qy * (v[k + 1, 1] - v[k, 1]) + qz * (v[k + 1, 2] - v[k, 2])) / lk
+        ilk = 1.0 / lk
+        eps = lam * ilk - 1.0
+        seg_strain[k] = eps
+        deps = (qx * (v[k + 1, 0] - v[k, 0]) + qy * (v[k + 1, 1] - v[k, 1]) + qz * (v[k + 1, 2] - v[k, 2])) * ilk
         if k == ns - 1:
-            deps -= lam * top_rate / (lk * lk)
+            deps -= lam * top_rate * ilk * ilk
         if eps > 0.0 or ipar[I_NO_COMPRESSION] == 0:
             tens = EA * eps
         else:
             tens = 0.0
         seg_tension[k] = tens + damp * lk * deps
+        seg_wet[k] = segment_wet_fraction_at(r[k, 2], r[k + 1, 2])
 
 
 @numba.njit(cache=True, inline="always", error_model="numpy", fastmath=_FASTMATH)
 def _node_loads(
     r: FloatArray, v: FloatArray, n: int, seg_len: FloatArray, uc: FloatArray, lp: LoadParams,
-    seg_dir: FloatArray, seg_stretch: FloatArray, force: FloatArray, mass_axial: FloatArray,
-    mass_added: FloatArray, node_tangent: FloatArray,
+    seg_dir: FloatArray, seg_tension: FloatArray, seg_strain: FloatArray, seg_wet: FloatArray, force: FloatArray,
+    mass_axial: FloatArray, mass_added: FloatArray, node_tangent: FloatArray,
 ) -> None:
-    """Stage 2 of :func:`nodal_forces`: external loads and nodal masses.
+    """Stage 2 of :func:`nodal_forces`: external loads, nodal masses and the axial forces.
 
     Node i carries Λ_i = ½(l_{i−1} + l_i); its wet fraction is the Λ-weighted share of the
     wet fractions of its half segments (MoorDyn's partial submergence), its stretch √(1+ε̄)
     from the mean strain of the adjacent segments, its tangent q̂_i along r_{i+1} − r_{i−1}
-    (the end segment at the ends). Force = Λ_i × :func:`tetherlab.loads.point_load`;
-    masses m Λ_i and C_a ρ(F) A Λ_i. ``force`` is overwritten.
+    (the end segment at the ends). Force = Λ_i × :func:`tetherlab.loads.point_load` − T_{i−1}
+    q_{i−1} + T_i q_i; masses m Λ_i and C_a ρ(F) A Λ_i. ``force`` is overwritten.
     """
     ns = n - 1
-    # partial submergence of the segments (shared kernel)
-    wet = segment_wet_fraction(r[0:ns, 2], r[1:n, 2])
     for i in range(n):
         # nodal length Λ_i (half of each adjacent segment), its wet share and mean strain
         lt = 0.0
@@ -186,54 +189,66 @@ def _node_loads(
         cnt = 0.0
         if i > 0:
             lt += 0.5 * seg_len[i - 1]
-            lw += 0.5 * wet[i - 1] * seg_len[i - 1]
-            es += seg_stretch[i - 1] / seg_len[i - 1] - 1.0
+            lw += 0.5 * seg_wet[i - 1] * seg_len[i - 1]
+            es += seg_strain[i - 1]
             cnt += 1.0
         if i < ns:
             lt += 0.5 * seg_len[i]
-            lw += 0.5 * wet[i] * seg_len[i]
-            es += seg_stretch[i] / seg_len[i] - 1.0
+            lw += 0.5 * seg_wet[i] * seg_len[i]
+            es += seg_strain[i]
             cnt += 1.0
         strain = max(es / cnt, -0.99)
         # nodal tangent
         if i == 0:
-            for c in range(3):
-                node_tangent[i, c] = seg_dir[0, c]
+            tx, ty, tz = seg_dir[0, 0], seg_dir[0, 1], seg_dir[0, 2]
         elif i == ns:
-            for c in range(3):
-                node_tangent[i, c] = seg_dir[ns - 1, c]
+            tx, ty, tz = seg_dir[ns - 1, 0], seg_dir[ns - 1, 1], seg_dir[ns - 1, 2]
         else:
             ax = r[i + 1, 0] - r[i - 1, 0]
             ay = r[i + 1, 1] - r[i - 1, 1]
             az = r[i + 1, 2] - r[i - 1, 2]
-            an = math.sqrt(ax * ax + ay * ay + az * az)
-            node_tangent[i, 0] = ax / an
-            node_tangent[i, 1] = ay / an
-            node_tangent[i, 2] = az / an
+            ia = 1.0 / math.sqrt(ax * ax + ay * ay + az * az)
+            tx, ty, tz = ax * ia, ay * ia, az * ia
+        node_tangent[i, 0] = tx
+        node_tangent[i, 1] = ty
+        node_tangent[i, 2] = tz
         # weight, buoyancy, drag (wet share in water relative to the current, dry share in
         # still air) and added mass per unit length: the shared kernel, times Λ_i
         fx, fy, fz, ma = point_load(
-            lp, uc[0], uc[1], uc[2], lw / lt, node_tangent[i, 0], node_tangent[i, 1], node_tangent[i, 2],
-            v[i, 0], v[i, 1], v[i, 2], math.sqrt(1.0 + strain), 0.0, 0.0, 0.0,
+            lp, uc[0], uc[1], uc[2], lw / lt, tx, ty, tz, v[i, 0], v[i, 1], v[i, 2], math.sqrt(1.0 + strain), 0.0, 0.0, 0.0,
         )
         mass_axial[i] = lp.mass_per_length * lt
         mass_added[i] = ma * lt
-        force[i, 0] = fx * lt
-        force[i, 1] = fy * lt
-        force[i, 2] = fz * lt
+        fx *= lt
+        fy *= lt
+        fz *= lt
+        # axial forces of the adjacent segments
+        if i > 0:
+            tk = seg_tension[i - 1]
+            fx -= tk * seg_dir[i - 1, 0]
+            fy -= tk * seg_dir[i - 1, 1]
+            fz -= tk * seg_dir[i - 1, 2]
+        if i < ns:
+            tk = seg_tension[i]
+            fx += tk * seg_dir[i, 0]
+            fy += tk * seg_dir[i, 1]
+            fz += tk * seg_dir[i, 2]
+        force[i, 0] = fx
+        force[i, 1] = fy
+        force[i, 2] = fz
 
 
 @numba.njit(cache=True, inline="always", error_model="numpy", fastmath=_FASTMATH)
 def _bending_forces(
-    force: FloatArray, seg_dir: FloatArray, seg_stretch: FloatArray, seg_len: FloatArray, n: int, EI: float,
+    force: FloatArray, seg_dir: FloatArray, seg_inv: FloatArray, seg_len: FloatArray, n: int, EI: float,
     par: FloatArray, ipar: IntArray, t_top: FloatArray, t_bot: FloatArray,
 ) -> None:
     """Stage 3 of :func:`nodal_forces`: bending forces −∇ Σ EI/l̄ (1 − q_{i−1}·q_i), with virtual
-    segments along the clamp tangents at clamped ends (added to ``force``)."""
+    segments along the clamp tangents at clamped ends (added to ``force``; ``seg_inv`` = 1/λ_k)."""
     ns = n - 1
     for i in range(1, ns):
         kb = EI / joint_length(seg_len, i, ns, par[P_L0])
-        _joint(force, seg_dir, seg_stretch, i, kb)
+        _joint(force, seg_dir, seg_inv, i, kb)
     if ipar[I_CLAMP_TOP] != 0:
         # l̄ = l_top/2 (physics.md §4 has l0/2): the top segment's length varies in
         # [0.5, 1.5) l0 and the joint angle to the clamp scales with it, so a fixed l̄ would
@@ -243,14 +258,14 @@ def _bending_forces(
         # E = kb (1 − q_k · t_top); force on node k: −kb P_k t_top / λ_k, node k+1 the opposite
         dot = seg_dir[k, 0] * t_top[0] + seg_dir[k, 1] * t_top[1] + seg_dir[k, 2] * t_top[2]
         for c in range(3):
-            f = kb * (t_top[c] - dot * seg_dir[k, c]) / seg_stretch[k]
+            f = kb * (t_top[c] - dot * seg_dir[k, c]) * seg_inv[k]
             force[k, c] -= f
             force[k + 1, c] += f
     if ipar[I_CLAMP_BOTTOM] != 0:
         kb = EI / par[P_LBAR_CLAMP]
         dot = seg_dir[0, 0] * t_bot[0] + seg_dir[0, 1] * t_bot[1] + seg_dir[0, 2] * t_bot[2]
         for c in range(3):
-            f = kb * (t_bot[c] - dot * seg_dir[0, c]) / seg_stretch[0]
+            f = kb * (t_bot[c] - dot * seg_dir[0, c]) * seg_inv[0]
             force[1, c] += f
             force[0, c] -= f
 
@@ -271,12 +286,15 @@ def joint_length(seg_len: FloatArray, i: int, ns: int, l0: float) -> float:
 
 
 @numba.njit(cache=True, inline="always", error_model="numpy", fastmath=_FASTMATH)
-def _joint(force: FloatArray, q: FloatArray, lam: FloatArray, i: int, kb: float) -> None:
-    """Bending forces of joint i (between segments i−1 and i) with stiffness kb = EI/l̄_i."""
+def _joint(force: FloatArray, q: FloatArray, inv: FloatArray, i: int, kb: float) -> None:
+    """Bending forces of joint i (between segments i−1 and i) with stiffness kb = EI/l̄_i
+    (``inv`` = 1/λ_k)."""
     dot = q[i - 1, 0] * q[i, 0] + q[i - 1, 1] * q[i, 1] + q[i - 1, 2] * q[i, 2]
+    kp = kb * inv[i]
+    km = kb * inv[i - 1]
     for c in range(3):
-        fp = kb * (q[i - 1, c] - dot * q[i, c]) / lam[i]  # on node i+1
-        fm = -kb * (q[i, c] - dot * q[i - 1, c]) / lam[i - 1]  # on node i−1
+        fp = kp * (q[i - 1, c] - dot * q[i, c])  # on node i+1
+        fm = -km * (q[i, c] - dot * q[i - 1, c])  # on node i−1
         force[i + 1, c] += fp
         force[i - 1, c] += fm
         force[i, c] -= fp + fm
@@ -383,7 +401,8 @@ def static_jacobian(
 
 @numba.njit(cache=True, error_model="numpy")
 def make_work(cap: int) -> tuple:
-    """The seven output arrays of :func:`nodal_forces` for ``cap`` nodes (preallocated once)."""
+    """The output arrays of :func:`nodal_forces` for ``cap`` nodes (preallocated once), then the
+    segment strains, wet fractions and inverse lengths 1/λ_k, shape (cap − 1,)."""
     return (
         np.zeros((cap, 3)),
         np.zeros(cap),
@@ -392,6 +411,9 @@ def make_work(cap: int) -> tuple:
         np.zeros((cap - 1, 3)),
         np.ones(cap - 1),
         np.zeros(cap - 1),
+        np.zeros(cap - 1),
+        np.zeros(cap - 1),
+        np.ones(cap - 1),
     )
 
 
@@ -412,14 +434,21 @@ def _consistent_insertion(
     t_bot: FloatArray,
     work: tuple,
 ) -> None:
-    """Re-place the newest node and the two below it so that the accelerations are continuous.
+    """Re-place the newest node and the nodes below it so that the accelerations are continuous.
 
     A node inserted on the chord of a straight top segment carries weight that no kink
     supports: released there, it falls and, with a stiff EA, sets the whole line ringing. Here
-    a few Gauss–Newton steps (central-difference Jacobian) move the new node and the
+    a few Newton steps (central-difference Jacobian) move the new node and the
     ``INSERT_NODES`` − 1 below it (sub-millimetre) so that their accelerations, and those of
-    the next node down, match those of the same material just before the insertion (``a_old``, with the new node's target interpolated between node n−3 and the
-    winch). Unstretched lengths, velocities and hence mass and momentum are untouched.
+    the next node down, match those of the same material just before the insertion (``a_old``,
+    with the new node's target interpolated between node n−3 and the winch). Unstretched
+    lengths, velocities and hence mass and momentum are untouched.
+
+    An acceleration depends only on the nodes within ``REACH`` of it, so ∂a/∂r is banded: the
+    columns of nodes 2 REACH + 1 apart are differenced in one evaluation (the same Jacobian as
+    column by column, 30 evaluations per step instead of 6 N) and the square system is solved
+    by banded Gaussian elimination (:func:`_band_solve`); least squares only when the system
+    is not square (fewer moved nodes than checked ones) or singular.
     """
     first = 0 if ipar[I_FREE_BOTTOM] != 0 else 1
     j0 = max(n - 1 - INSERT_NODES, first)  # moved nodes j0 .. n−2
@@ -437,30 +466,44 @@ def _consistent_insertion(
                 val = a_old[j, c]
             target[3 * (j - k0) + c] = val
     acc = np.zeros_like(r)
+    x0 = np.empty(n)
     h = 1e-7 * par[P_L0]
-    J = np.empty((mr, m))
+    stride = 2 * REACH + 1
+    J = np.zeros((mr, m))
     res = np.empty(mr)
     for it in range(4):
         accelerations(r, v, n, seg_len, rate, uc, lp, par, ipar, t_top, t_bot, acc, work)
         for j in range(k0, n - 1):
             for c in range(3):
                 res[3 * (j - k0) + c] = acc[j, c] - target[3 * (j - k0) + c]
-        for col in range(m):
-            jn = j0 + col // 3
-            cc = col % 3
-            x0 = r[jn, cc]
-            r[jn, cc] = x0 + h
-            accelerations(r, v, n, seg_len, rate, uc, lp, par, ipar, t_top, t_bot, acc, work)
-            for j in range(k0, n - 1):
-                for c in range(3):
-                    J[3 * (j - k0) + c, col] = acc[j, c]
-            r[jn, cc] = x0 - h
-            accelerations(r, v, n, seg_len, rate, uc, lp, par, ipar, t_top, t_bot, acc, work)
-            for j in range(k0, n - 1):
-                for c in range(3):
-                    J[3 * (j - k0) + c, col] = (J[3 * (j - k0) + c, col] - acc[j, c]) / (2.0 * h)
-            r[jn, cc] = x0
-        dx = np.linalg.lstsq(J, -res)[0]
+        for color in range(stride):
+            for cc in range(3):
+                for sign in range(2):
+                    for jn in range(j0 + color, n - 1, stride):
+                        if sign == 0:
+                            x0[jn] = r[jn, cc]
+                            r[jn, cc] = x0[jn] + h
+                        else:
+                            r[jn, cc] = x0[jn] - h
+                    accelerations(r, v, n, seg_len, rate, uc, lp, par, ipar, t_top, t_bot, acc, work)
+                    for jn in range(j0 + color, n - 1, stride):
+                        col = 3 * (jn - j0) + cc
+                        for j in range(max(k0, jn - REACH), min(n - 2, jn + REACH) + 1):
+                            for c in range(3):
+                                row = 3 * (j - k0) + c
+                                if sign == 0:
+                                    J[row, col] = acc[j, c]
+                                else:
+                                    J[row, col] = (J[row, col] - acc[j, c]) / (2.0 * h)
+                for jn in range(j0 + color, n - 1, stride):
+                    r[jn, cc] = x0[jn]
+        dx = -res
+        solved = False
+        if mr == m:
+            A = J.copy()
+            solved = _band_solve(A, dx, 3 * REACH + 2, 3 * REACH + 2)
+        if not solved:
+            dx = np.linalg.lstsq(J, -res)[0]
         big = 0.0
         for col in range(m):
             big = max(big, abs(dx[col]))
@@ -470,6 +513,41 @@ def _consistent_insertion(
             r[j0 + col // 3, col % 3] += dx[col]
         if big < 1e-12 * par[P_L0]:
             return
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _band_solve(A: FloatArray, b: FloatArray, kl: int, ku: int) -> bool:
+    """Solve A x = b in place (x returned in ``b``, ``A`` overwritten) for a square matrix with
+    ``kl`` sub- and ``ku`` super-diagonals: Gaussian elimination with partial pivoting confined
+    to the band (the fill of U reaches kl + ku, as in LAPACK's dgbsv). False on a zero pivot."""
+    m = A.shape[0]
+    for p in range(m):
+        last = min(p + kl, m - 1)
+        right = min(p + kl + ku, m - 1)
+        piv = p
+        big = abs(A[p, p])
+        for i in range(p + 1, last + 1):
+            if abs(A[i, p]) > big:
+                big = abs(A[i, p])
+                piv = i
+        if big == 0.0 or not math.isfinite(big):
+            return False
+        if piv != p:
+            for c in range(p, right + 1):
+                A[p, c], A[piv, c] = A[piv, c], A[p, c]
+            b[p], b[piv] = b[piv], b[p]
+        for i in range(p + 1, last + 1):
+            g = A[i, p] / A[p, p]
+            if g != 0.0:
+                for c in range(p + 1, right + 1):
+                    A[i, c] -= g * A[p, c]
+                b[i] -= g * b[p]
+    for p in range(m - 1, -1, -1):
+        s = b[p]
+        for c in range(p + 1, min(p + kl + ku, m - 1) + 1):
+            s -= A[p, c] * b[c]
+        b[p] = s / A[p, p]
+    return True
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -655,12 +733,14 @@ def _check_state(r: FloatArray, v: FloatArray, n: int, seg_len: FloatArray) -> i
                 return NOT_FINITE
             if abs(v[i, c]) > MAX_SPEED:
                 return BLOW_UP
+    hi = (1.0 + MAX_STRAIN) * (1.0 + MAX_STRAIN)
     for k in range(n - 1):
         dx = r[k + 1, 0] - r[k, 0]
         dy = r[k + 1, 1] - r[k, 1]
         dz = r[k + 1, 2] - r[k, 2]
-        lam = math.sqrt(dx * dx + dy * dy + dz * dz)
-        if lam > (1.0 + MAX_STRAIN) * seg_len[k] or lam < 1e-9 * seg_len[k]:
+        lam2 = dx * dx + dy * dy + dz * dz  # λ² against the bounds squared (no square root)
+        l2 = seg_len[k] * seg_len[k]
+        if lam2 > hi * l2 or lam2 < 1e-18 * l2:
             return BLOW_UP
     return OK
 
