@@ -5,9 +5,9 @@ from __future__ import annotations
 import itertools
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 from numpy.typing import NDArray
-from scipy.interpolate import CubicSpline
 
 from tetherlab.frames import unit
 from tetherlab.solvers import _shooting_kernel as K
@@ -33,6 +33,77 @@ class _History:
     def at(self, s: FloatArray) -> FloatArray:
         """(r, V) at arc lengths s with the virtual extension beyond ℓ^j; shape (m, 6)."""
         return K.piece_eval_many(np.ascontiguousarray(s, dtype=float), self.knots, self.coef, self.ext)
+
+
+@numba.njit(cache=True)
+def not_a_knot_coefficients(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Not-a-knot cubic spline through (x, y), as :class:`scipy.interpolate.CubicSpline` builds it.
+
+    The slopes s_i solve the tridiagonal system of C² continuity with the not-a-knot end rows
+    (the third derivative continuous at x_1 and x_{n-2}); eliminated without pivoting (the
+    pivots are dx_0 + dx_1 and 2(dx_{i-1} + dx_i) − …, all positive on increasing knots).
+
+    Parameters
+    ----------
+    x : ndarray, shape (n,), n ≥ 4
+        Increasing knots, m.
+    y : ndarray, shape (n, m)
+        Values.
+
+    Returns
+    -------
+    ndarray, shape (n − 1, 4, m)
+        Per interval c0 u³ + c1 u² + c2 u + c3, u = s − x_i.
+    """
+    n, m = y.shape
+    dx = np.empty(n - 1)
+    for i in range(n - 1):
+        dx[i] = x[i + 1] - x[i]
+    slope = np.empty((n - 1, m))
+    for i in range(n - 1):
+        for j in range(m):
+            slope[i, j] = (y[i + 1, j] - y[i, j]) / dx[i]
+    lo = np.zeros(n)  # sub-diagonal (row i, column i − 1)
+    di = np.zeros(n)
+    up = np.zeros(n)  # super-diagonal (row i, column i + 1)
+    b = np.empty((n, m))
+    d0 = x[2] - x[0]
+    di[0] = dx[1]
+    up[0] = d0
+    for j in range(m):
+        b[0, j] = ((dx[0] + 2.0 * d0) * dx[1] * slope[0, j] + dx[0] ** 2 * slope[1, j]) / d0
+    for i in range(1, n - 1):
+        lo[i] = dx[i]
+        di[i] = 2.0 * (dx[i - 1] + dx[i])
+        up[i] = dx[i - 1]
+        for j in range(m):
+            b[i, j] = 3.0 * (dx[i] * slope[i - 1, j] + dx[i - 1] * slope[i, j])
+    d1 = x[n - 1] - x[n - 3]
+    lo[n - 1] = d1
+    di[n - 1] = dx[n - 3]
+    for j in range(m):
+        b[n - 1, j] = (dx[n - 2] ** 2 * slope[n - 3, j] + (2.0 * d1 + dx[n - 2]) * dx[n - 3] * slope[n - 2, j]) / d1
+    # forward elimination, then back substitution (Thomas)
+    for i in range(1, n):
+        w = lo[i] / di[i - 1]
+        di[i] -= w * up[i - 1]
+        for j in range(m):
+            b[i, j] -= w * b[i - 1, j]
+    sl = np.empty((n, m))
+    for j in range(m):
+        sl[n - 1, j] = b[n - 1, j] / di[n - 1]
+    for i in range(n - 2, -1, -1):
+        for j in range(m):
+            sl[i, j] = (b[i, j] - up[i] * sl[i + 1, j]) / di[i]
+    c = np.empty((n - 1, 4, m))
+    for i in range(n - 1):
+        for j in range(m):
+            t = (sl[i, j] + sl[i + 1, j] - 2.0 * slope[i, j]) / dx[i]
+            c[i, 0, j] = t / dx[i]
+            c[i, 1, j] = (slope[i, j] - sl[i, j]) / dx[i] - t
+            c[i, 2, j] = sl[i, j]
+            c[i, 3, j] = y[i, j]
+    return c
 
 
 def _history_of(sol: NodeSolution, V_nodes: FloatArray, V_cross: FloatArray) -> _History:
@@ -66,13 +137,13 @@ def _history_of(sol: NodeSolution, V_nodes: FloatArray, V_cross: FloatArray) -> 
         if sp.size < 2:
             continue
         if sp.size >= 4:
-            c = CubicSpline(sp, vp, axis=0).c  # (4, n-1, 6)
+            coef_l.append(not_a_knot_coefficients(np.ascontiguousarray(sp), np.ascontiguousarray(vp)))
         else:  # two or three points: piecewise linear
             c = np.zeros((4, sp.size - 1, 6))
             c[2] = np.diff(vp, axis=0) / np.diff(sp)[:, None]
             c[3] = vp[:-1]
+            coef_l.append(np.transpose(c, (1, 0, 2)))
         knots_l.append(sp[:-1])
-        coef_l.append(np.transpose(c, (1, 0, 2)))
     knots = np.concatenate(knots_l + [np.array([float(sol.s[-1])])])
     coef = np.concatenate(coef_l + [np.zeros((1, 4, 6))])
     if sol.flexible:
