@@ -291,7 +291,15 @@ def _predict(pb: NodeProblem, sols: list[NodeSolution], segments: int) -> FloatA
         return out
 
     def at(sol: NodeSolution, s: float) -> FloatArray:
-        return np.array([np.interp(s, sol.s, sol.y[:, c]) for c in range(sol.y.shape[1])])
+        # np.interp of every column, in one go (same formula: slope·(s − s_j) + y_j, clamped)
+        xp, fp = sol.s, sol.y
+        if s >= xp[-1]:
+            return fp[-1].copy()
+        if s < xp[0]:
+            return fp[0].copy()
+        j = int(np.searchsorted(xp, s, side="right")) - 1
+        slope = (fp[j + 1] - fp[j]) / (xp[j + 1] - xp[j])
+        return slope * (s - xp[j]) + fp[j]
 
     parts = [ext([pb.p_of_state(sol.y[0]) for sol in hist])]
     for j in range(1, Kseg):

@@ -28,11 +28,18 @@ class _NewtonFailure(Exception):
 
 
 def _perp_basis(t: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """Two unit vectors orthogonal to the unit vector t (continuous away from t ≈ ±x)."""
-    a = np.array([1.0, 0.0, 0.0]) if abs(t[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    e1 = unit(a - (a @ t) * t)
-    e2 = np.cross(t, e1)
-    return e1, e2
+    """Two unit vectors orthogonal to the unit vector t (continuous away from t ≈ ±x).
+
+    e1 = unit(a − (a·t) t) with a = x̂ (or ŷ when |t_x| ≥ 0.9), e2 = t × e1; in scalars
+    (called twice per time step).
+    """
+    tx, ty, tz = float(t[0]), float(t[1]), float(t[2])
+    ax, ay = (1.0, 0.0) if abs(tx) < 0.9 else (0.0, 1.0)
+    at = ax * tx + ay * ty + 0.0 * tz
+    ex, ey, ez = ax - at * tx, ay - at * ty, 0.0 - at * tz
+    n = math.sqrt(ex * ex + ey * ey + ez * ez)
+    ex, ey, ez = ex / n, ey / n, ez / n
+    return np.array([ex, ey, ez]), np.array([ty * ez - tz * ey, tz * ex - tx * ez, tx * ey - ty * ex])
 
 
 def _twist_of(t: FloatArray, d: FloatArray) -> FloatArray:
@@ -106,12 +113,14 @@ class NodeProblem:
     e_upper: tuple[FloatArray, FloatArray] = field(init=False)
     _htab: FloatArray | None = field(init=False, default=None, repr=False)
     _bc: FloatArray | None = field(init=False, default=None, repr=False)
+    _segment_cache: dict[int, tuple[int, NDArray[np.int_]]] = field(init=False, default_factory=dict, repr=False)
 
     def __setattr__(self, name: str, value: object) -> None:
         # the compiled boundary record and the history table follow the fields they are built from
         if not name.startswith("_"):
             object.__setattr__(self, "_bc", None)
             object.__setattr__(self, "_htab", None)
+            object.__setattr__(self, "_segment_cache", {})
         object.__setattr__(self, name, value)
 
     def __post_init__(self) -> None:
@@ -358,6 +367,9 @@ def segment_nodes(pb: NodeProblem, segments: int) -> tuple[int, NDArray[np.int_]
     Equal segments, except in the flexible limit with a free lower end: there T ≈ g s and
     κ ∝ 1/√s near the tip, so the nodes s_j = ℓ (j/K)² give every segment the same ∫κ ds.
     """
+    cache = pb._segment_cache
+    if segments in cache:
+        return cache[segments]
     N = pb.n_steps
     Kseg = max(1, min(segments, N // 4))
     frac = np.linspace(0.0, 1.0, Kseg + 1)
@@ -366,4 +378,5 @@ def segment_nodes(pb: NodeProblem, segments: int) -> tuple[int, NDArray[np.int_]
     nodes = np.round(frac * N).astype(int)
     if np.any(np.diff(nodes) < 1):
         nodes = np.round(np.linspace(0, N, Kseg + 1)).astype(int)
+    cache[segments] = (Kseg, nodes)
     return Kseg, nodes
