@@ -12,8 +12,9 @@ strain guard, measuring and recording at the output times), in chunks of ``--chu
 after every chunk the same compiled model is stepped ``--chunk`` times by a bare ``mj_step``
 (no load callback, no bookkeeping) from a copy of the current state. The two are interleaved
 so that the machine's load drifts equally over both, and the report is their ratio
-(``full / bare``, issue #10 target 4: ≤ 1.5) with ``/proc/loadavg`` beside it. The real-time
-factor is simulated time / full stepping wall time (settling excluded).
+(``full / bare``, issue #10 target 4: ≤ 1.5) with ``/proc/loadavg`` beside it, in CPU time of
+the stepping thread (robust when other jobs share the cores) and in wall time. The real-time
+factor is simulated time / full stepping time (settling excluded).
 
 The scaling exponent (target 7) is the least-squares slope of log(full per-step cost) against
 log(mean vertex count) over the vertex counts given. ``--cold`` times a 1-s run in two fresh
@@ -59,15 +60,15 @@ def loadavg() -> str:
         return "n/a"
 
 
-def _bare(model: mujoco.MjModel, data: mujoco.MjData, steps: int) -> float:
-    """Wall time of ``steps`` bare mj_step calls on a copy of ``data``, s."""
+def _bare(model: mujoco.MjModel, data: mujoco.MjData, steps: int) -> tuple[float, float]:
+    """CPU and wall time of ``steps`` bare mj_step calls on a copy of ``data``, s."""
     d2 = mujoco.MjData(model)
     mujoco.mj_copyData(d2, model, data)
     with passive_callback(None):
-        t = time.perf_counter()
+        c, w = time.thread_time(), time.perf_counter()
         for _ in range(steps):
             mujoco.mj_step(model, d2)
-        return time.perf_counter() - t
+        return time.thread_time() - c, time.perf_counter() - w
 
 
 def full_vs_bare(sc: Scenario, options: dict[str, Any], chunk: int) -> dict[str, Any]:
@@ -76,8 +77,10 @@ def full_vs_bare(sc: Scenario, options: dict[str, Any], chunk: int) -> dict[str,
     Returns
     -------
     dict
-        ``full_s``, ``bare_s`` (total wall times, s), ``steps``, ``ratio`` = full / bare,
-        ``real_time_factor``, ``mean_vertices``, ``rebuilds``, ``loadavg``.
+        ``full_s``, ``bare_s`` (CPU times of this thread, s: robust on a shared machine),
+        ``full_wall_s``, ``bare_wall_s``, ``steps``, ``ratio`` = full / bare (CPU) and
+        ``wall_ratio``, ``real_time_factor`` (simulated / CPU time) and ``wall_real_time_factor``,
+        ``mean_vertices``, ``rebuilds``, ``loadavg``.
     """
     scene = TetherScene(sc, options)
     dt = scene.dt
@@ -90,7 +93,7 @@ def full_vs_bare(sc: Scenario, options: dict[str, Any], chunk: int) -> dict[str,
     t_meas = t_step + dt
     ell, rate = motion.length(t_step), motion.length_rate(t_step)
     ell_m, rate_m = motion.length(t_meas), motion.length_rate(t_meas)
-    full = bare = 0.0
+    full = bare = full_wall = bare_wall = 0.0
     vertices = []
     with passive_callback(scene.callback):
         _settle(scene, t0)
@@ -99,7 +102,7 @@ def full_vs_bare(sc: Scenario, options: dict[str, Any], chunk: int) -> dict[str,
         k = 1
         while k <= n_steps:
             stop = min(n_steps, k + chunk - 1)
-            w = time.perf_counter()
+            c, w = time.thread_time(), time.perf_counter()
             for j in range(k, stop + 1):
                 t = float(t_step[j])
                 scene.step(t, length=float(ell[j]), length_rate=float(rate[j]))
@@ -109,12 +112,17 @@ def full_vs_bare(sc: Scenario, options: dict[str, Any], chunk: int) -> dict[str,
                     scene.path_error()
                     record_scene(rec, scene, float(out_times[k_out]))
                     k_out += 1
-            full += time.perf_counter() - w
-            bare += _bare(scene.model, scene.data, stop - k + 1)
+            full += time.thread_time() - c
+            full_wall += time.perf_counter() - w
+            bc, bw = _bare(scene.model, scene.data, stop - k + 1)
+            bare += bc
+            bare_wall += bw
             vertices.append(scene.layout.n_vertices)
             k = stop + 1
-    return {"full_s": full, "bare_s": bare, "steps": n_steps, "ratio": full / max(bare, 1e-12),
+    return {"full_s": full, "bare_s": bare, "full_wall_s": full_wall, "bare_wall_s": bare_wall, "steps": n_steps,
+            "ratio": full / max(bare, 1e-12), "wall_ratio": full_wall / max(bare_wall, 1e-12),
             "real_time_factor": (sc.simulation.duration - t0) / max(full, 1e-12),
+            "wall_real_time_factor": (sc.simulation.duration - t0) / max(full_wall, 1e-12),
             "mean_vertices": float(np.mean(vertices)), "rebuilds": scene.rebuilds, "loadavg": loadavg()}
 
 
@@ -179,9 +187,10 @@ def main() -> int:
         row["full_us_per_step"] = 1e6 * row["full_s"] / row["steps"]
         row["bare_us_per_step"] = 1e6 * row["bare_s"] / row["steps"]
         rows.append(row)
-        log.info("N=%3d (mean %5.1f)  full %6.0f us/step  bare %6.0f us/step  full/bare %.2f  RTF %6.2f  "
-                 "rebuilds %d  load %s", n, row["mean_vertices"], row["full_us_per_step"], row["bare_us_per_step"],
-                 row["ratio"], row["real_time_factor"], row["rebuilds"], row["loadavg"])
+        log.info("N=%3d (mean %5.1f)  CPU: full %6.0f us/step  bare %6.0f us/step  full/bare %.2f  RTF %6.2f | "
+                 "wall: full/bare %.2f  RTF %6.2f | rebuilds %d  load %s", n, row["mean_vertices"],
+                 row["full_us_per_step"], row["bare_us_per_step"], row["ratio"], row["real_time_factor"],
+                 row["wall_ratio"], row["wall_real_time_factor"], row["rebuilds"], row["loadavg"])
     out: dict[str, Any] = {"scenario": str(SCENARIO), "duration": args.duration, "dt": args.dt, "speed": rows}
     if len(rows) >= 2:
         x = np.log([r["mean_vertices"] for r in rows])

@@ -15,6 +15,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from tetherlab.frames import unit
+from tetherlab.loads import LoadParams
+from tetherlab.solvers._mujoco_loads import vertex_masses
 
 FloatArray = NDArray[np.float64]
 
@@ -355,3 +357,74 @@ def solver_iterations(niter: NDArray[np.int32], nisland: int) -> int:
     for i in range(max(nisland, 1)):
         n += niter[i]
     return n
+
+
+@numba.njit(cache=True)
+def before_step(p: LoadParams, rest: FloatArray, ev: int, can_merge: bool, filtered: FloatArray, axial: bool,
+                gain: float, length0: FloatArray, bending: FloatArray, bend_vertex: NDArray[np.int64], EI: float,
+                GJ: float, twist_edges: NDArray[np.int64], twist_body: NDArray[np.int64], body_inertia: FloatArray,
+                radius_squared: float, with_added: bool, xpos: FloatArray, xmat: FloatArray,
+                vertex_body: NDArray[np.int32], vertex_local: FloatArray, free: NDArray[np.int64],
+                free_body: NDArray[np.int64], body_mass: FloatArray, nominal: float,
+                ell: float, tension: FloatArray, lead: float) -> int:
+    """:meth:`TetherScene.prepare_step` without a rebuild, in one call: ℓ, rest lengths, masses.
+
+    The pay-out edge takes ℓ − Σ others; then :func:`filter_tension` (when ``axial``),
+    :func:`rest_lengths` and :func:`~tetherlab.solvers._mujoco_loads.vertex_masses`, with the
+    arguments those take (``lead`` = B/(K imp) ℓ̇, m; ``nominal`` = the nominal edge length, m;
+    ``radius_squared`` = (d/2)², m²). The arguments that change every step come last.
+
+    Returns
+    -------
+    int
+        0: done. 1: the edge reached 1.5 l (split), 2: it fell below 0.5 l and may merge,
+        3: it is not positive; nothing was changed then (the caller takes the general path).
+    """
+    others = numpy_sum(rest) - rest[ev]
+    lv = ell - others
+    if lv >= 1.5 * nominal:
+        return 1
+    if lv < 0.5 * nominal and can_merge:
+        return 2
+    if lv <= 0.0:
+        return 3
+    rest[ev] = lv
+    if axial:
+        filter_tension(tension, filtered, gain)
+    rest_lengths(rest, filtered, axial, p.axial_stiffness, ev, lead, length0, bending, bend_vertex, EI, GJ,
+                 twist_edges, twist_body, 0.5 * p.mass_per_length, radius_squared, body_inertia)
+    vertex_masses(p, rest, with_added, xpos, xmat, vertex_body, vertex_local, free, free_body, 0.5 * p.diameter,
+                  body_mass)
+    return 0
+
+
+@numba.njit(cache=True)
+def after_step(p: LoadParams, rest: FloatArray, ev: int, filtered: FloatArray, axial: bool, gain: float,
+               length0: FloatArray, bending: FloatArray, bend_vertex: NDArray[np.int64], EI: float, GJ: float,
+               twist_edges: NDArray[np.int64], twist_body: NDArray[np.int64], body_inertia: FloatArray,
+               radius_squared: float, niter: NDArray[np.int32], eq_id: int, weld_id: int,
+               nonrigid: NDArray[np.int64], impedance: FloatArray, length: FloatArray, qpos: FloatArray, dt: float,
+               nisland: int, efc_type: NDArray[np.int32], efc_id: NDArray[np.int32], efc_KBIP: FloatArray,
+               efc_force: FloatArray, tension: FloatArray, payout_rate: float) -> tuple[int, float]:
+    """:meth:`TetherScene.finish_step` and :meth:`TetherScene.step_strain` in one call.
+
+    :func:`edge_rows`, then (when ``axial``) :func:`filter_tension` and :func:`rest_lengths`
+    with lead = B/(K imp)·ℓ̇ of the new reading, then :func:`step_strain` with the offset
+    (dt + B/(K imp)) ℓ̇ (``length`` = ``data.flexedge_length`` of the cable). The arguments
+    that change every step come last.
+
+    Returns
+    -------
+    iterations : int
+        MuJoCo solver iterations of the step.
+    strain : float
+        Largest edge strain (NaN: a non-finite state).
+    """
+    n = solver_iterations(niter, nisland)
+    edge_rows(efc_type, efc_id, efc_KBIP, efc_force, eq_id, weld_id, nonrigid, tension, impedance)
+    if axial:
+        filter_tension(tension, filtered, gain)
+        rest_lengths(rest, filtered, axial, p.axial_stiffness, ev, impedance[0] * payout_rate, length0, bending,
+                     bend_vertex, EI, GJ, twist_edges, twist_body, 0.5 * p.mass_per_length, radius_squared,
+                     body_inertia)
+    return n, step_strain(length, length0, ev, (dt + impedance[0]) * payout_rate, qpos)

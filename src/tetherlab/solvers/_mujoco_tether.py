@@ -27,8 +27,8 @@ from tetherlab.solvers import SolverError, validate_options
 from tetherlab.solvers._mujoco_build import CABLE, SceneSpec, build_model, initial_layout
 from tetherlab.solvers._mujoco_loads import passive_loads, vertex_masses, vertex_state
 from tetherlab.solvers._mujoco_options import NAME, substeps
-from tetherlab.solvers._mujoco_rod import (edge_rows, filter_tension, numpy_sum, rest_lengths, rod_internal_loads,
-                                           solver_iterations, step_strain)
+from tetherlab.solvers._mujoco_rod import (after_step, before_step, edge_rows, filter_tension, numpy_sum, rest_lengths,
+                                           rod_internal_loads, solver_iterations, step_strain)
 from tetherlab.statics import StaticState, static_state
 
 FloatArray = NDArray[np.float64]
@@ -106,6 +106,13 @@ class TetherScene:
                                            "material frame, which M4 does not track; use shooting or boxfd")
         self.env = scenario.environment
         self.static = static if static is not None else static_state(scenario)
+        self._roll_axis_norm = np.linalg.norm(self.static.lower_tangent)
+        # a roll rate of 0 gives γ = 0 at every t (motion.Roll.angle): the target's quaternion,
+        # computed once with the formula of target_pose
+        self._no_roll_quat: FloatArray | None = None
+        if float(getattr(scenario.motion.roll, "rate", math.nan)) == 0.0:
+            ax = self.static.lower_tangent
+            self._no_roll_quat = np.array([math.cos(0.0 / 2), *(math.sin(0.0 / 2) * ax / self._roll_axis_norm)])
         # ≥ 2 edges: the option's range starts at 3 vertices, the scenario's segments at 2
         seg = int(opts["vertices"]) - 1 if opts["vertices"] else scenario.simulation.segments
         has_rov = not scenario.lower_end_free
@@ -148,6 +155,11 @@ class TetherScene:
         #: gain of the tension low-pass per update, min(1, dt / elastic_tau)
         self._filter_gain = min(1.0, self.dt / float(opts["elastic_tau"]))
         self._zero3 = np.zeros(3)
+        self._kargs: tuple | None = None   # cached kernel arguments (see _kernel_args)
+        self._largs: tuple | None = None   # cached load-callback arguments (see _load_args)
+        self._strain = math.nan            # the compiled step's edge strain ...
+        self._strain_step = -1             # ... and the mj_step count it belongs to
+        self._radius_squared = (0.5 * self.params.diameter) ** 2   # m², twist-body inertia ½ m l r²
         self._rov_velocity = np.zeros(6)
         self.rebuilds = 0           # model rebuilds (= nodes_inserted + nodes_removed)
         self.nodes_inserted = 0     # vertices added by pay-out (edge splits)
@@ -215,6 +227,10 @@ class TetherScene:
         self.eadr = int(m.flex_edgeadr[self.flex_id])
         self.ne = int(m.flex_edgenum[self.flex_id])
         self._nonrigid = self._nonrigid_edges()   # edges with an equality row
+        ev = lay.variable_edge
+        #: the pay-out edge may merge into its neighbour (set_length's rule)
+        self._can_merge = bool(ev >= 1 and (ev - 1) not in ((0,) if (lay.has_rov and lay.rov_clamped) else ())
+                               and lay.rest.size > 2)
         self.plastic_adr = int(m.flex_plasticadr[self.flex_id]) if hasattr(m, "flex_plasticadr") else -1
         self.rov_id = m.body("rov_hull").id if lay.has_rov else -1
         if lay.has_rov:
@@ -349,25 +365,35 @@ class TetherScene:
             # settling towards the shared static state only: the hanging cable's slow swing is
             # nearly undamped in still fluid, and a residual swing at t = 0 shows in every output
             c += float(self.opts["settle_damping"]) * self.params.mass_per_length * float(np.mean(self.layout.rest))
-        X, V, Fv = self._cb_X, self._cb_V, self._cb_F
-        sd = self.data
-        held = self.rov_vertices
-        if held.size:
-            vel = self._rov_velocity
-            mujoco.mj_objectVelocity(self.model, sd, mujoco.mjtObj.mjOBJ_BODY, self.rov_id, vel, 0)
-            origin = sd.xpos[self.rov_id]
-        else:
-            origin, vel = self._zero3, self._rov_velocity
+        state, outputs, held = self._load_args()
+        if held:
+            mujoco.mj_objectVelocity(self.model, self.data, mujoco.mjtObj.mjOBJ_BODY, self.rov_id,
+                                     self._rov_velocity, 0)
         # the one compiled call: vertex state, loads (tetherlab.loads.distributed_load), out[free dofs] += F
-        passive_loads(self.params, self.time, sd.xpos, sd.xmat, self._vbody, self._vloc, sd.qvel, self.free,
-                      self.free_dof, held, origin, vel, self.layout.rest, c, X, V, Fv, out)
-        for i in held:
-            mujoco.mj_applyFT(m, d, Fv[i], self._zero3, X[i], self.rov_id, out)
+        passive_loads(self.params, self.time, *state, c, *outputs, out)
+        for F_i, X_i in held:
+            mujoco.mj_applyFT(m, d, F_i, self._zero3, X_i, self.rov_id, out)
         if self.external_rov_wrench is not None and self.rov_id >= 0:
             w = self.external_rov_wrench
             mujoco.mj_applyFT(m, d, w[:3], w[3:], d.xipos[self.rov_id], self.rov_id, out)
         self.cb_time += _time.perf_counter() - t0
         self.cb_calls += 1
+
+    def _load_args(self) -> tuple[tuple, tuple, list[tuple[FloatArray, FloatArray]]]:
+        """:func:`passive_loads`' per-build arguments and the (force, position) views of the
+        ROV-held vertices (cached like :meth:`_kernel_args`)."""
+        k = self._largs
+        if k is not None and k[0] is self.model and k[1] is self.data and k[2] is self.layout.rest:
+            return k[3]
+        sd = self.data
+        held = self.rov_vertices
+        origin = sd.xpos[self.rov_id] if held.size else self._zero3
+        state = (sd.xpos, sd.xmat, self._vbody, self._vloc, sd.qvel, self.free, self.free_dof, held, origin,
+                 self._rov_velocity, self.layout.rest)
+        outputs = (self._cb_X, self._cb_V, self._cb_F)
+        views = [(self._cb_F[i], self._cb_X[i]) for i in held]
+        self._largs = (self.model, self.data, self.layout.rest, (state, outputs, views))
+        return self._largs[3]
 
     def callback(self, m: mujoco.MjModel, d: mujoco.MjData) -> None:
         """``mjcb_passive``: add the shared external loads to ``qfrc_passive``."""
@@ -392,6 +418,7 @@ class TetherScene:
     def _apply_rest_lengths(self) -> None:
         """flexedge_length0 = l0 (1 + T/EA); bending/torsion records and twist inertia of the variable edge."""
         m = self.model
+        self._strain_step = -1   # the rest lengths change: a cached step strain no longer applies
         axial = bool(self.opts["axial_elasticity"])
         if axial:
             # relaxed towards l0 (1 + T/EA): the constraint answers a rest-length change
@@ -407,7 +434,7 @@ class TetherScene:
                      self.params.axial_stiffness, self.layout.variable_edge, self._damping_shift * self.payout_rate,
                      m.flexedge_length0[self.eadr:self.eadr + self.ne], m.flex_bending, self.bend_vertex,
                      self.EI_model, self.GJ_model, self.tw_edges, self.tw_body, 0.5 * self.params.mass_per_length,
-                     (0.5 * self.params.diameter) ** 2, m.body_inertia)
+                     self._radius_squared, m.body_inertia)
 
     def set_length(self, ell: float) -> None:
         """Pay out / haul in to deployed length ℓ (split/merge the variable edge when needed)."""
@@ -476,9 +503,11 @@ class TetherScene:
     def target_pose(self, t: float) -> tuple[FloatArray, FloatArray]:
         """Prescribed ROV position (m) and orientation quaternion at time t (roll about the static lower tangent)."""
         pos = np.asarray(self.sc.motion.vehicle_position(t), float)
+        if self._no_roll_quat is not None:
+            return pos, self._no_roll_quat.copy()
         ang = float(self.sc.motion.roll_angle(t))
         ax = self.static.lower_tangent
-        q = np.array([math.cos(ang / 2), *(math.sin(ang / 2) * ax / np.linalg.norm(ax))])
+        q = np.array([math.cos(ang / 2), *(math.sin(ang / 2) * ax / self._roll_axis_norm)])
         return pos, q
 
     def prepare_step(self, t_next: float, *, hold: bool = False, length: float | None = None,
@@ -532,13 +561,79 @@ class TetherScene:
         length, length_rate : float, optional
             ℓ(t_next) and dℓ/dt there, when the caller has them (the scenario's law otherwise).
         """
-        self.prepare_step(t_next, hold=hold, length=length, length_rate=length_rate)
-        self.settling = hold
-        try:
-            mujoco.mj_step(self.model, self.data)
-        finally:
-            self.settling = False
-        self.finish_step(t_next, hold=hold)
+        if hold or length is None or length_rate is None or not self._fast_path_ready():
+            self.prepare_step(t_next, hold=hold, length=length, length_rate=length_rate)
+            self.settling = hold
+            try:
+                mujoco.mj_step(self.model, self.data)
+            finally:
+                self.settling = False
+            self.finish_step(t_next, hold=hold)
+            return
+        self._step_compiled(t_next, float(length), float(length_rate))
+
+    def _fast_path_ready(self) -> bool:
+        """The compiled step applies: the tension filter runs and matches the edges."""
+        f = self._T_filtered
+        return f is not None and f.shape == self.tension_edges.shape
+
+    def _kernel_args(self) -> tuple[tuple, tuple]:
+        """The per-build arguments of :func:`before_step` and :func:`after_step` (cached).
+
+        Views of the model's and data's arrays stay valid while that model and data live; the
+        cache is dropped by a rebuild, a new MjData or a new filter array (only the ``efc_*``
+        rows, whose number changes, are fetched every step).
+        """
+        k = self._kargs
+        if k is not None and k[0] is self.model and k[1] is self.data and k[2] is self.layout.rest \
+                and k[3] is self._T_filtered:
+            return k[4], k[5]
+        m, d, lay = self.model, self.data, self.layout
+        axial = bool(self.opts["axial_elasticity"])
+        ev = lay.variable_edge
+        length0 = m.flexedge_length0[self.eadr:self.eadr + self.ne]
+        rod = (self.params, lay.rest, ev, self._T_filtered, axial, self._filter_gain, length0, m.flex_bending,
+               self.bend_vertex, self.EI_model, self.GJ_model, self.tw_edges, self.tw_body, m.body_inertia,
+               self._radius_squared)
+        before = (*rod[:3], self._can_merge, *rod[3:], bool(self.opts["added_mass"]), d.xpos, d.xmat, self._vbody,
+                  self._vloc, self.free, self.free_body, m.body_mass, lay.nominal)
+        after = (*rod, d.solver_niter, self.eq_id, self.weld_id if (self.with_target and lay.has_rov) else -1,
+                 self._nonrigid, self._impedance, d.flexedge_length[self.eadr:self.eadr + self.ne], d.qpos, self.dt)
+        self._kargs = (self.model, self.data, self.layout.rest, self._T_filtered, before, after)
+        return before, after
+
+    def _step_compiled(self, t_next: float, ell: float, rate: float) -> None:
+        """:meth:`prepare_step`, ``mj_step``, :meth:`finish_step` and :meth:`step_strain` with two
+        compiled calls (:func:`before_step`, :func:`after_step`).
+
+        The same operations in the same order as the general path (bit-identical); a split or
+        merge of the pay-out edge goes through :meth:`set_length` (a rebuild).
+        """
+        self.payout_rate = rate
+        before, _ = self._kernel_args()
+        code = before_step(*before, ell, self.tension_edges, self._damping_shift * rate)
+        if code != 0:
+            self.set_length(ell)             # split/merge (rebuild) or the error
+        d = self.data
+        if self.with_target:
+            pos, q = self.target_pose(t_next + self._weld_lead)
+            d.mocap_pos[self.mocap_id] = pos
+            d.mocap_quat[self.mocap_id] = q
+        if code != 0:
+            self._update_masses()
+        _, after = self._kernel_args()
+        mujoco.mj_step(self.model, d)
+        self.mj_steps += 1
+        self.time = t_next
+        T = self.tension_edges.copy()   # a new array: earlier readings may be held by callers
+        imp = self._impedance
+        imp[0], imp[1] = self._damping_shift, self._weld_lead
+        n, self._strain = after_step(*after, int(d.nisland), d.efc_type, d.efc_id, d.efc_KBIP, d.efc_force, T, rate)
+        self.newton_iterations += n
+        self._strain_step = self.mj_steps
+        self._damping_shift = float(imp[0])
+        self._weld_lead = float(imp[1])
+        self.tension_edges = T
 
     def _read_tension(self) -> None:
         """Edge tensions and the rows' B/(K imp) from the last constraint solve (compiled)."""
@@ -619,8 +714,10 @@ class TetherScene:
         rest length of the growing edge is already that of the new time plus the damping shift
         B/(K imp)·ℓ̇ (see :meth:`forward`); that lead, (h + B/(K imp))·ℓ̇, is a prescribed
         offset, not a stretch, and is added back before comparing. NaN when the strain or
-        ``qpos`` is not finite.
+        ``qpos`` is not finite. (The compiled step computes it with the step; it is reused.)
         """
+        if self._strain_step == self.mj_steps:
+            return self._strain
         return float(step_strain(self.data.flexedge_length[self.eadr:self.eadr + self.ne],
                                  self.model.flexedge_length0[self.eadr:self.eadr + self.ne], self.layout.variable_edge,
                                  (self.dt + self._damping_shift) * self.payout_rate, self.data.qpos))
