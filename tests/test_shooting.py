@@ -472,3 +472,38 @@ def test_compiled_boundary_conditions_match_the_numpy_specification(lower, upper
     before = pb.end_residual(y)
     pb.tol_position = 1e-6
     assert np.allclose(pb.end_residual(y)[:3], before[:3] / 100.0, rtol=1e-12)
+
+
+def _issue10_flexible_line(load_named, duration: float) -> Scenario:
+    """Issue 10's flexible line: EI = GJ = 0, 30 m, winch under water, vehicle accelerating away."""
+    return load_named("paper_acceleration").override({
+        "cable": {"bending_stiffness": 0.0, "torsional_stiffness": 0.0},
+        "winch": {"position": [0.0, 0.0, -1.0]},
+        "simulation": {"duration": duration, "segments": 40, "output_points": 41, "output_interval": 0.5}})
+
+
+def test_flexible_line_is_segmented_for_its_inertial_kappa_without_retries(load_named):
+    # κ = √(c μ_n/T)/Δt (κℓ ≈ 60 here) is the implicit step's, not bending's: the segments are
+    # sized so that every step converges first time (8 segments failed at every step before)
+    res = run(_issue10_flexible_line(load_named, 1.0), "shooting")
+    st = res.meta["step_stats"]
+    assert res.meta["kappa_l_max"] > 30.0
+    assert not any("retried" in w for w in res.stats.warnings), res.stats.warnings
+    assert all(u.startswith("multiple") for u in st["shooting"])
+    assert max(st["iterations"]) <= 10
+    assert np.all(np.isfinite(res.tension)) and np.all(res.tension > 0.0)
+
+
+def test_shared_static_state_warnings_reach_the_run_statistics(load_named, monkeypatch):
+    import dataclasses
+
+    real = shooting.static_state
+
+    def with_warning(sc, *args, **kwargs):
+        st = real(sc, *args, **kwargs)
+        return dataclasses.replace(st, info={**st.info, "warnings": ["statics: a test warning"]})
+
+    monkeypatch.setattr(shooting, "static_state", with_warning)
+    sc = load_named("catenary_two_media").override({"simulation": {"duration": 0.2, "output_interval": 0.1}})
+    res = run(sc, "shooting")
+    assert "statics: a test warning" in res.stats.warnings
