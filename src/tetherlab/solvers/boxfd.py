@@ -174,7 +174,10 @@ class _Problem:
     twist_offset: tuple[float, float] = (0.0, 0.0)
     #: Jacobians, residual evaluations, Newton iterations, line searches accepted at the floor
     counts: dict[str, int] = field(default_factory=lambda: {"jacobians": 0, "residuals": 0, "newton": 0, "floor": 0})
-    lu: tuple[Any, FloatArray, NDArray[np.int32]] | None = None
+    #: the kept factorised Jacobian (key, factors, pivots) of :func:`_boxfd_newton.newton`
+    lu: tuple[Any, FloatArray, NDArray[np.int64]] | None = None
+    #: dynamic row scales by node count
+    rsc_cache: dict[int, FloatArray] = field(default_factory=dict)
 
     @property
     def nb0(self) -> int:
@@ -561,7 +564,10 @@ def _step(pb: _Problem, m: _March, drive: _Drive, k: int, t_old: float, t_new: f
     vec = pb.vec.copy()
     if not free:
         vec[K.V_VV] = pb.P.T @ drive.vehicle_velocity[k]
-    rsc = pb.row_scales(m.X1.shape[0], static=False)
+    nn = m.X1.shape[0]
+    if nn not in pb.rsc_cache:  # the dynamic row scales depend on the node count only
+        pb.rsc_cache[nn] = pb.row_scales(nn, static=False)
+    rsc = pb.rsc_cache[nn]
     if m.X2 is None or m.dt_prev is None:
         X0 = m.X1.copy()
     else:  # linear extrapolation, scaled for unequal steps
