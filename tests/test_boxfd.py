@@ -59,6 +59,8 @@ STRING_STEPS_PER_PERIOD = 40
 #: and the largest out-of-plane position and motion at rest, m (it moved 1.6 m out of plane)
 TOL_NO_TORSION = 1e-6
 TOL_AT_REST_POSITION = 1e-9
+#: the compiled banded LU solve against scipy's on a random banded system (relative, ∞-norm)
+TOL_BAND_SOLVE = 1e-12
 
 
 def _static(sc: Scenario, segments: int, duration: float = 0.0) -> Scenario:
@@ -477,3 +479,26 @@ def test_slack_tether_under_water_starts_untwisted(load_named: Callable[[str], S
     assert float(np.max(np.abs(res.position[:, :, 0]))) < TOL_AT_REST_POSITION  # the supports' plane x = 0
     assert float(np.max(np.linalg.norm(res.position[-1] - res.position[0], axis=1))) < TOL_AT_REST_POSITION
     assert st.info["warnings"] and all(w in res.stats.warnings for w in st.info["warnings"])
+
+
+def test_compiled_banded_lu_solves_like_lapack() -> None:
+    """M3's compiled banded LU (LAPACK dgbtf2 with partial pivoting, transposed band) solves a
+    random banded system with small diagonal entries (so that rows are swapped) as scipy does."""
+    from scipy.linalg import solve_banded
+
+    from tetherlab.solvers import _boxfd_newton as NW
+
+    rng = np.random.default_rng(7)
+    n, kl, ku = 60, 5, 4
+    ab = rng.standard_normal((kl + ku + 1, n))
+    ab[ku] *= 1e-3  # weak diagonal: pivoting needed
+    b = rng.standard_normal(n)
+    lu = np.zeros((n, 2 * kl + ku + 1))
+    lu[:, kl:] = ab.T  # A(i, j) at lu[j, kl + ku + i − j]
+    piv = np.zeros(n, dtype=np.int64)
+    assert NW.band_lu(lu, kl, ku, piv) == 0
+    assert np.any(piv != np.arange(n))
+    x = b.copy()
+    NW.band_solve(lu, kl, ku, piv, x)
+    ref = solve_banded((kl, ku), ab, b)
+    assert np.max(np.abs(x - ref)) < TOL_BAND_SOLVE * np.max(np.abs(ref))
