@@ -10,7 +10,8 @@ every space–time cell [s_{j−1}, s_j] × [t_{i−1}, t_i] with the box averag
 (θ_t = ½ is Ablow & Schechter; ṡ_c ≠ 0 only for the growing top cell, whose centre moves in
 s). All nodes of one time level are solved together by Newton's method: the Jacobian is
 banded (block-bidiagonal), built by forward differences with two-colour grouping and
-factorised by LAPACK's banded LU (``dgbtrf``); the factorisation is reused across iterations
+factorised by a compiled banded LU with partial pivoting (LAPACK's ``dgbtf2`` algorithm; the
+whole iteration is one numba call, :mod:`._boxfd_newton`); the factorisation is reused across iterations
 and time steps while the scaled Newton step contracts by at least ~3× per iteration (option
 ``reuse_jacobian``; it is refreshed otherwise, on a failed line search, and whenever Δt, θ_t
 or the node count change); predictor X⁰ = 2X^{i−1} − X^{i−2} (scaled for unequal
@@ -47,10 +48,14 @@ through a constant offset at each end (exact for planar motion; for P ≠ I and
 out-of-plane motion the offset is frozen at the initial state).
 
 Initial state: :func:`tetherlab.statics.static_state` interpolated to the nodes with
-u = v = w = 0, then refined by one Newton solve of the *static* box equations, in which the
+u = v = w = 0 and a twist-free material frame (γ' = −θ' sin φ from the vehicle's imposed
+twist), then refined by one Newton solve of the *static* box equations, in which the
 positions (x, y, z) replace the velocities as unknowns and the end positions replace the
 velocity conditions (pinned–pinned for the bending variant; the winch clamp angle is then the
-refined static tangent).
+refined static tangent). The static state is the rod's without twist (M_t = 0: the winch is a
+swivel in the static solve), and the winch's twist condition is taken from it: the global
+geometric frame flips where a slack cable's tangent passes the vertical, so imposing zero
+global twist at both ends could twist the rod by π (issue #11's slack tether under water).
 
 Variable length: the top cell has the variable length l_N(t) = ℓ(t) − s_{N−1}; a node is
 inserted at l0 above node N−1 when l_N ≥ 1.5 l0 and node N−1 is removed when l_N < 0.5 l0
