@@ -239,6 +239,63 @@ def test_payout_out_and_back_in_keeps_length_and_the_compiled_mass() -> None:
     assert abs(scene.layout.n_vertices - 21) <= 1
 
 
+def _step_both(sc: Scenario, options: dict, n_steps: int) -> tuple[ms.TetherScene, ms.TetherScene]:
+    """The same scenario stepped by the general Python path and by the compiled step."""
+    general = ms.TetherScene(sc, options)
+    compiled = ms.TetherScene(sc, options)
+    dt = general.dt
+    for k in range(1, n_steps + 1):
+        t = k * dt
+        with ms.passive_callback(general.callback):
+            general.step(t)                                   # no length given: prepare/finish in Python
+            general_strain = general.step_strain()
+        with ms.passive_callback(compiled.callback):
+            compiled.step(t, length=float(sc.motion.length(t)), length_rate=float(sc.motion.length_rate(t)))
+            compiled_strain = compiled.step_strain()
+        assert compiled_strain == general_strain, k
+    return general, compiled
+
+
+@pytest.mark.parametrize("case", ["payout_out_and_in", "paper_acceleration"])
+def test_compiled_step_is_bit_identical_to_the_python_path(case: str) -> None:
+    """before_step/after_step do what prepare_step/finish_step do, in the same order: the same
+    bits in the state, the runtime model parameters and the readings, across splits and merges
+    (free end) and with the ROV weld and a clamped winch stub (paper_acceleration)."""
+    if case == "payout_out_and_in":
+        sc = _scenario(
+            _cable(length=10.0),
+            {"position": [0.0, 0.0, 12.0], "bending": "pinned",
+             "payout": {"time": [0.0, 2.0, 4.0], "length": [10.0, 12.0, 10.0]}},
+            {"kind": "free"}, duration=4.0, segments=20,
+        )
+        options, n_steps = {"max_strain": 1.0}, 800
+    else:
+        sc = load_scenario(SCENARIOS / "paper_acceleration.toml")
+        options, n_steps = {"vertices": 11, "settle": 0.1}, 300
+    general, compiled = _step_both(sc, options, n_steps)
+    if case == "payout_out_and_in":
+        assert compiled.nodes_inserted >= 3 and compiled.nodes_removed >= 3
+    for name in ("qpos", "qvel", "mocap_pos", "mocap_quat"):
+        assert np.array_equal(getattr(compiled.data, name), getattr(general.data, name)), name
+    for name in ("flexedge_length0", "body_mass", "body_inertia", "flex_bending"):
+        assert np.array_equal(getattr(compiled.model, name), getattr(general.model, name)), name
+    assert np.array_equal(compiled.tension_edges, general.tension_edges)
+    assert np.array_equal(compiled._T_filtered, general._T_filtered)
+    assert (compiled._damping_shift, compiled._weld_lead) == (general._damping_shift, general._weld_lead)
+    assert (compiled.mj_steps, compiled.newton_iterations, compiled.rebuilds) == \
+        (general.mj_steps, general.newton_iterations, general.rebuilds)
+
+
+def test_numpy_order_sum_has_numpy_bits() -> None:
+    """The compiled pay-out sum reproduces np.sum (pairwise, 8-way unrolled) bit for bit."""
+    from tetherlab.solvers._mujoco_rod import numpy_sum
+
+    rng = np.random.default_rng(7)
+    for n in (*range(0, 140), 255, 256, 257, 1000, 2001, 40000):
+        a = rng.standard_normal(n) * 10.0 ** rng.uniform(-3, 3)
+        assert numpy_sum(a) == np.sum(a), n
+
+
 # ---------------------------------------------------------------------------------------
 # hygiene and errors (rendering and the viewer: tests/test_render.py)
 # ---------------------------------------------------------------------------------------

@@ -112,65 +112,61 @@ _EQUALITY = int(mujoco.mjtConstraint.mjCNSTR_EQUALITY)
 
 
 @numba.njit(cache=True)
-def _block_sum(a: FloatArray, lo: int, n: int) -> float:
-    """numpy's leaf of the pairwise sum (n ≤ 128): sequential below 8, else 8 partial sums."""
-    if n < 8:
-        res = 0.0
-        for i in range(n):
-            res += a[lo + i]
-        return res
-    r = np.empty(8)
-    for j in range(8):
-        r[j] = a[lo + j]
-    i = 8
-    while i < n - (n % 8):
-        for j in range(8):
-            r[j] += a[lo + i + j]
-        i += 8
-    res = ((r[0] + r[1]) + (r[2] + r[3])) + ((r[4] + r[5]) + (r[6] + r[7]))
-    while i < n:
-        res += a[lo + i]
-        i += 1
-    return res
-
-
-@numba.njit(cache=True)
 def numpy_sum(a: FloatArray) -> float:
-    """Σ a in numpy's own order (pairwise over halves, 8-way unrolled leaves of ≤ 128), so that the
-    sum has numpy's bits. Non-recursive (an explicit stack), as a cached recursive kernel crashed.
+    """Σ a in numpy's own order, so that the sum has numpy's bits.
+
+    numpy sums a contiguous float64 array pairwise: halves split at n/2 rounded down to a
+    multiple of 8, leaves of ≤ 128 summed in 8 interleaved partial sums (sequentially below 8).
+    Non-recursive (an explicit stack; a cached recursive kernel crashed).
 
     Parameters
     ----------
     a : ndarray, shape (n,)
     """
-    lo_s = np.zeros(64, np.int64)
-    n_s = np.zeros(64, np.int64)
-    state = np.zeros(64, np.int64)   # 0: nothing summed, 1: left half pending, 2: right half pending
-    left = np.zeros(64)
+    frames = np.empty((64, 3), np.int64)   # (start, length, halves done) per pending node
+    left = np.empty(64)                    # the left half's sum of each pending node
     top = 0
-    lo_s[0], n_s[0], state[0] = 0, a.shape[0], 0
+    frames[0, 0], frames[0, 1], frames[0, 2] = 0, a.shape[0], 0
     value = 0.0
     while top >= 0:
-        n = n_s[top]
+        lo, n, done = frames[top, 0], frames[top, 1], frames[top, 2]
         if n <= 128:
-            value = _block_sum(a, lo_s[top], n)
+            if n < 8:
+                value = 0.0
+                for i in range(n):
+                    value += a[lo + i]
+            else:
+                r0, r1, r2, r3 = a[lo], a[lo + 1], a[lo + 2], a[lo + 3]
+                r4, r5, r6, r7 = a[lo + 4], a[lo + 5], a[lo + 6], a[lo + 7]
+                i = 8
+                while i < n - (n % 8):
+                    r0 += a[lo + i]
+                    r1 += a[lo + i + 1]
+                    r2 += a[lo + i + 2]
+                    r3 += a[lo + i + 3]
+                    r4 += a[lo + i + 4]
+                    r5 += a[lo + i + 5]
+                    r6 += a[lo + i + 6]
+                    r7 += a[lo + i + 7]
+                    i += 8
+                value = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+                while i < n:
+                    value += a[lo + i]
+                    i += 1
             top -= 1
-        elif state[top] == 0:
-            h = n // 2
-            h -= h % 8
-            state[top] = 1
-            top += 1
-            lo_s[top], n_s[top], state[top] = lo_s[top - 1], h, 0
             continue
-        elif state[top] == 1:
-            h = n // 2
-            h -= h % 8
+        h = n // 2
+        h -= h % 8
+        if done == 0:            # descend into the left half
+            frames[top, 2] = 1
+            top += 1
+            frames[top, 0], frames[top, 1], frames[top, 2] = lo, h, 0
+        elif done == 1:          # the left half is in value: keep it, descend into the right half
             left[top] = value
-            state[top] = 2
+            frames[top, 2] = 2
             top += 1
-            lo_s[top], n_s[top], state[top] = lo_s[top - 1] + h, n - h, 0
-            continue
-        else:
+            frames[top, 0], frames[top, 1], frames[top, 2] = lo + h, n - h, 0
+        else:                    # both halves summed
             value = left[top] + value
             top -= 1
     return value

@@ -21,6 +21,13 @@ follows the common ground:
   (isotropic approximation of C_a ρ A, normal-only in the continuum model).
 * **Axial elasticity**: the edge equality is (nearly) inextensible; each step the edge rest
   lengths are set to l0·(1 + T/EA) from the last tension, which gives the cable's EA.
+* **Per-step bookkeeping** (pay-out edge, tension filter, rest lengths, vertex masses, the
+  constraint rows' tension, the strain guard) is compiled: two calls per step around
+  ``mj_step`` (:func:`~tetherlab.solvers._mujoco_rod.before_step`,
+  :func:`~tetherlab.solvers._mujoco_rod.after_step`), bit-identical to the Python path that
+  the dm_control environment and the settling phase use; the pay-out law is evaluated once
+  for all step times. ``comparisons/speed_mujoco.py`` measures the full step against a bare
+  ``mj_step`` on the same model.
 * **Pay-out**: the edge next to the winch (below the winch stub when clamped) has a variable
   rest length ℓ(t) − Σ others; at 1.5 l it is split (new vertex inserted, model rebuilt with
   the state carried over), below 0.5 l merged (physics.md §3 rule, mujoco.md §4 approach 3).
