@@ -286,3 +286,27 @@ def test_shipped_example_and_helpers() -> None:
 
     raw = load_scenario(SCEN / "paper_compound.toml").raw
     assert tomllib.loads(toml_text(raw)) == raw
+
+
+def test_compare_and_bench_on_the_same_executor(external: str) -> None:
+    """compare and bench take --scheduler and run through tetherlab.executor: same Results bit for bit."""
+    from tetherlab import bench
+    from tetherlab.compare import compare
+    from tetherlab.evaluate import closed_form_reference
+    from tetherlab.executor import ClusterRunner, Executor
+
+    for cmd in (["compare", "x.toml"], ["bench"]):
+        assert cli.build_parser().parse_args([*cmd, "--scheduler", external]).scheduler == external
+    scenario = load_scenario(SCEN / "catenary_submerged.toml")
+    here = compare(scenario, methods=["boxfd"], parallel=False, write=False)
+    there = compare(scenario, methods=["boxfd"], write=False, scheduler=external)
+    assert there.interrupted is None and [r.label for r in there.runs] == [r.label for r in here.runs] and len(here.runs) == 2
+    for a, b in zip(here.runs, there.runs):
+        assert a.ok and b.ok and np.array_equal(a.result.tension, b.result.tension) and np.array_equal(a.result.position, b.result.position)
+        assert here.scores[a.label].tension_error == there.scores[b.label].tension_error
+    ref = closed_form_reference(scenario)
+    with Executor(external) as ex:
+        on_cluster = bench.run_point(scenario, "boxfd", "published", ref, sweep="space", h=1.0, runner=ClusterRunner(ex))
+    local = bench.run_point(scenario, "boxfd", "published", ref, sweep="space", h=1.0)
+    assert on_cluster.status == local.status == "ok" and on_cluster.tension_error == local.tension_error
+    assert on_cluster.steps == local.steps

@@ -611,6 +611,17 @@ def _split(s: str | None) -> list[str] | None:
     return [x.strip() for x in s.split(",") if x.strip()] if s else None
 
 
+def _run_bench_on(config: BenchConfig, partial: dict[str, Any], scheduler: str | None) -> dict[str, Any]:
+    """:func:`run_bench` here, or with every solve on Dask (``--scheduler ADDRESS`` / ``local`` /
+    ``$TETHERLAB_SCHEDULER``) through :class:`tetherlab.executor.Executor`, one at a time."""
+    from tetherlab.executor import ClusterRunner, Executor, wanted
+
+    if not wanted(scheduler):
+        return run_bench(config, progress=partial)
+    with Executor(scheduler, workers=1) as ex:  # a local cluster of one: bench solves one at a time
+        return run_bench(config, runner=ClusterRunner(ex), progress=partial)
+
+
 def bench_cli(args: Any) -> int:
     """``tetherlab bench [--methods a,b] [--scenarios x,y] [--quick] [--update-baselines] [--out DIR]``.
 
@@ -651,7 +662,7 @@ def bench_cli(args: Any) -> int:
     signum = None
     with catch_signals(raise_in_main=True):
         try:
-            report = run_bench(config, progress=partial)
+            report = _run_bench_on(config, partial, getattr(args, "scheduler", None))
         except Interrupted as exc:
             signum = exc.signum
     if signum is not None:

@@ -413,6 +413,7 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--reference", default=None, help="reference name (default: the scenario's closed form or converged M1)")
     c.add_argument("--out", default=None, help="output folder (default ./logs/<scenario>/)")
     c.add_argument("--serial", action="store_true", help="run the methods in this process, one after another")
+    c.add_argument("--scheduler", default=None, help="run on Dask: a scheduler address or 'local' (default $TETHERLAB_SCHEDULER, else local processes)")
     c.add_argument("-q", "--quiet", action="store_true")
     c.set_defaults(func=lambda a: _delegate("tetherlab.compare", "compare_cli", a))
 
@@ -422,6 +423,7 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--quick", action="store_true")
     b.add_argument("--update-baselines", action="store_true")
     b.add_argument("--out", default=None)
+    b.add_argument("--scheduler", default=None, help="solve on Dask: a scheduler address or 'local' (default $TETHERLAB_SCHEDULER, else here)")
     b.set_defaults(func=lambda a: _delegate("tetherlab.bench", "bench_cli", a))
 
     v = sub.add_parser("view", help="open MuJoCo's interactive viewer on the scenario's scene")

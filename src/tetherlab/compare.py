@@ -275,6 +275,7 @@ def compare(
     progress: bool = False,
     write: bool = True,
     announce: Callable[[str], None] | None = None,
+    scheduler: str | None = None,
 ) -> Comparison:
     """Run every method × variant on one scenario and compare them.
 
@@ -304,6 +305,10 @@ def compare(
     announce : callable, optional
         Receives one line per planned run, before any solving: the time step the method
         declares and its rule (and where the reference comes from).
+    scheduler : str, optional
+        Run on Dask through :class:`tetherlab.executor.Executor` (the executor of
+        ``tetherlab sweep``): a scheduler address or ``"local"``; default
+        ``$TETHERLAB_SCHEDULER`` when set, else spawned processes (:mod:`tetherlab.runner`).
 
     Raises
     ------
@@ -335,7 +340,7 @@ def compare(
         if want_converged and ref_result is not None:
             announce(f"reference: {converged_name(scenario)}, read from the cache")
     t0 = _time.perf_counter()
-    runs = run_methods(scenario, jobs, parallel=parallel, progress=progress)
+    runs = run_methods(scenario, jobs, parallel=parallel, progress=progress, scheduler=scheduler)
     t_methods = _time.perf_counter() - t0
     ref_run = runs.pop() if jobs[-1].reference else None
     if ref_run is not None and ref_run.result is not None:
@@ -604,6 +609,7 @@ def compare_cli(args: Any) -> int:
         parallel=not getattr(args, "serial", False),
         progress=not getattr(args, "quiet", False),
         announce=lambda line: print(line, flush=True),
+        scheduler=getattr(args, "scheduler", None),
     )
     print(cmp.markdown())
     for name, p in cmp.files.items():

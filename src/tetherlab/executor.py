@@ -35,8 +35,6 @@ from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from distributed.diagnostics.plugin import WorkerPlugin
-
 log = logging.getLogger(__name__)
 
 #: environment variable naming a running Dask scheduler
@@ -85,24 +83,20 @@ def default_workers() -> int:
         return max(1, os.cpu_count() or 1)
 
 
+#: the scheduler "address" that asks for a local cluster even where $TETHERLAB_SCHEDULER is set
+LOCAL: str = "local"
+
+
 def scheduler_address(explicit: str | None = None) -> str | None:
-    """The scheduler to use: ``explicit``, else ``$TETHERLAB_SCHEDULER``, else None (local)."""
-    return explicit or os.environ.get(SCHEDULER_ENV) or None
+    """The scheduler to use: ``explicit``, else ``$TETHERLAB_SCHEDULER``, else None (local);
+    ``"local"`` is None too."""
+    address = explicit or os.environ.get(SCHEDULER_ENV) or None
+    return None if address == LOCAL else address
 
 
-class _WorkerSetup(WorkerPlugin):  # type: ignore[misc]
-    """Worker plugin of local clusters: SIGINT ignored (this process decides), die with it.
-
-    Also applied to the worker processes a nanny starts again after one was lost."""
-
-    name = "tetherlab-worker-setup"
-
-    def setup(self, worker: Any) -> None:
-        with contextlib.suppress(ValueError):  # only possible in the main thread
-            signal.signal(signal.SIGINT, signal.SIG_IGN)
-        from tetherlab.runner import _die_with_parent
-
-        _die_with_parent()
+def wanted(explicit: str | None = None) -> bool:
+    """True when a command should run through Dask: ``--scheduler`` given or ``$TETHERLAB_SCHEDULER`` set."""
+    return bool(explicit or os.environ.get(SCHEDULER_ENV))
 
 
 @contextlib.contextmanager
@@ -152,6 +146,8 @@ class Executor:
         import dask
         from distributed import Client, LocalCluster
 
+        from tetherlab._dask_plugin import WorkerSetup
+
         dask.config.set({"distributed.admin.tick.limit": "60s"})  # a busy 2-core machine is not an error
         if not log.isEnabledFor(logging.DEBUG):  # Dask's own INFO/WARNING chatter only with tetherlab at DEBUG
             logging.getLogger("distributed").setLevel(logging.ERROR)
@@ -161,7 +157,7 @@ class Executor:
                                             host="127.0.0.1", scheduler_port=0, dashboard_address="127.0.0.1:0",
                                             silence_logs=logging.ERROR)
                 self.client = Client(self.cluster)
-                self.client.register_plugin(_WorkerSetup(), name=_WorkerSetup.name)
+                self.client.register_plugin(WorkerSetup(), name=WorkerSetup.name)
         else:
             self.client = Client(self.address, timeout="20s")
             threads = self.client.nthreads()
@@ -260,3 +256,56 @@ def _dashboard_available() -> bool:
     except ImportError:
         return False
     return True
+
+
+# ---------------------------------------------------------------------------------------
+# the tasks of compare and bench
+# ---------------------------------------------------------------------------------------
+
+
+def run_job(payload: tuple[dict[str, Any], str | None], job: Any, statics_cache: dict[str, Any]) -> dict[str, Any]:
+    """One :class:`tetherlab.runner.Job` in a worker: seed the parent's static state, run it
+    (one simulation per process at a time). Returns :func:`tetherlab.runner.execute`'s dict."""
+    from tetherlab.runner import execute
+
+    with one_at_a_time():
+        if statics_cache:
+            from tetherlab import statics
+
+            getattr(statics, "_CACHE", {}).update(statics_cache)
+        return execute(payload, job)
+
+
+def _solve(payload: tuple[dict[str, Any], str | None], method: str, variant: str | None, options: dict[str, Any] | None) -> Any:
+    from tetherlab import solvers
+    from tetherlab.scenario import Scenario
+
+    with one_at_a_time():
+        return solvers.run(Scenario.from_dict(payload[0], payload[1]), method, variant=variant, options=options)
+
+
+class ClusterRunner:
+    """A ``runner(scenario, method, variant=, options=) -> Result`` that solves on the executor's
+    cluster (``tetherlab bench``'s runner argument): a failure raised here as in
+    :func:`tetherlab.solvers.run`, an interrupt cancelling the task and stopping its worker.
+
+    Bench calls its runner one solve at a time and times each one after an untimed warm-up, so
+    every solve goes to the same worker process (another one only if that worker is lost): the
+    warm-up's JIT compilation is then not counted in the next timing."""
+
+    def __init__(self, executor: Executor) -> None:
+        self.executor = executor
+        workers = sorted(executor.client.scheduler_info().get("workers", {}))
+        self.worker = workers[0] if workers else None
+
+    def __call__(self, scenario: Any, method: str, *, variant: str | None = None, options: dict[str, Any] | None = None,
+                 progress: bool = False) -> Any:
+        payload = (scenario.raw, str(scenario.source) if scenario.source is not None else None)
+        fut = self.executor.client.submit(_solve, payload, method, variant, options, pure=False,
+                                          workers=[self.worker] if self.worker else None, allow_other_workers=True)
+        try:
+            return fut.result()
+        except KeyboardInterrupt:  # Ctrl-C, or the CLI's SIGTERM: stop the worker busy with it
+            with contextlib.suppress(Exception):
+                self.executor._stop([fut])
+            raise

@@ -19,6 +19,12 @@
   and leave the decision to the parent, and die with it if the parent is killed (Linux
   ``PR_SET_PDEATHSIG``). Finished jobs keep their Results; unfinished ones are marked
   ``interrupted``; :attr:`RunList.interrupted` holds the signal number. Nothing is retried.
+* **On Dask.** With ``scheduler`` (``--scheduler ADDRESS``, ``local``, or ``$TETHERLAB_SCHEDULER``)
+  the same jobs go through :class:`tetherlab.executor.Executor` instead of the spawned
+  processes: the static state is still solved here once and handed to every task, the jobs are
+  submitted longest first (Dask priorities), each runs alone in its worker process, and
+  SIGINT/SIGTERM cancel them and stop the busy workers. A worker lost mid-job is retried by the
+  scheduler there (the one difference).
 """
 
 from __future__ import annotations
@@ -370,6 +376,32 @@ def _run_parallel(scenario: Scenario, jobs: list[Job], workers: int, bar: Any) -
     return outcomes, caught.signum
 
 
+def _run_on_dask(scenario: Scenario, jobs: list[Job], scheduler: str | None, workers: int | None,
+                 bar: Any) -> tuple[list[dict[str, Any] | None], int | None]:
+    """The jobs through :class:`tetherlab.executor.Executor`: static state here once, longest first."""
+    import uuid
+
+    from tetherlab.executor import Call, Executor, run_job
+
+    payload = (scenario.raw, str(scenario.source) if scenario.source is not None else None)
+    statics_cache = _static_cache(scenario)
+    order = schedule(scenario, jobs)
+    run_id = uuid.uuid4().hex[:8]
+    calls = [Call(f"{run_id}-{k}-{jobs[k].label}", run_job, (payload, jobs[k], statics_cache), float(len(order) - rank))
+             for rank, k in enumerate(order)]
+    outcomes: list[dict[str, Any] | None] = [None] * len(jobs)
+
+    def done(i: int, out: dict[str, Any]) -> None:
+        k = order[i]
+        outcomes[k] = out
+        bar.set_postfix_str(jobs[k].method)
+        bar.update()
+
+    with Executor(scheduler, workers) as ex:
+        signum = ex.run(calls, done, desc=f"compare {scenario.name}", progress=False)
+    return outcomes, signum
+
+
 def _collect(proc: Any, conn: Any, t0: float, caught: _Caught) -> dict[str, Any] | None:
     """The outcome of a worker if it has one (or has died), else None."""
     if conn.poll():
@@ -396,6 +428,7 @@ def run_methods(
     parallel: bool = True,
     max_workers: int | None = None,
     progress: bool = False,
+    scheduler: str | None = None,
 ) -> RunList:
     """Run jobs, each in its own spawned process when ``parallel`` and there is more than one core.
 
@@ -411,6 +444,9 @@ def run_methods(
     progress : bool
         A progress bar over finished jobs (tqdm; silent when output is not a terminal); when
         serial, also each method's own progress bar.
+    scheduler : str, optional
+        Run on Dask (:mod:`tetherlab.executor`): a scheduler address, or ``"local"`` for a local
+        cluster; default ``$TETHERLAB_SCHEDULER`` when set, else the spawned processes above.
 
     Returns
     -------
@@ -419,11 +455,15 @@ def run_methods(
     """
     from tqdm.auto import tqdm
 
+    from tetherlab.executor import wanted
+
     jobs = [j if isinstance(j, Job) else Job(j[0], j[1]) for j in jobs]
     workers = max_workers or min(os.cpu_count() or 1, len(jobs))
     bar = tqdm(total=len(jobs), desc=f"compare {scenario.name}", unit="run", disable=None if progress else True)
     signum: int | None = None
-    if parallel and workers > 1 and len(jobs) > 1:
+    if wanted(scheduler):
+        outcomes, signum = _run_on_dask(scenario, jobs, scheduler, max_workers, bar)
+    elif parallel and workers > 1 and len(jobs) > 1:
         outcomes, signum = _run_parallel(scenario, jobs, workers, bar)
     else:
         payload = (scenario.raw, str(scenario.source) if scenario.source is not None else None)
