@@ -105,35 +105,37 @@ def _history(s: float, hk: np.ndarray, hc: np.ndarray, he: np.ndarray, par: np.n
             out[j] = w1 * a[j]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _load_and_inertia(
-    s: float, r: np.ndarray, t: np.ndarray, eps: float, wet: int, lp: LoadParams, par: np.ndarray,
-    hk: np.ndarray, hc: np.ndarray, he: np.ndarray, dvec: np.ndarray, work: np.ndarray, out: np.ndarray,
-    hrow: np.ndarray,
-) -> None:
-    """out = μ a − f (3 values): inertia minus the external load at one point.
+    s: float, rx: float, ry: float, rz: float, tx: float, ty: float, tz: float, eps: float, wet: int,
+    lp: LoadParams, par: np.ndarray, hk: np.ndarray, hc: np.ndarray, he: np.ndarray, nx: float, ny: float,
+    nz: float, work: np.ndarray, htab: np.ndarray, it: int, st: int,
+) -> tuple[float, float, float]:
+    """μ a − f (3 values): inertia minus the external load at one point (r, unit t, normal n).
 
-    ``hrow`` is the history (h_v, h_a) at s when it was tabulated (:func:`history_table`,
-    shape (6,)), else an empty array and the history is evaluated here.
+    The history (h_v, h_a) at s is ``htab[it, st]`` when tabulated (:func:`history_table`;
+    ``htab`` of shape (n_steps, 3, 6)), else (``htab`` of shape (1, 3, 0)) evaluated here.
+    Scalars in and out, no array views: this runs four times per RK4 step (inlined).
 
     f and the normal added mass come from :func:`tetherlab.loads.point_load` with the wet
     fraction 1.0 (water, ``wet`` = 1) or 0.0 (air): M1 switches the medium sharply at z = 0.
     μ a = m (a·t) t + (m + C_a ρ A)(a − (a·t) t) with V = c_v r + h_v, a = c_a V + h_a.
     """
     if par[P_DYN] > 0.0:
-        if hrow.shape[0] == 6:
-            hist = hrow
+        if htab.shape[2] == 6:
+            h0, h1, h2 = htab[it, st, 0], htab[it, st, 1], htab[it, st, 2]
+            h3, h4, h5 = htab[it, st, 3], htab[it, st, 4], htab[it, st, 5]
         else:
-            hist = work[0:6]
-            _history(s, hk, hc, he, par, work, hist)
+            _history(s, hk, hc, he, par, work, work[0:6])
+            h0, h1, h2, h3, h4, h5 = work[0], work[1], work[2], work[3], work[4], work[5]
         cv = par[P_CV]
         ca = par[P_BDF_A]
-        vx = cv * r[0] + hist[0]
-        vy = cv * r[1] + hist[1]
-        vz = cv * r[2] + hist[2]
-        ax = ca * vx + hist[3]
-        ay = ca * vy + hist[4]
-        az = ca * vz + hist[5]
+        vx = cv * rx + h0
+        vy = cv * ry + h1
+        vz = cv * rz + h2
+        ax = ca * vx + h3
+        ay = ca * vy + h4
+        az = ca * vz + h5
     else:
         vx = 0.0
         vy = 0.0
@@ -142,44 +144,37 @@ def _load_and_inertia(
         ay = 0.0
         az = 0.0
     ux, uy, uz = current_at(lp, par[P_TIME])
-    fx, fy, fz, added = point_load(lp, ux, uy, uz, 1.0 if wet == 1 else 0.0, t[0], t[1], t[2], vx, vy, vz,
-                                   math.sqrt(1.0 + eps), dvec[0], dvec[1], dvec[2])
+    fx, fy, fz, added = point_load(lp, ux, uy, uz, 1.0 if wet == 1 else 0.0, tx, ty, tz, vx, vy, vz,
+                                   math.sqrt(1.0 + eps), nx, ny, nz)
     if par[P_INERTIA] > 0.0 and par[P_DYN] > 0.0:
-        at = ax * t[0] + ay * t[1] + az * t[2]
+        at = ax * tx + ay * ty + az * tz
         mt = lp.mass_per_length
         mu_n = mt + added
-        out[0] = mt * at * t[0] + mu_n * (ax - at * t[0]) - fx
-        out[1] = mt * at * t[1] + mu_n * (ay - at * t[1]) - fy
-        out[2] = mt * at * t[2] + mu_n * (az - at * t[2]) - fz
-    else:
-        out[0] = -fx
-        out[1] = -fy
-        out[2] = -fz
+        return (mt * at * tx + mu_n * (ax - at * tx) - fx, mt * at * ty + mu_n * (ay - at * ty) - fy,
+                mt * at * tz + mu_n * (az - at * tz) - fz)
+    return -fx, -fy, -fz
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def rhs(s: float, y: np.ndarray, wet: int, flex: int, lp: LoadParams, par: np.ndarray, hk: np.ndarray,
-        hc: np.ndarray, he: np.ndarray, work: np.ndarray, dy: np.ndarray, hrow: np.ndarray) -> None:
+        hc: np.ndarray, he: np.ndarray, work: np.ndarray, dy: np.ndarray, htab: np.ndarray, it: int,
+        st: int) -> None:
     """dy/ds of the rod (15) or flexible (6) state at s in medium ``wet`` (1 water, 0 air).
 
-    ``hrow``: the tabulated history at s (shape (6,)) or an empty array (see :func:`_load_and_inertia`).
+    ``htab, it, st``: the tabulated history at s (see :func:`_load_and_inertia`).
     """
-    tmp = work[6:9]
     if flex == 1:
         Fx, Fy, Fz = y[3], y[4], y[5]
         T = math.sqrt(Fx * Fx + Fy * Fy + Fz * Fz)
-        t = work[9:12]
-        t[0] = Fx / T
-        t[1] = Fy / T
-        t[2] = Fz / T
+        tx = Fx / T
+        ty = Fy / T
+        tz = Fz / T
         eps = T / lp.axial_stiffness
-        dy[0] = (1.0 + eps) * t[0]
-        dy[1] = (1.0 + eps) * t[1]
-        dy[2] = (1.0 + eps) * t[2]
-        _load_and_inertia(s, y[0:3], t, eps, wet, lp, par, hk, hc, he, t, work, tmp, hrow)
-        dy[3] = tmp[0]
-        dy[4] = tmp[1]
-        dy[5] = tmp[2]
+        dy[0] = (1.0 + eps) * tx
+        dy[1] = (1.0 + eps) * ty
+        dy[2] = (1.0 + eps) * tz
+        dy[3], dy[4], dy[5] = _load_and_inertia(s, y[0], y[1], y[2], tx, ty, tz, eps, wet, lp, par, hk, hc, he,
+                                                tx, ty, tz, work, htab, it, st)
         return
     tx, ty, tz = y[3], y[4], y[5]
     Fx, Fy, Fz = y[6], y[7], y[8]
@@ -198,10 +193,8 @@ def rhs(s: float, y: np.ndarray, wet: int, flex: int, lp: LoadParams, par: np.nd
     dy[3] = ky * tz - kz * ty
     dy[4] = kz * tx - kx * tz
     dy[5] = kx * ty - ky * tx
-    _load_and_inertia(s, y[0:3], y[3:6], eps, wet, lp, par, hk, hc, he, y[12:15], work, tmp, hrow)
-    dy[6] = tmp[0]
-    dy[7] = tmp[1]
-    dy[8] = tmp[2]
+    dy[6], dy[7], dy[8] = _load_and_inertia(s, y[0], y[1], y[2], tx, ty, tz, eps, wet, lp, par, hk, hc, he,
+                                            y[12], y[13], y[14], work, htab, it, st)
     dy[9] = -(1.0 + eps) * (ty * Fz - tz * Fy)
     dy[10] = -(1.0 + eps) * (tz * Fx - tx * Fz)
     dy[11] = -(1.0 + eps) * (tx * Fy - ty * Fx)
@@ -231,19 +224,16 @@ def rk4_step(s: float, y: np.ndarray, hs: float, wet: int, flex: int, lp: LoadPa
     k3 = k[2]
     k4 = k[3]
     yt = k[4]
-    h0 = htab[it, 0]
-    h1 = htab[it, 1]
-    h2 = htab[it, 2]
-    rhs(s, y, wet, flex, lp, par, hk, hc, he, work, k1, h0)
+    rhs(s, y, wet, flex, lp, par, hk, hc, he, work, k1, htab, it, 0)
     for j in range(ny):
         yt[j] = y[j] + 0.5 * hs * k1[j]
-    rhs(s + 0.5 * hs, yt, wet, flex, lp, par, hk, hc, he, work, k2, h1)
+    rhs(s + 0.5 * hs, yt, wet, flex, lp, par, hk, hc, he, work, k2, htab, it, 1)
     for j in range(ny):
         yt[j] = y[j] + 0.5 * hs * k2[j]
-    rhs(s + 0.5 * hs, yt, wet, flex, lp, par, hk, hc, he, work, k3, h1)
+    rhs(s + 0.5 * hs, yt, wet, flex, lp, par, hk, hc, he, work, k3, htab, it, 1)
     for j in range(ny):
         yt[j] = y[j] + hs * k3[j]
-    rhs(s + hs, yt, wet, flex, lp, par, hk, hc, he, work, k4, h2)
+    rhs(s + hs, yt, wet, flex, lp, par, hk, hc, he, work, k4, htab, it, 2)
     for j in range(ny):
         out[j] = y[j] + hs / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
 
@@ -267,8 +257,10 @@ def free_tip_tangent(s: float, y: np.ndarray, lp: LoadParams, par: np.ndarray, h
     t = np.zeros(3)
     t[2] = 1.0
     g = np.empty(3)
+    notab = np.empty((1, 3, 0))
     for _it in range(500):
-        _load_and_inertia(s, y[0:3], t, 0.0, wet, lp, par, hk, hc, he, t, work, g, np.empty((1, 3, 0))[0, 0])
+        g[0], g[1], g[2] = _load_and_inertia(s, y[0], y[1], y[2], t[0], t[1], t[2], 0.0, wet, lp, par, hk, hc, he,
+                                             t[0], t[1], t[2], work, notab, 0, 0)
         n = math.sqrt(g[0] * g[0] + g[1] * g[1] + g[2] * g[2])
         if not n > 0.0:
             break
@@ -293,7 +285,7 @@ def _start_medium(s: float, y: np.ndarray, flex: int, lp: LoadParams, par: np.nd
         return 1
     if z > 0.0:
         return 0
-    rhs(s, y, 1, flex, lp, par, hk, hc, he, work, scratch, np.empty((1, 3, 0))[0, 0])
+    rhs(s, y, 1, flex, lp, par, hk, hc, he, work, scratch, np.empty((1, 3, 0)), 0, 0)
     return 1 if scratch[2] < 0.0 else 0
 
 
