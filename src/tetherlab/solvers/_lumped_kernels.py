@@ -115,6 +115,15 @@ def nodal_forces(
     seg_tension : ndarray, shape (cap − 1,)
         Output: segment tensions T_k, N.
     """
+    _nodal_forces(r, v, n, seg_len, top_rate, uc, lp, par, ipar, t_top, t_bot, work)
+
+
+@numba.njit(cache=True, inline="always", error_model="numpy", fastmath=_FASTMATH)
+def _nodal_forces(
+    r: FloatArray, v: FloatArray, n: int, seg_len: FloatArray, top_rate: float, uc: FloatArray, lp: LoadParams,
+    par: FloatArray, ipar: IntArray, t_top: FloatArray, t_bot: FloatArray, work: tuple,
+) -> None:
+    """:func:`nodal_forces`, inlined where it is called (the RK4 stages: no call per stage)."""
     force, mass_axial, mass_added, node_tangent, seg_dir, seg_stretch, seg_tension, seg_strain, seg_wet, seg_inv = work
     _segment_tensions(r, v, n, seg_len, top_rate, par, ipar, seg_dir, seg_stretch, seg_tension, seg_strain, seg_wet,
                       seg_inv)
@@ -321,7 +330,16 @@ def accelerations(
     The nodal mass matrix m Λ I + a (I − q̂q̂ᵀ) is inverted in closed form:
     M⁻¹ f = (f·q̂) q̂ / (mΛ) + (f − (f·q̂) q̂) / (mΛ + a).
     """
-    nodal_forces(r, v, n, seg_len, top_rate, uc, lp, par, ipar, t_top, t_bot, work)
+    _accelerations(r, v, n, seg_len, top_rate, uc, lp, par, ipar, t_top, t_bot, acc, work)
+
+
+@numba.njit(cache=True, inline="always", error_model="numpy", fastmath=_FASTMATH)
+def _accelerations(
+    r: FloatArray, v: FloatArray, n: int, seg_len: FloatArray, top_rate: float, uc: FloatArray, lp: LoadParams,
+    par: FloatArray, ipar: IntArray, t_top: FloatArray, t_bot: FloatArray, acc: FloatArray, work: tuple,
+) -> None:
+    """:func:`accelerations`, inlined where it is called."""
+    _nodal_forces(r, v, n, seg_len, top_rate, uc, lp, par, ipar, t_top, t_bot, work)
     force, mass_axial, mass_added, node_tangent = work[0], work[1], work[2], work[3]
     first = 0 if ipar[I_FREE_BOTTOM] != 0 else 1
     for c in range(3):
@@ -338,65 +356,6 @@ def accelerations(
         acc[i, 0] = fq * qx * ia + (force[i, 0] - fq * qx) * it
         acc[i, 1] = fq * qy * ia + (force[i, 1] - fq * qy) * it
         acc[i, 2] = fq * qz * ia + (force[i, 2] - fq * qz) * it
-
-
-@numba.njit(cache=True, error_model="numpy")
-def static_jacobian(
-    r: FloatArray,
-    v: FloatArray,
-    n: int,
-    seg_len: FloatArray,
-    uc: FloatArray,
-    lp: LoadParams,
-    par: FloatArray,
-    ipar: IntArray,
-    t_top: FloatArray,
-    t_bot: FloatArray,
-    first: int,
-    h: float,
-    f_out: FloatArray,
-    J_out: FloatArray,
-    work: tuple,
-) -> None:
-    """Static force on the free nodes and its central-difference Jacobian (the Newton start).
-
-    Parameters
-    ----------
-    r, v, n, seg_len, uc, lp, par, ipar, t_top, t_bot, work : see :func:`nodal_forces`
-        (``r`` is perturbed and restored; the caller sets ``v`` to zero).
-    first : int
-        First free node (0 for a free lower end, else 1); the free nodes are first .. n−2.
-    h : float
-        Finite-difference step, m. Central differences: with a stiff EA the stretch of a
-        transverse perturbation (∝ h²) would swamp a one-sided difference.
-    f_out : ndarray, shape (m,), m = 3 (n − 1 − first)
-        Output: the force on the free nodes, node-major, N.
-    J_out : ndarray, shape (m, m)
-        Output: ∂f/∂r of the free nodes, N/m.
-    """
-    force = work[0]
-    nodal_forces(r, v, n, seg_len, 0.0, uc, lp, par, ipar, t_top, t_bot, work)
-    m = 3 * (n - 1 - first)
-    for i in range(first, n - 1):
-        for c in range(3):
-            f_out[3 * (i - first) + c] = force[i, c]
-    for col in range(m):
-        jn = first + col // 3
-        cc = col % 3
-        x0 = r[jn, cc]
-        r[jn, cc] = x0 + h
-        nodal_forces(r, v, n, seg_len, 0.0, uc, lp, par, ipar, t_top, t_bot, work)
-        for i in range(first, n - 1):
-            for c in range(3):
-                J_out[3 * (i - first) + c, col] = force[i, c]
-        r[jn, cc] = x0 - h
-        nodal_forces(r, v, n, seg_len, 0.0, uc, lp, par, ipar, t_top, t_bot, work)
-        for i in range(first, n - 1):
-            for c in range(3):
-                J_out[3 * (i - first) + c, col] = (J_out[3 * (i - first) + c, col] - force[i, c]) / (2.0 * h)
-        r[jn, cc] = x0
-    # leave the outputs of nodal_forces for the unperturbed state
-    nodal_forces(r, v, n, seg_len, 0.0, uc, lp, par, ipar, t_top, t_bot, work)
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -550,7 +509,7 @@ def _band_solve(A: FloatArray, b: FloatArray, kl: int, ku: int) -> bool:
     return True
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", fastmath=_FASTMATH)
 def integrate(
     r: FloatArray,
     v: FloatArray,
@@ -669,49 +628,27 @@ def _rk4_step(
     2k3 + k4). The top segment's unstretched length follows ℓ(t) − (the others) at each stage;
     a prescribed lower end is set from the tables at each stage and after the step.
     """
-    r1, v1, k1r, k1v, k2r, k2v, k3r, k3v, k4v = scratch
-    # stage 1
-    seg_len[n - 2] = tab_len[j0] - fixed
-    if not free_bottom:
-        for c in range(3):
-            r[0, c] = tab_rb[j0, c]
-            v[0, c] = tab_vb[j0, c]
-    accelerations(r, v, n, seg_len, tab_rate[j0], tab_uc[j0], lp, par, ipar, t_top, t_bot, k1v, work)
-    for i in range(n):
-        for c in range(3):
-            k1r[i, c] = v[i, c]
-            r1[i, c] = r[i, c] + 0.5 * dt * v[i, c]
-            v1[i, c] = v[i, c] + 0.5 * dt * k1v[i, c]
-    # stage 2
-    seg_len[n - 2] = tab_len[j0 + 1] - fixed
-    if not free_bottom:
-        for c in range(3):
-            r1[0, c] = tab_rb[j0 + 1, c]
-            v1[0, c] = tab_vb[j0 + 1, c]
-    accelerations(r1, v1, n, seg_len, tab_rate[j0 + 1], tab_uc[j0 + 1], lp, par, ipar, t_top, t_bot, k2v, work)
-    for i in range(n):
-        for c in range(3):
-            k2r[i, c] = v1[i, c]
-            r1[i, c] = r[i, c] + 0.5 * dt * v1[i, c]
-            v1[i, c] = v[i, c] + 0.5 * dt * k2v[i, c]
-    # stage 3
-    if not free_bottom:
-        for c in range(3):
-            r1[0, c] = tab_rb[j0 + 1, c]
-            v1[0, c] = tab_vb[j0 + 1, c]
-    accelerations(r1, v1, n, seg_len, tab_rate[j0 + 1], tab_uc[j0 + 1], lp, par, ipar, t_top, t_bot, k3v, work)
-    for i in range(n):
-        for c in range(3):
-            k3r[i, c] = v1[i, c]
-            r1[i, c] = r[i, c] + dt * v1[i, c]
-            v1[i, c] = v[i, c] + dt * k3v[i, c]
-    # stage 4
-    seg_len[n - 2] = tab_len[j0 + 2] - fixed
-    if not free_bottom:
-        for c in range(3):
-            r1[0, c] = tab_rb[j0 + 2, c]
-            v1[0, c] = tab_vb[j0 + 2, c]
-    accelerations(r1, v1, n, seg_len, tab_rate[j0 + 2], tab_uc[j0 + 2], lp, par, ipar, t_top, t_bot, k4v, work)
+    r1, v1 = scratch[0], scratch[1]
+    for stage in range(4):
+        j = j0 + (stage + 1) // 2  # stage times t, t + Δt/2, t + Δt/2, t + Δt
+        rs = r if stage == 0 else r1
+        vs = v if stage == 0 else v1
+        seg_len[n - 2] = tab_len[j] - fixed
+        if not free_bottom:
+            for c in range(3):
+                rs[0, c] = tab_rb[j, c]
+                vs[0, c] = tab_vb[j, c]
+        kv = scratch[3 + 2 * stage] if stage < 3 else scratch[8]
+        _accelerations(rs, vs, n, seg_len, tab_rate[j], tab_uc[j], lp, par, ipar, t_top, t_bot, kv, work)
+        if stage < 3:
+            kr = scratch[2 + 2 * stage]
+            h = 0.5 * dt if stage < 2 else dt
+            for i in range(n):
+                for c in range(3):
+                    kr[i, c] = vs[i, c]
+                    r1[i, c] = r[i, c] + h * vs[i, c]
+                    v1[i, c] = v[i, c] + h * kv[i, c]
+    k1r, k1v, k2r, k2v, k3r, k3v, k4v = scratch[2], scratch[3], scratch[4], scratch[5], scratch[6], scratch[7], scratch[8]
     h6 = dt / 6.0
     for i in range(n):
         for c in range(3):

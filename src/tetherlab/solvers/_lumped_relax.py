@@ -4,7 +4,7 @@ Private to :mod:`.lumped`. The nodes arrive on the shared static state (the flex
 the flexible variant); :func:`relax` then solves the discrete statics F(r_free) = 0 at rest:
 
 1. **Newton** on the free-node positions with the central-difference Jacobian assembled in
-   compiled code (:func:`._lumped_kernels.static_jacobian`), the no-compression switch off so
+   compiled code (:func:`static_jacobian`), the no-compression switch off so
    that the residual is smooth (exact for a cable whose segments all end in tension). A step
    is halved until the force residual norm decreases; if that needs λ < 1/8, the search
    restarts and also accepts Deuflhard's natural monotonicity test,
@@ -24,9 +24,11 @@ from __future__ import annotations
 import math
 from typing import TYPE_CHECKING, Any
 
+import numba
 import numpy as np
 from numpy.typing import NDArray
 
+from tetherlab.loads import LoadParams
 from tetherlab.solvers import SolverError
 from tetherlab.solvers import _lumped_kernels as K
 
@@ -34,6 +36,7 @@ if TYPE_CHECKING:  # pragma: no cover
     from tetherlab.solvers.lumped import LumpedModel
 
 FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
 
 #: s of pseudo-time between residual checks of the dynamic relaxation
 RELAX_CHUNK = 0.25
@@ -127,7 +130,7 @@ def newton(model: LumpedModel, uc: FloatArray, max_iter: int = NEWTON_MAX_ITER) 
     length = float(np.sum(model.seg_len[: model.n - 1]))
     try:
         for it in range(max_iter + 1):
-            K.static_jacobian(model.r, model.v, model.n, model.seg_len, ucf, model.lp, model.par, model.ipar,
+            static_jacobian(model.r, model.v, model.n, model.seg_len, ucf, model.lp, model.par, model.ipar,
                               model.t_top, model.t_bot, first, h, f, J, model._work)
             res = float(np.max(np.abs(f) / scale)) if m else 0.0
             if not math.isfinite(res):
@@ -211,3 +214,62 @@ def dynamic_relax(model: LumpedModel, uc: FloatArray) -> tuple[float, bool]:
     finally:
         model.t, model.steps, model.dt_min = t0, steps0, dt0
     return elapsed, bool(residual > s.relax_tolerance)
+
+
+@numba.njit(cache=True, error_model="numpy")
+def static_jacobian(
+    r: FloatArray,
+    v: FloatArray,
+    n: int,
+    seg_len: FloatArray,
+    uc: FloatArray,
+    lp: LoadParams,
+    par: FloatArray,
+    ipar: IntArray,
+    t_top: FloatArray,
+    t_bot: FloatArray,
+    first: int,
+    h: float,
+    f_out: FloatArray,
+    J_out: FloatArray,
+    work: tuple,
+) -> None:
+    """Static force on the free nodes and its central-difference Jacobian (the Newton start).
+
+    Parameters
+    ----------
+    r, v, n, seg_len, uc, lp, par, ipar, t_top, t_bot, work : see :func:`._lumped_kernels.nodal_forces`
+        (``r`` is perturbed and restored; the caller sets ``v`` to zero).
+    first : int
+        First free node (0 for a free lower end, else 1); the free nodes are first .. n−2.
+    h : float
+        Finite-difference step, m. Central differences: with a stiff EA the stretch of a
+        transverse perturbation (∝ h²) would swamp a one-sided difference.
+    f_out : ndarray, shape (m,), m = 3 (n − 1 − first)
+        Output: the force on the free nodes, node-major, N.
+    J_out : ndarray, shape (m, m)
+        Output: ∂f/∂r of the free nodes, N/m.
+    """
+    force = work[0]
+    K.nodal_forces(r, v, n, seg_len, 0.0, uc, lp, par, ipar, t_top, t_bot, work)
+    m = 3 * (n - 1 - first)
+    for i in range(first, n - 1):
+        for c in range(3):
+            f_out[3 * (i - first) + c] = force[i, c]
+    for col in range(m):
+        jn = first + col // 3
+        cc = col % 3
+        x0 = r[jn, cc]
+        r[jn, cc] = x0 + h
+        K.nodal_forces(r, v, n, seg_len, 0.0, uc, lp, par, ipar, t_top, t_bot, work)
+        for i in range(first, n - 1):
+            for c in range(3):
+                J_out[3 * (i - first) + c, col] = force[i, c]
+        r[jn, cc] = x0 - h
+        K.nodal_forces(r, v, n, seg_len, 0.0, uc, lp, par, ipar, t_top, t_bot, work)
+        for i in range(first, n - 1):
+            for c in range(3):
+                J_out[3 * (i - first) + c, col] = (J_out[3 * (i - first) + c, col] - force[i, c]) / (2.0 * h)
+        r[jn, cc] = x0
+    # leave the outputs of nodal_forces for the unperturbed state
+    K.nodal_forces(r, v, n, seg_len, 0.0, uc, lp, par, ipar, t_top, t_bot, work)
