@@ -262,6 +262,40 @@ def _score_all(cmp: Comparison, good: Sequence[Run]) -> None:
             log.warning("%s not scored: %s", r.label, exc)
 
 
+def _body_capable(
+    scenario: Scenario, plan: list[tuple[str, str | None]], announce: Callable[[str], None] | None
+) -> list[tuple[str, str | None]]:
+    """The planned runs whose method can solve the scenario's lower end (before any solving).
+
+    A body lower end (``[lower_end] kind = "body"``) is left out for a method without a body
+    model, with one announced line; when no planned method has one, the refusal is raised.
+
+    Raises
+    ------
+    ScenarioError
+        Every planned method lacks the body model the scenario needs.
+    """
+    from tetherlab import solvers
+
+    kept: list[tuple[str, str | None]] = []
+    refused: dict[str, ScenarioError] = {}
+    for method, variant in plan:
+        try:
+            solvers.check_body_support(solvers.method_spec(method), scenario)
+        except ScenarioError as exc:
+            refused.setdefault(method, exc)
+            continue
+        except (ImportError, AttributeError):
+            pass  # planned anyway: its run fails and is reported (plan_runs)
+        kept.append((method, variant))
+    if refused and not kept:
+        raise next(iter(refused.values()))
+    if announce is not None:
+        for method in refused:
+            announce(f"{method}: left out: it has no body model for this scenario's lower end (docs/vehicle.md)")
+    return kept
+
+
 def compare(
     scenario: Scenario | str | Path,
     methods: Sequence[str] | None = None,
@@ -318,7 +352,7 @@ def compare(
     t_all = _time.perf_counter()
     if not isinstance(scenario, Scenario):
         scenario = load_scenario(scenario)
-    plan = plan_runs(methods, variants)
+    plan = _body_capable(scenario, plan_runs(methods, variants), announce)
     mode = reference_mode(reference, plan)
     out = Path(out_dir) if out_dir is not None else Path("logs") / scenario.name
     if write:
