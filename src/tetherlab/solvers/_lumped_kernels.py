@@ -115,19 +115,20 @@ def nodal_forces(
     seg_tension : ndarray, shape (cap − 1,)
         Output: segment tensions T_k, N.
     """
-    _nodal_forces(r, v, n, seg_len, top_rate, uc, lp, par, ipar, t_top, t_bot, work)
+    _nodal_forces(r, v, n, seg_len, top_rate, uc[0], uc[1], uc[2], lp, par, ipar, t_top, t_bot, work)
 
 
 @numba.njit(cache=True, inline="always", error_model="numpy", fastmath=_FASTMATH)
 def _nodal_forces(
-    r: FloatArray, v: FloatArray, n: int, seg_len: FloatArray, top_rate: float, uc: FloatArray, lp: LoadParams,
-    par: FloatArray, ipar: IntArray, t_top: FloatArray, t_bot: FloatArray, work: tuple,
+    r: FloatArray, v: FloatArray, n: int, seg_len: FloatArray, top_rate: float, ux: float, uy: float, uz: float,
+    lp: LoadParams, par: FloatArray, ipar: IntArray, t_top: FloatArray, t_bot: FloatArray, work: tuple,
 ) -> None:
-    """:func:`nodal_forces`, inlined where it is called (the RK4 stages: no call per stage)."""
+    """:func:`nodal_forces`, inlined where it is called (the RK4 stages: no call per stage), with the
+    current as three scalars (no array view, whose reference count costs a pair of atomics)."""
     force, mass_axial, mass_added, node_tangent, seg_dir, seg_stretch, seg_tension, seg_strain, seg_wet, seg_inv = work
     _segment_tensions(r, v, n, seg_len, top_rate, par, ipar, seg_dir, seg_stretch, seg_tension, seg_strain, seg_wet,
                       seg_inv)
-    _node_loads(r, v, n, seg_len, uc, lp, seg_dir, seg_tension, seg_strain, seg_wet, force, mass_axial, mass_added,
+    _node_loads(r, v, n, seg_len, ux, uy, uz, lp, seg_dir, seg_tension, seg_strain, seg_wet, force, mass_axial, mass_added,
                 node_tangent)
     if ipar[I_BENDING] != 0:
         _bending_forces(force, seg_dir, seg_inv, seg_len, n, lp.bending_stiffness, par, ipar, t_top, t_bot)
@@ -177,7 +178,7 @@ def _segment_tensions(
 
 @numba.njit(cache=True, inline="always", error_model="numpy", fastmath=_FASTMATH)
 def _node_loads(
-    r: FloatArray, v: FloatArray, n: int, seg_len: FloatArray, uc: FloatArray, lp: LoadParams,
+    r: FloatArray, v: FloatArray, n: int, seg_len: FloatArray, ux: float, uy: float, uz: float, lp: LoadParams,
     seg_dir: FloatArray, seg_tension: FloatArray, seg_strain: FloatArray, seg_wet: FloatArray, force: FloatArray,
     mass_axial: FloatArray, mass_added: FloatArray, node_tangent: FloatArray,
 ) -> None:
@@ -224,7 +225,7 @@ def _node_loads(
         # weight, buoyancy, drag (wet share in water relative to the current, dry share in
         # still air) and added mass per unit length: the shared kernel, times Λ_i
         fx, fy, fz, ma = point_load(
-            lp, uc[0], uc[1], uc[2], lw / lt, tx, ty, tz, v[i, 0], v[i, 1], v[i, 2], math.sqrt(1.0 + strain), 0.0, 0.0, 0.0,
+            lp, ux, uy, uz, lw / lt, tx, ty, tz, v[i, 0], v[i, 1], v[i, 2], math.sqrt(1.0 + strain), 0.0, 0.0, 0.0,
         )
         mass_axial[i] = lp.mass_per_length * lt
         mass_added[i] = ma * lt
@@ -330,16 +331,16 @@ def accelerations(
     The nodal mass matrix m Λ I + a (I − q̂q̂ᵀ) is inverted in closed form:
     M⁻¹ f = (f·q̂) q̂ / (mΛ) + (f − (f·q̂) q̂) / (mΛ + a).
     """
-    _accelerations(r, v, n, seg_len, top_rate, uc, lp, par, ipar, t_top, t_bot, acc, work)
+    _accelerations(r, v, n, seg_len, top_rate, uc[0], uc[1], uc[2], lp, par, ipar, t_top, t_bot, acc, work)
 
 
 @numba.njit(cache=True, inline="always", error_model="numpy", fastmath=_FASTMATH)
 def _accelerations(
-    r: FloatArray, v: FloatArray, n: int, seg_len: FloatArray, top_rate: float, uc: FloatArray, lp: LoadParams,
-    par: FloatArray, ipar: IntArray, t_top: FloatArray, t_bot: FloatArray, acc: FloatArray, work: tuple,
+    r: FloatArray, v: FloatArray, n: int, seg_len: FloatArray, top_rate: float, ux: float, uy: float, uz: float,
+    lp: LoadParams, par: FloatArray, ipar: IntArray, t_top: FloatArray, t_bot: FloatArray, acc: FloatArray, work: tuple,
 ) -> None:
-    """:func:`accelerations`, inlined where it is called."""
-    _nodal_forces(r, v, n, seg_len, top_rate, uc, lp, par, ipar, t_top, t_bot, work)
+    """:func:`accelerations`, inlined where it is called (the current as three scalars)."""
+    _nodal_forces(r, v, n, seg_len, top_rate, ux, uy, uz, lp, par, ipar, t_top, t_bot, work)
     force, mass_axial, mass_added, node_tangent = work[0], work[1], work[2], work[3]
     first = 0 if ipar[I_FREE_BOTTOM] != 0 else 1
     for c in range(3):
@@ -639,7 +640,8 @@ def _rk4_step(
                 rs[0, c] = tab_rb[j, c]
                 vs[0, c] = tab_vb[j, c]
         kv = scratch[3 + 2 * stage] if stage < 3 else scratch[8]
-        _accelerations(rs, vs, n, seg_len, tab_rate[j], tab_uc[j], lp, par, ipar, t_top, t_bot, kv, work)
+        _accelerations(rs, vs, n, seg_len, tab_rate[j], tab_uc[j, 0], tab_uc[j, 1], tab_uc[j, 2], lp, par, ipar,
+                       t_top, t_bot, kv, work)
         if stage < 3:
             kr = scratch[2 + 2 * stage]
             h = 0.5 * dt if stage < 2 else dt
