@@ -89,11 +89,21 @@ def _deterministic(rows: list[dict]) -> list[tuple]:
 
 
 @pytest.fixture(scope="module")
-def six(tmp_path_factory: pytest.TempPathFactory) -> dict:
-    """(a)'s sweep on a LocalCluster of 2 worker processes, shared by (b) and (d)."""
+def local():
+    """A LocalCluster of 2 worker processes (one thread each), shared by (a) and (d)."""
+    from tetherlab.executor import Executor
+
+    with Executor(workers=2) as ex:
+        assert len(ex.worker_pids()) == 2 and set(ex.client.nthreads().values()) == {1}
+        yield ex
+
+
+@pytest.fixture(scope="module")
+def six(tmp_path_factory: pytest.TempPathFactory, local) -> dict:
+    """(a)'s sweep on the LocalCluster, shared by (b) and (d)."""
     folder = tmp_path_factory.mktemp("six")
     spec = load_sweep(_sweep_file(folder, SIX))
-    run = run_sweep(spec, folder / "out", workers=2, progress=False)
+    run = run_sweep(spec, folder / "out", executor=local, progress=False)
     return {"folder": folder, "spec": spec, "run": run, "rows": read_table(folder / "out" / "table.parquet")}
 
 
@@ -126,16 +136,16 @@ def test_a_local_cluster_matches_tetherlab_run(six: dict, tmp_path: Path, capsys
     assert [p.name for p in rrd] == ["case_0.rrd"] and rrd[0].stat().st_size > 1000
 
 
-def test_d_resume_recomputes_exactly_the_deleted(six: dict) -> None:
+def test_d_resume_recomputes_exactly_the_deleted(six: dict, local) -> None:
     out = six["folder"] / "out"
     again = run_sweep(six["spec"], out, workers=2, progress=False, figures=False)
-    assert again.computed == []  # everything stored: no cluster needed
+    assert again.computed == []  # everything stored: no cluster started
     store = Store(out / "store")
     gone = [six["rows"][1]["key"], six["rows"][4]["key"]]
     kept = {k: store.folder(k).joinpath(ROW).stat().st_mtime_ns for k in store.keys() if k not in gone}
     for k in gone:
         store.remove(k)
-    resumed = run_sweep(six["spec"], out, workers=2, progress=False, figures=False)
+    resumed = run_sweep(six["spec"], out, executor=local, progress=False, figures=False)
     assert sorted(resumed.computed) == sorted(gone)
     assert {k: store.folder(k).joinpath(ROW).stat().st_mtime_ns for k in kept} == kept
     assert _deterministic(read_table(out / "table.parquet")) == _deterministic(six["rows"])
@@ -184,7 +194,7 @@ def test_b_external_scheduler(six: dict, external: str, tmp_path: Path, capsys: 
 def test_c_worker_killed_mid_task(external: str, tmp_path: Path) -> None:
     from distributed import Client
 
-    spec = load_sweep(_sweep_file(tmp_path, _tank(6.0)))
+    spec = load_sweep(_sweep_file(tmp_path, _tank(4.0)))
     box: dict = {}
     thread = threading.Thread(target=lambda: box.update(run=run_sweep(spec, tmp_path / "out", scheduler=external, progress=False,
                                                                        figures=False)))
@@ -211,7 +221,7 @@ def test_c_worker_killed_mid_task(external: str, tmp_path: Path) -> None:
 
 
 def test_e_ctrl_c_stops_the_cluster_and_leaves_the_store_consistent(tmp_path: Path) -> None:
-    sweep = _sweep_file(tmp_path, _tank(8.0, "[0.05, 0.1, 0.15, 0.2, 0.25, 0.3, 0.35, 0.4, 0.45, 0.5]"))
+    sweep = _sweep_file(tmp_path, _tank(5.0, "[0.05, 0.1, 0.15, 0.2, 0.25, 0.3, 0.35, 0.4, 0.45, 0.5]"))
     out = tmp_path / "out"
     proc = subprocess.Popen([shutil.which("tetherlab") or "tetherlab", "sweep", str(sweep), "--workers", "2", "--out", str(out), "-q"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True, cwd=tmp_path)
@@ -310,3 +320,29 @@ def test_compare_and_bench_on_the_same_executor(external: str) -> None:
     local = bench.run_point(scenario, "boxfd", "published", ref, sweep="space", h=1.0)
     assert on_cluster.status == local.status == "ok" and on_cluster.tension_error == local.tension_error
     assert on_cluster.steps == local.steps
+
+
+def test_e_ctrl_c_on_a_remote_cluster_stops_its_busy_workers(external: str, tmp_path: Path) -> None:
+    """The client interrupted: pending tasks cancelled, the worker busy with one restarted by its nanny."""
+    from distributed import Client
+
+    sweep = _sweep_file(tmp_path, _tank(5.0, "[0.05, 0.1, 0.15, 0.2, 0.25, 0.3, 0.35, 0.4, 0.45, 0.5]"))
+    store = Store(tmp_path / "out" / "store")
+    with Client(external, timeout="30s") as client:
+        before = client.run(os.getpid)
+        proc = subprocess.Popen([shutil.which("tetherlab") or "tetherlab", "sweep", str(sweep), "--scheduler", external,
+                                 "--out", str(tmp_path / "out"), "-q"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                text=True, start_new_session=True)
+        deadline = time.monotonic() + 120
+        while not store.keys() and proc.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.1)
+        busy = {w for w, ks in client.processing().items() if any(str(k).startswith("tetherlab-") for k in ks)}
+        os.kill(proc.pid, signal.SIGINT)  # the client alone: the workers are not in its group
+        _, err = proc.communicate(timeout=60)
+        assert proc.returncode == 130, err
+        client.wait_for_workers(2, timeout=60)
+        time.sleep(0.5)
+        assert not any(str(k).startswith("tetherlab-") for ks in client.processing().values() for k in ks)
+        after = client.run(os.getpid)
+    assert busy and all(before.get(w) != pid for w, pid in after.items() if w in busy or w not in before)
+    assert 0 < len(store.keys()) < 10 and store.temporary_files() == []

@@ -17,6 +17,7 @@ is missing. The tasks run through :class:`tetherlab.executor.Executor` (a Dask c
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import hashlib
 import itertools
@@ -642,7 +643,8 @@ def _row(task: Task, stored: dict[str, Any] | None, spec: SweepSpec, lost: str |
 
 
 def run_sweep(spec: SweepSpec, out: str | Path, *, scheduler: str | None = None, workers: int | None = None,
-              rrd: bool = False, retry_failed: bool = False, progress: bool = True, figures: bool = True) -> SweepRun:
+              rrd: bool = False, retry_failed: bool = False, progress: bool = True, figures: bool = True,
+              executor: Any = None) -> SweepRun:
     """Run what is missing from the store on Dask, then write the table, figures and recordings.
 
     Parameters
@@ -660,6 +662,8 @@ def run_sweep(spec: SweepSpec, out: str | Path, *, scheduler: str | None = None,
         Compute the tasks stored as ``failed`` again.
     progress : bool
         A progress bar over the tasks (silent when not on a terminal).
+    executor : tetherlab.executor.Executor, optional
+        A started executor to run on (kept open; ``scheduler`` and ``workers`` are then unused).
 
     Returns
     -------
@@ -706,7 +710,7 @@ def run_sweep(spec: SweepSpec, out: str | Path, *, scheduler: str | None = None,
             store.write(t.key, row, outcome.get("result"), t.case.scenario.raw)
             run.computed.append(t.key)
 
-        with Executor(scheduler, workers) as ex:
+        with contextlib.nullcontext(executor) if executor is not None else Executor(scheduler, workers) as ex:
             ex.warm_up(_import_solvers)  # imports (and numba caches) before the first task
             run.interrupted = ex.run(calls, done, desc=f"sweep {spec.name}", progress=progress)
     run.rows = [_row(t, store.row(t.key), spec, run.lost.get(t.key)) for t in run.tasks]
