@@ -252,7 +252,7 @@ def _outcome(fut: Any) -> dict[str, Any]:
 
 def _dashboard_available() -> bool:
     try:
-        import bokeh  # noqa: F401
+        import bokeh  # noqa: F401  (only whether it imports)
     except ImportError:
         return False
     return True

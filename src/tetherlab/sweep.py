@@ -24,9 +24,6 @@ import itertools
 import json
 import logging
 import math
-import os
-import re
-import time
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -35,6 +32,10 @@ from typing import Any
 import numpy as np
 
 from tetherlab.scenario import Scenario, ScenarioError, _read_with_base
+from tetherlab.sweep_task import CODE_VERSION_ENV, _import_solvers, case_metrics, code_version, run_task
+
+__all__ = ["CODE_VERSION_ENV", "METRICS", "DETERMINISTIC_METRICS", "SweepSpec", "Case", "Task", "SweepRun", "load_sweep",
+           "build_sweep", "expand", "tasks", "task_key", "code_version", "case_metrics", "run_task", "run_sweep", "sweep_cli"]
 
 log = logging.getLogger(__name__)
 
@@ -57,9 +58,6 @@ METRICS: dict[str, tuple[str, str]] = {
 }
 #: metrics that are the same on every rerun of a task (wall time is not)
 DETERMINISTIC_METRICS: tuple[str, ...] = tuple(m for m in METRICS if m not in ("wall_time", "cpu_time"))
-#: environment variable pinning the code part of the task keys (see :func:`code_version`)
-CODE_VERSION_ENV: str = "TETHERLAB_CODE_VERSION"
-#: reference modes of a sweep
 REFERENCES: tuple[str, ...] = ("closed", "none")
 _TOP_KEYS = {"name", "description", "base", "methods", "variants", "metrics", "reference", "grid", "set", "options"}
 
@@ -426,34 +424,6 @@ def expand(spec: SweepSpec) -> list[Case]:
     return cases
 
 
-def code_version() -> dict[str, str]:
-    """The code version in every task key: tetherlab's version and the solver code hash.
-
-    The hash is that of :func:`tetherlab.evaluate.code_hash` (every module a solution depends
-    on), read from disk at each call, so a long-lived process sees an edit. Setting
-    ``$TETHERLAB_CODE_VERSION`` (e.g. to a git commit) pins the code part instead, where the
-    operator knows the code is the same everywhere (a cluster image, the tests).
-    """
-    from tetherlab import __version__
-
-    pinned = os.environ.get(CODE_VERSION_ENV)
-    return {"version": __version__, "code": f"pinned:{pinned}" if pinned else _source_hash()}
-
-
-def _source_hash() -> str:
-    """:func:`tetherlab.evaluate.code_hash`'s digest, uncached."""
-    from tetherlab.evaluate import NOT_IN_CODE_HASH
-
-    root = Path(__file__).resolve().parent
-    h = hashlib.sha256()
-    for p in sorted(root.rglob("*.py")):
-        rel = p.relative_to(root).as_posix()
-        if rel not in NOT_IN_CODE_HASH:
-            h.update(rel.encode())
-            h.update(p.read_bytes())
-    return h.hexdigest()
-
-
 def task_key(scenario: Scenario, method: str, variant: str, options: dict[str, Any], version: dict[str, str]) -> str:
     """sha256 of the resolved scenario, method, variant, validated options and code version."""
     payload = {"scenario": scenario.raw, "method": method, "variant": variant, "options": options, **version}
@@ -480,97 +450,6 @@ def tasks(spec: SweepSpec, cases: list[Case]) -> list[Task]:
             except ScenarioError as exc:
                 raise ScenarioError(spec.source, f"[options.{method}] ({exc.key})", exc.value, exc.expected) from None
             out.append(Task(case, method, variant, dict(opts), resolved, task_key(case.scenario, method, variant, resolved, version)))
-    return out
-
-
-# ---------------------------------------------------------------------------------------
-# metrics (computed in the worker, the same function as for a Result file)
-# ---------------------------------------------------------------------------------------
-
-
-def case_metrics(scenario: Scenario, result: Any, metrics: tuple[str, ...], reference: str = "closed") -> dict[str, float]:
-    """The sweep metrics of one Result (definitions: :data:`METRICS`).
-
-    Parameters
-    ----------
-    scenario : Scenario
-        The case the Result was computed on.
-    result : Result
-    metrics : tuple of str
-    reference : {"closed", "none"}
-
-    Returns
-    -------
-    dict
-        metric -> float (NaN where it does not apply).
-    """
-    out: dict[str, float] = {}
-    tension = np.asarray(result.tension, dtype=float)
-    for end, idx in (("upper", -1), ("lower", 0)):
-        col = tension[:, idx]
-        out[f"tension_{end}_max"] = float(np.max(col))
-        out[f"tension_{end}_min"] = float(np.min(col))
-        out[f"tension_{end}_final"] = float(col[-1])
-    if "tension_error" in metrics:
-        out["tension_error"] = _tension_error(scenario, result) if reference == "closed" else float("nan")
-    if scenario.lower_end_free:
-        out["excursion"] = float("nan")
-    else:
-        p = np.asarray(result.position, dtype=float)[:, 0, :]
-        out["excursion"] = float(np.max(np.linalg.norm(p - p[0], axis=1)))
-    out["wall_time"] = float(result.meta.get("wall_time_s", float("nan")))
-    stats = result.stats
-    out["steps"] = float(stats.time_steps) if stats is not None else float("nan")
-    out["cpu_time"] = float("nan")  # measured around the task by run_task
-    return {m: out[m] for m in metrics}
-
-
-def _tension_error(scenario: Scenario, result: Any) -> float:
-    from tetherlab.evaluate import closed_form_reference, score
-
-    ref = closed_form_reference(scenario)
-    if ref is None:
-        return float("nan")
-    try:
-        return float(score(result, ref).tension_error)
-    except ValueError as exc:
-        log.info("no tension error for %s: %s", result.method, exc)
-        return float("nan")
-
-
-def _import_solvers() -> bool:
-    import tetherlab.solvers  # noqa: F401
-
-    return True
-
-
-def run_task(payload: tuple[dict[str, Any], str | None], method: str, variant: str, options: dict[str, Any],
-             metrics: tuple[str, ...], reference: str, version: dict[str, str]) -> dict[str, Any]:
-    """One task in a Dask worker: run the method (one at a time per process), compute the metrics.
-
-    Returns
-    -------
-    dict
-        ``{"result", "error", "wall_time", "metrics"}`` (``result`` None and ``error`` the message
-        for a failed case). Never raises for a method failure.
-    """
-    from tetherlab.executor import one_at_a_time
-    from tetherlab.runner import Job, execute
-
-    if code_version() != version:
-        return {"result": None, "error": f"the worker runs other tetherlab code ({code_version()['code'][:12]}) than the client "
-                f"({version['code'][:12]}): files changed since the sweep started, or another installation",
-                "wall_time": float("nan"), "metrics": {}, "lost": True}
-    with one_at_a_time():
-        cpu = time.process_time()
-        out = execute(payload, Job(method, variant, options or None))
-        out["metrics"] = {}
-        if out["result"] is not None:
-            scenario = Scenario.from_dict(payload[0], payload[1])
-            out["metrics"] = case_metrics(scenario, out["result"], metrics, reference)
-        out["metrics"]["cpu_time"] = time.process_time() - cpu
-    if out["error"]:
-        out["error"] = re.sub(r"\x1b\[[0-9;]*m", "", str(out["error"]))  # numba's colour codes
     return out
 
 
