@@ -205,7 +205,7 @@ def vertex_added_mass(p: LoadParams, z: FloatArray, half_width: float, share: Fl
     return added * share
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def vertex_masses(p: LoadParams, rest: FloatArray, with_added: bool, xpos: FloatArray, xmat: FloatArray,
                   vertex_body: NDArray[np.int32], vertex_local: FloatArray, free: NDArray[np.int64],
                   free_body: NDArray[np.int64], half_width: float, body_mass: FloatArray) -> None:

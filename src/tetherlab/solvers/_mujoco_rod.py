@@ -107,11 +107,13 @@ def extrapolated(s_edge: FloatArray, values: FloatArray, length: float) -> tuple
 # Each kernel does, in the same order and with the same floating-point operations, what the
 # numpy code it replaced did, so the trajectories are bit-identical; only the Python path per
 # step is gone (mujoco.md §21: the Python bookkeeping around mj_step cost 1.5–3× the step).
+# The stages are inline='always': only before_step and after_step are compiled units (each
+# compiled kernel costs ~0.3–1 s on a cold numba cache, issue #10 target 2).
 
 _EQUALITY = int(mujoco.mjtConstraint.mjCNSTR_EQUALITY)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def numpy_sum(a: FloatArray) -> float:
     """Σ a in numpy's own order, so that the sum has numpy's bits.
 
@@ -172,7 +174,7 @@ def numpy_sum(a: FloatArray) -> float:
     return value
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def filter_tension(tension: FloatArray, filtered: FloatArray, a: float) -> None:
     """Low-pass T_f += a (max(T, 0) − T_f) in place (the tension behind l0 (1 + T/EA)).
 
@@ -190,7 +192,7 @@ def filter_tension(tension: FloatArray, filtered: FloatArray, a: float) -> None:
         filtered[e] += a * (c - filtered[e])
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def rest_lengths(rest: FloatArray, filtered: FloatArray, axial: bool, EA: float, ev: int, lead: float,
                  length0: FloatArray, bending: FloatArray, bend_vertex: NDArray[np.int64], EI: float, GJ: float,
                  twist_edges: NDArray[np.int64], twist_body: NDArray[np.int64], half_mass_per_length: float,
@@ -251,7 +253,7 @@ def rest_lengths(rest: FloatArray, filtered: FloatArray, axial: bool, EA: float,
             break
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def edge_rows(efc_type: NDArray[np.int32], efc_id: NDArray[np.int32], efc_KBIP: FloatArray,
               efc_force: FloatArray, eq_id: int, weld_id: int, nonrigid: NDArray[np.int64],
               tension: FloatArray, impedance: FloatArray) -> None:
@@ -315,7 +317,7 @@ def edge_rows(efc_type: NDArray[np.int32], efc_id: NDArray[np.int32], efc_KBIP: 
                     break
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def step_strain(length: FloatArray, length0: FloatArray, ev: int, lead: float, qpos: FloatArray) -> float:
     """max_e |L_e / L0_e − 1| with ``lead`` added to L_ev; NaN when it or ``qpos`` is not finite.
 
@@ -346,7 +348,7 @@ def step_strain(length: FloatArray, length0: FloatArray, ev: int, lead: float, q
     return worst
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def solver_iterations(niter: NDArray[np.int32], nisland: int) -> int:
     """Σ MuJoCo solver iterations over the islands of the last step (at least the first entry)."""
     n = 0
@@ -362,13 +364,16 @@ def before_step(p: LoadParams, rest: FloatArray, ev: int, can_merge: bool, filte
                 radius_squared: float, with_added: bool, xpos: FloatArray, xmat: FloatArray,
                 vertex_body: NDArray[np.int32], vertex_local: FloatArray, free: NDArray[np.int64],
                 free_body: NDArray[np.int64], body_mass: FloatArray, nominal: float,
-                ell: float, tension: FloatArray, lead: float) -> int:
+                ell: float, tension: FloatArray, lead: float, do_length: bool = True, do_rest: bool = True,
+                do_masses: bool = True) -> int:
     """:meth:`TetherScene.prepare_step` without a rebuild, in one call: ℓ, rest lengths, masses.
 
     The pay-out edge takes ℓ − Σ others; then :func:`filter_tension` (when ``axial``),
     :func:`rest_lengths` and :func:`~tetherlab.solvers._mujoco_loads.vertex_masses`, with the
     arguments those take (``lead`` = B/(K imp) ℓ̇, m; ``nominal`` = the nominal edge length, m;
-    ``radius_squared`` = (d/2)², m²). The arguments that change every step come last.
+    ``radius_squared`` = (d/2)², m²). The arguments that change every step come last;
+    ``do_length``, ``do_rest``, ``do_masses`` select the stages (the Python path of
+    :class:`TetherScene` calls them one at a time).
 
     Returns
     -------
@@ -376,21 +381,24 @@ def before_step(p: LoadParams, rest: FloatArray, ev: int, can_merge: bool, filte
         0: done. 1: the edge reached 1.5 l (split), 2: it fell below 0.5 l and may merge,
         3: it is not positive; nothing was changed then (the caller takes the general path).
     """
-    others = numpy_sum(rest) - rest[ev]
-    lv = ell - others
-    if lv >= 1.5 * nominal:
-        return 1
-    if lv < 0.5 * nominal and can_merge:
-        return 2
-    if lv <= 0.0:
-        return 3
-    rest[ev] = lv
-    if axial:
-        filter_tension(tension, filtered, gain)
-    rest_lengths(rest, filtered, axial, p.axial_stiffness, ev, lead, length0, bending, bend_vertex, EI, GJ,
-                 twist_edges, twist_body, 0.5 * p.mass_per_length, radius_squared, body_inertia)
-    vertex_masses(p, rest, with_added, xpos, xmat, vertex_body, vertex_local, free, free_body, 0.5 * p.diameter,
-                  body_mass)
+    if do_length:
+        others = numpy_sum(rest) - rest[ev]
+        lv = ell - others
+        if lv >= 1.5 * nominal:
+            return 1
+        if lv < 0.5 * nominal and can_merge:
+            return 2
+        if lv <= 0.0:
+            return 3
+        rest[ev] = lv
+    if do_rest:
+        if axial:
+            filter_tension(tension, filtered, gain)
+        rest_lengths(rest, filtered, axial, p.axial_stiffness, ev, lead, length0, bending, bend_vertex, EI, GJ,
+                     twist_edges, twist_body, 0.5 * p.mass_per_length, radius_squared, body_inertia)
+    if do_masses:
+        vertex_masses(p, rest, with_added, xpos, xmat, vertex_body, vertex_local, free, free_body,
+                      0.5 * p.diameter, body_mass)
     return 0
 
 
@@ -401,13 +409,14 @@ def after_step(p: LoadParams, rest: FloatArray, ev: int, filtered: FloatArray, a
                radius_squared: float, niter: NDArray[np.int32], eq_id: int, weld_id: int,
                nonrigid: NDArray[np.int64], impedance: FloatArray, length: FloatArray, qpos: FloatArray, dt: float,
                nisland: int, efc_type: NDArray[np.int32], efc_id: NDArray[np.int32], efc_KBIP: FloatArray,
-               efc_force: FloatArray, tension: FloatArray, payout_rate: float) -> tuple[int, float]:
+               efc_force: FloatArray, tension: FloatArray, payout_rate: float,
+               do_rest: bool = True) -> tuple[int, float]:
     """:meth:`TetherScene.finish_step` and :meth:`TetherScene.step_strain` in one call.
 
     :func:`edge_rows`, then (when ``axial``) :func:`filter_tension` and :func:`rest_lengths`
     with lead = B/(K imp)·ℓ̇ of the new reading, then :func:`step_strain` with the offset
     (dt + B/(K imp)) ℓ̇ (``length`` = ``data.flexedge_length`` of the cable). The arguments
-    that change every step come last.
+    that change every step come last; ``do_rest`` = False reads the rows only.
 
     Returns
     -------
@@ -418,7 +427,7 @@ def after_step(p: LoadParams, rest: FloatArray, ev: int, filtered: FloatArray, a
     """
     n = solver_iterations(niter, nisland)
     edge_rows(efc_type, efc_id, efc_KBIP, efc_force, eq_id, weld_id, nonrigid, tension, impedance)
-    if axial:
+    if do_rest and axial:
         filter_tension(tension, filtered, gain)
         rest_lengths(rest, filtered, axial, p.axial_stiffness, ev, impedance[0] * payout_rate, length0, bending,
                      bend_vertex, EI, GJ, twist_edges, twist_body, 0.5 * p.mass_per_length, radius_squared,

@@ -25,10 +25,9 @@ from tetherlab.loads import LoadParams, load_params
 from tetherlab.scenario import Scenario
 from tetherlab.solvers import SolverError, validate_options
 from tetherlab.solvers._mujoco_build import CABLE, SceneSpec, build_model, initial_layout
-from tetherlab.solvers._mujoco_loads import passive_loads, vertex_masses, vertex_state
+from tetherlab.solvers._mujoco_loads import passive_loads, vertex_state
 from tetherlab.solvers._mujoco_options import NAME, substeps
-from tetherlab.solvers._mujoco_rod import (after_step, before_step, edge_rows, filter_tension, numpy_sum, rest_lengths,
-                                           rod_internal_loads, solver_iterations, step_strain)
+from tetherlab.solvers._mujoco_rod import after_step, before_step, rod_internal_loads, step_strain
 from tetherlab.statics import StaticState, static_state
 
 FloatArray = NDArray[np.float64]
@@ -156,6 +155,7 @@ class TetherScene:
         self._filter_gain = min(1.0, self.dt / float(opts["elastic_tau"]))
         self._zero3 = np.zeros(3)
         self._kargs: tuple | None = None   # cached kernel arguments (see _kernel_args)
+        self._no_filter = np.zeros(0)      # the kernels' filter argument before the filter exists (not read)
         self._largs: tuple | None = None   # cached load-callback arguments (see _load_args)
         self._strain = math.nan            # the compiled step's edge strain ...
         self._strain_step = -1             # ... and the mj_step count it belongs to
@@ -404,9 +404,8 @@ class TetherScene:
     # -- runtime parameter updates ------------------------------------------------------
     def _update_masses(self) -> None:
         """Vertex masses m·l plus (optionally) lumped added mass C_a ρ(wet) A l (compiled)."""
-        m, d = self.model, self.data
-        vertex_masses(self.params, self.layout.rest, bool(self.opts["added_mass"]), d.xpos, d.xmat, self._vbody,
-                      self._vloc, self.free, self.free_body, 0.5 * self.params.diameter, m.body_mass)
+        before, _ = self._kernel_args()
+        before_step(*before, 0.0, self.tension_edges, 0.0, False, False, True)
 
     def _initial_filtered_tension(self) -> FloatArray:
         """Start of the rest-length feedback: the settling tension where the layout is unchanged."""
@@ -417,30 +416,24 @@ class TetherScene:
 
     def _apply_rest_lengths(self) -> None:
         """flexedge_length0 = l0 (1 + T/EA); bending/torsion records and twist inertia of the variable edge."""
-        m = self.model
         self._strain_step = -1   # the rest lengths change: a cached step strain no longer applies
-        axial = bool(self.opts["axial_elasticity"])
-        if axial:
+        if self.opts["axial_elasticity"]:
             # relaxed towards l0 (1 + T/EA): the constraint answers a rest-length change
             # impulsively, so the explicit update is low-pass filtered (time constant elastic_tau)
             if self._T_filtered is None or self._T_filtered.shape != self.tension_edges.shape:
                 self._T_filtered = self._initial_filtered_tension()
-            filter_tension(self.tension_edges, self._T_filtered, self._filter_gain)
         # MuJoCo's equality damping acts on the rate of the *geometric* edge length, so an edge
         # whose rest length grows at ℓ̇ would feel a spurious tension B·m·ℓ̇ (≈ 2.9 kN per m/s at
         # solref 5e-4 1). Shifting its reference by Δ = B ℓ̇ / (K imp) cancels it exactly:
         # aref = −B v − K imp (r − Δ) = −B (v − ℓ̇) − K imp r.
-        rest_lengths(self.layout.rest, self._T_filtered if axial else self.layout.rest, axial,
-                     self.params.axial_stiffness, self.layout.variable_edge, self._damping_shift * self.payout_rate,
-                     m.flexedge_length0[self.eadr:self.eadr + self.ne], m.flex_bending, self.bend_vertex,
-                     self.EI_model, self.GJ_model, self.tw_edges, self.tw_body, 0.5 * self.params.mass_per_length,
-                     self._radius_squared, m.body_inertia)
+        before, _ = self._kernel_args()
+        before_step(*before, 0.0, self.tension_edges, self._damping_shift * self.payout_rate, False, True, False)
 
     def set_length(self, ell: float) -> None:
         """Pay out / haul in to deployed length ℓ (split/merge the variable edge when needed)."""
         lay = self.layout
         ev = lay.variable_edge
-        others = numpy_sum(lay.rest) - float(lay.rest[ev])
+        others = float(np.sum(lay.rest) - lay.rest[ev])
         lv = ell - others
         l = lay.nominal
         if lv >= 1.5 * l:
@@ -535,18 +528,14 @@ class TetherScene:
 
     def finish_step(self, t_next: float, *, hold: bool = False) -> None:
         """Everything after ``mj_step``: the clock, the tension, the elastic rest lengths (and the counts)."""
-        d = self.data
         self.mj_steps += 1
-        self.newton_iterations += solver_iterations(d.solver_niter, int(d.nisland))
+        self.newton_iterations += self._read_tension()
         if hold:
             # settling: keep the rest lengths of the shared static tension (no feedback yet)
-            self._read_tension()
             return
         self.time = t_next
         if self._T_filtered is None:
-            self._read_tension()
             self._T_filtered = self._initial_filtered_tension()
-        self._read_tension()
         if self.opts["axial_elasticity"]:
             self._apply_rest_lengths()
 
@@ -584,22 +573,23 @@ class TetherScene:
         cache is dropped by a rebuild, a new MjData or a new filter array (only the ``efc_*``
         rows, whose number changes, are fetched every step).
         """
+        filtered = self._T_filtered if self._T_filtered is not None else self._no_filter
         k = self._kargs
         if k is not None and k[0] is self.model and k[1] is self.data and k[2] is self.layout.rest \
-                and k[3] is self._T_filtered:
+                and k[3] is filtered:
             return k[4], k[5]
         m, d, lay = self.model, self.data, self.layout
         axial = bool(self.opts["axial_elasticity"])
         ev = lay.variable_edge
         length0 = m.flexedge_length0[self.eadr:self.eadr + self.ne]
-        rod = (self.params, lay.rest, ev, self._T_filtered, axial, self._filter_gain, length0, m.flex_bending,
+        rod = (self.params, lay.rest, ev, filtered, axial, self._filter_gain, length0, m.flex_bending,
                self.bend_vertex, self.EI_model, self.GJ_model, self.tw_edges, self.tw_body, m.body_inertia,
                self._radius_squared)
         before = (*rod[:3], self._can_merge, *rod[3:], bool(self.opts["added_mass"]), d.xpos, d.xmat, self._vbody,
                   self._vloc, self.free, self.free_body, m.body_mass, lay.nominal)
         after = (*rod, d.solver_niter, self.eq_id, self.weld_id if (self.with_target and lay.has_rov) else -1,
                  self._nonrigid, self._impedance, d.flexedge_length[self.eadr:self.eadr + self.ne], d.qpos, self.dt)
-        self._kargs = (self.model, self.data, self.layout.rest, self._T_filtered, before, after)
+        self._kargs = (self.model, self.data, self.layout.rest, filtered, before, after)
         return before, after
 
     def _step_compiled(self, t_next: float, ell: float, rate: float) -> None:
@@ -611,7 +601,7 @@ class TetherScene:
         """
         self.payout_rate = rate
         before, _ = self._kernel_args()
-        code = before_step(*before, ell, self.tension_edges, self._damping_shift * rate)
+        code = before_step(*before, ell, self.tension_edges, self._damping_shift * rate, True, True, True)
         if code != 0:
             self.set_length(ell)             # split/merge (rebuild) or the error
         d = self.data
@@ -628,25 +618,28 @@ class TetherScene:
         T = self.tension_edges.copy()   # a new array: earlier readings may be held by callers
         imp = self._impedance
         imp[0], imp[1] = self._damping_shift, self._weld_lead
-        n, self._strain = after_step(*after, int(d.nisland), d.efc_type, d.efc_id, d.efc_KBIP, d.efc_force, T, rate)
+        n, self._strain = after_step(*after, int(d.nisland), d.efc_type, d.efc_id, d.efc_KBIP, d.efc_force, T, rate,
+                                     True)
         self.newton_iterations += n
         self._strain_step = self.mj_steps
         self._damping_shift = float(imp[0])
         self._weld_lead = float(imp[1])
         self.tension_edges = T
 
-    def _read_tension(self) -> None:
-        """Edge tensions and the rows' B/(K imp) from the last constraint solve (compiled)."""
+    def _read_tension(self) -> int:
+        """Edge tensions and the rows' B/(K imp) from the last constraint solve (compiled); the
+        solver iterations of the last step."""
         d = self.data
         T = self.tension_edges.copy()   # a new array: earlier readings may be held by callers
-        self._impedance[0] = self._damping_shift
-        self._impedance[1] = self._weld_lead
-        edge_rows(d.efc_type, d.efc_id, d.efc_KBIP, d.efc_force, self.eq_id,
-                  self.weld_id if (self.with_target and self.layout.has_rov) else -1, self._nonrigid, T,
-                  self._impedance)
-        self._damping_shift = float(self._impedance[0])
-        self._weld_lead = float(self._impedance[1])
+        imp = self._impedance
+        imp[0], imp[1] = self._damping_shift, self._weld_lead
+        _, after = self._kernel_args()
+        n, _ = after_step(*after, int(d.nisland), d.efc_type, d.efc_id, d.efc_KBIP, d.efc_force, T,
+                          self.payout_rate, False)
+        self._damping_shift = float(imp[0])
+        self._weld_lead = float(imp[1])
         self.tension_edges = T
+        return int(n)
 
     def _nonrigid_edges(self) -> NDArray[np.int64]:
         skip = set()
