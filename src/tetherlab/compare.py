@@ -296,6 +296,22 @@ def _body_capable(
     return kept
 
 
+def _announce_plan(
+    announce: Callable[[str], None], scenario: Scenario, jobs: Sequence[Job],
+    declared: Mapping[str, tuple[float, str]], cached: bool,
+) -> None:
+    """One line per planned job before any solving: its declared time step and rule, or where the
+    reference comes from (run beside the methods, or read from the cache when ``cached``)."""
+    for j in jobs:
+        if j.reference:
+            announce(f"reference: {converged_name(scenario)}, run beside the methods (then cached)")
+        else:
+            dt, rule = declared.get(j.label, (float("nan"), "not declared"))
+            announce(f"{j.label}: time step {fmt(dt)} s ({rule})")
+    if cached:
+        announce(f"reference: {converged_name(scenario)}, read from the cache")
+
+
 def compare(
     scenario: Scenario | str | Path,
     methods: Sequence[str] | None = None,
@@ -365,14 +381,7 @@ def compare(
         jobs.append(Job("shooting", None, None, converged_overrides(scenario), reference=True))
     declared = {j.label: d for j in jobs if not j.reference and (d := declared_time_step(scenario, j.method, j.variant, j.options))}
     if announce is not None:
-        for j in jobs:
-            if j.reference:
-                announce(f"reference: {converged_name(scenario)}, run beside the methods (then cached)")
-            else:
-                dt, rule = declared.get(j.label, (float("nan"), "not declared"))
-                announce(f"{j.label}: time step {fmt(dt)} s ({rule})")
-        if want_converged and ref_result is not None:
-            announce(f"reference: {converged_name(scenario)}, read from the cache")
+        _announce_plan(announce, scenario, jobs, declared, cached=want_converged and ref_result is not None)
     t0 = _time.perf_counter()
     runs = run_methods(scenario, jobs, parallel=parallel, progress=progress, scheduler=scheduler)
     t_methods = _time.perf_counter() - t0
