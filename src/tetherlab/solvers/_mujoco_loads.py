@@ -208,7 +208,7 @@ def vertex_added_mass(p: LoadParams, z: FloatArray, half_width: float, share: Fl
 @numba.njit(cache=True, inline="always")
 def vertex_masses(p: LoadParams, rest: FloatArray, with_added: bool, xpos: FloatArray, xmat: FloatArray,
                   vertex_body: NDArray[np.int32], vertex_local: FloatArray, free: NDArray[np.int64],
-                  free_body: NDArray[np.int64], half_width: float, body_mass: FloatArray) -> None:
+                  free_body: NDArray[np.int64], half_width: float, body_mass: FloatArray, work: FloatArray) -> None:
     """Vertex masses m s_i (+ C_a ρ(F_i) A s_i), s_i = ½(l_{i−1} + l_i), into ``body_mass[free_body]``.
 
     The wet fraction is that of the vertex heights in ``xpos``/``xmat`` as they are (after
@@ -229,16 +229,20 @@ def vertex_masses(p: LoadParams, rest: FloatArray, with_added: bool, xpos: Float
         Cable radius, m (wet-fraction ramp).
     body_mass : ndarray, shape (nbody,)
         ``model.body_mass``, kg (output).
+    work : ndarray, shape (3, N)
+        Work space (share, heights).
     """
     n = rest.shape[0] + 1
-    share = np.zeros(n)
+    share = work[0]
+    z = work[1]
+    for i in range(n):
+        share[i] = 0.0
+        z[i] = 0.0
     for e in range(n - 1):
         share[e] += 0.5 * rest[e]
     for e in range(n - 1):
         share[e + 1] += 0.5 * rest[e]
-    added = np.zeros(n)
     if with_added:
-        z = np.zeros(n)
         placed = False
         for b in range(xpos.shape[0]):
             for k in range(3):
@@ -250,6 +254,10 @@ def vertex_masses(p: LoadParams, rest: FloatArray, with_added: bool, xpos: Float
                 z[i] = xpos[b, 2] + (xmat[b, 6] * vertex_local[i, 0] + xmat[b, 7] * vertex_local[i, 1]
                                      + xmat[b, 8] * vertex_local[i, 2])
         added = vertex_added_mass(p, z, half_width, share)
-    for j in range(free.shape[0]):
-        i = free[j]
-        body_mass[free_body[j]] = p.mass_per_length * share[i] + added[i]
+        for j in range(free.shape[0]):
+            i = free[j]
+            body_mass[free_body[j]] = p.mass_per_length * share[i] + added[i]
+    else:
+        for j in range(free.shape[0]):
+            i = free[j]
+            body_mass[free_body[j]] = p.mass_per_length * share[i] + 0.0

@@ -113,8 +113,14 @@ def extrapolated(s_edge: FloatArray, values: FloatArray, length: float) -> tuple
 _EQUALITY = int(mujoco.mjtConstraint.mjCNSTR_EQUALITY)
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True)
 def numpy_sum(a: FloatArray) -> float:
+    """Σ a in numpy's order (:func:`numpy_sum_with`, allocating its own stack)."""
+    return numpy_sum_with(a, np.empty((64, 3), np.int64), np.empty(64))
+
+
+@numba.njit(cache=True, inline="always")
+def numpy_sum_with(a: FloatArray, frames: NDArray[np.int64], left: FloatArray) -> float:
     """Σ a in numpy's own order, so that the sum has numpy's bits.
 
     numpy sums a contiguous float64 array pairwise: halves split at n/2 rounded down to a
@@ -124,9 +130,11 @@ def numpy_sum(a: FloatArray) -> float:
     Parameters
     ----------
     a : ndarray, shape (n,)
+    frames : ndarray, shape (64, 3), int64
+        Work space: (start, length, halves done) of each pending node.
+    left : ndarray, shape (64,)
+        Work space: the left half's sum of each pending node.
     """
-    frames = np.empty((64, 3), np.int64)   # (start, length, halves done) per pending node
-    left = np.empty(64)                    # the left half's sum of each pending node
     top = 0
     frames[0, 0], frames[0, 1], frames[0, 2] = 0, a.shape[0], 0
     value = 0.0
@@ -294,27 +302,19 @@ def edge_rows(efc_type: NDArray[np.int32], efc_id: NDArray[np.int32], efc_KBIP: 
             impedance[1] = B / (K * imp)
     if n_rows != ne and (n_rows == 0 or n_rows != nonrigid.shape[0]):
         return
+    # every edge has a row, or the rows are the nonrigid edges in order (only the end stubs are
+    # rigid); np.interp(arange(ne), nonrigid, −efc_force) then gives a stub its neighbour's value
     j = 0
-    vals = np.empty(n_rows)
     for i in range(efc_type.shape[0]):
         if efc_type[i] == _EQUALITY and efc_id[i] == eq_id:
-            vals[j] = -efc_force[i]
+            tension[j if n_rows == ne else nonrigid[j]] = -efc_force[i]
             j += 1
-    if n_rows == ne:
+    if n_rows != ne:
         for e in range(ne):
-            tension[e] = vals[e]
-        return
-    # np.interp(arange(ne), nonrigid, vals): exact at the rows, the end value beyond them
-    for e in range(ne):
-        if e <= nonrigid[0]:
-            tension[e] = vals[0]
-        elif e >= nonrigid[-1]:
-            tension[e] = vals[-1]
-        else:
-            for k in range(nonrigid.shape[0]):
-                if nonrigid[k] == e:
-                    tension[e] = vals[k]
-                    break
+            if e < nonrigid[0]:
+                tension[e] = tension[nonrigid[0]]
+            elif e > nonrigid[-1]:
+                tension[e] = tension[nonrigid[-1]]
 
 
 @numba.njit(cache=True, inline="always")
@@ -363,15 +363,16 @@ def before_step(p: LoadParams, rest: FloatArray, ev: int, can_merge: bool, filte
                 GJ: float, twist_edges: NDArray[np.int64], twist_body: NDArray[np.int64], body_inertia: FloatArray,
                 radius_squared: float, with_added: bool, xpos: FloatArray, xmat: FloatArray,
                 vertex_body: NDArray[np.int32], vertex_local: FloatArray, free: NDArray[np.int64],
-                free_body: NDArray[np.int64], body_mass: FloatArray, nominal: float,
-                ell: float, tension: FloatArray, lead: float, do_length: bool = True, do_rest: bool = True,
-                do_masses: bool = True) -> int:
+                free_body: NDArray[np.int64], body_mass: FloatArray, nominal: float, frames: NDArray[np.int64],
+                left: FloatArray, work: FloatArray, ell: float, tension: FloatArray, lead: float,
+                do_length: bool = True, do_rest: bool = True, do_masses: bool = True) -> int:
     """:meth:`TetherScene.prepare_step` without a rebuild, in one call: ℓ, rest lengths, masses.
 
     The pay-out edge takes ℓ − Σ others; then :func:`filter_tension` (when ``axial``),
     :func:`rest_lengths` and :func:`~tetherlab.solvers._mujoco_loads.vertex_masses`, with the
     arguments those take (``lead`` = B/(K imp) ℓ̇, m; ``nominal`` = the nominal edge length, m;
-    ``radius_squared`` = (d/2)², m²). The arguments that change every step come last;
+    ``radius_squared`` = (d/2)², m²; ``frames``, ``left``, ``work`` (3, N) are work space, so that
+    the compiled unit allocates nothing). The arguments that change every step come last;
     ``do_length``, ``do_rest``, ``do_masses`` select the stages (the Python path of
     :class:`TetherScene` calls them one at a time).
 
@@ -382,7 +383,7 @@ def before_step(p: LoadParams, rest: FloatArray, ev: int, can_merge: bool, filte
         3: it is not positive; nothing was changed then (the caller takes the general path).
     """
     if do_length:
-        others = numpy_sum(rest) - rest[ev]
+        others = numpy_sum_with(rest, frames, left) - rest[ev]
         lv = ell - others
         if lv >= 1.5 * nominal:
             return 1
@@ -398,7 +399,7 @@ def before_step(p: LoadParams, rest: FloatArray, ev: int, can_merge: bool, filte
                      twist_edges, twist_body, 0.5 * p.mass_per_length, radius_squared, body_inertia)
     if do_masses:
         vertex_masses(p, rest, with_added, xpos, xmat, vertex_body, vertex_local, free, free_body,
-                      0.5 * p.diameter, body_mass)
+                      0.5 * p.diameter, body_mass, work)
     return 0
 
 

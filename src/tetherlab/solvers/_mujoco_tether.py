@@ -586,7 +586,8 @@ class TetherScene:
                self.bend_vertex, self.EI_model, self.GJ_model, self.tw_edges, self.tw_body, m.body_inertia,
                self._radius_squared)
         before = (*rod[:3], self._can_merge, *rod[3:], bool(self.opts["added_mass"]), d.xpos, d.xmat, self._vbody,
-                  self._vloc, self.free, self.free_body, m.body_mass, lay.nominal)
+                  self._vloc, self.free, self.free_body, m.body_mass, lay.nominal, np.empty((64, 3), np.int64),
+                  np.empty(64), np.empty((3, lay.n_vertices)))
         after = (*rod, d.solver_niter, self.eq_id, self.weld_id if (self.with_target and lay.has_rov) else -1,
                  self._nonrigid, self._impedance, d.flexedge_length[self.eadr:self.eadr + self.ne], d.qpos, self.dt)
         self._kargs = (self.model, self.data, self.layout.rest, filtered, before, after)
