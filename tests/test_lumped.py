@@ -445,3 +445,89 @@ def test_slack_segments_are_flagged(load_named):
     slack = res.meta["slack"]
     assert slack["output_times"] > 0 and slack["min_strain"] < 0.0
     assert any("slack" in w and "no compression" in w for w in res.stats.warnings), res.stats.warnings
+
+
+def test_band_solve_matches_dense_solve_and_refuses_a_singular_matrix():
+    """The banded Gaussian elimination of the insertion smoothing against numpy's dense solve."""
+    from tetherlab.solvers import _lumped_kernels as K
+
+    rng = np.random.default_rng(3)
+    m, kl = 45, 8
+    A = rng.standard_normal((m, m))
+    A[np.abs(np.subtract.outer(np.arange(m), np.arange(m))) > kl] = 0.0  # band, no diagonal dominance: pivots
+    b = rng.standard_normal(m)
+    x = b.copy()
+    assert K._band_solve(A.copy(), x, kl, kl)
+    ref = np.linalg.solve(A, b)
+    assert np.max(np.abs(x - ref)) < 1e-10 * np.max(np.abs(ref))
+    A[:, 7] = 0.0
+    assert not K._band_solve(A.copy(), b.copy(), kl, kl)
+
+
+def test_an_acceleration_sees_only_the_nodes_within_reach(load_named):
+    """The insertion smoothing differences nodes 2·REACH + 1 apart in one evaluation: that needs
+    ∂a_k/∂r_j = 0 exactly for |k − j| > REACH (bending, clamped winch, partly wet line)."""
+    from tetherlab.solvers import _lumped_kernels as K
+
+    sc = load_named("paper_acceleration")
+    model = _relaxed(sc, "like-for-like", segments=14)
+    assert model.ipar[K.I_BENDING] and model.ipar[K.I_CLAMP_TOP]
+    n = model.n
+    model.v[:n] = 0.01 * np.random.default_rng(1).standard_normal((n, 3))
+    uc = np.array([0.1, 0.05, 0.0])
+    args = (model.n, model.seg_len, 0.01, uc, model.lp, model.par, model.ipar, model.t_top, model.t_bot)
+    a0 = np.zeros_like(model.r)
+    K.accelerations(model.r, model.v, *args, a0, model._work)
+    for j in range(1, n - 1):
+        r = model.r.copy()
+        r[j] += 1e-3
+        a = np.zeros_like(model.r)
+        K.accelerations(r, model.v, *args, a, model._work)
+        changed = np.flatnonzero(np.any(a[:n] != a0[:n], axis=1))
+        assert changed.size and changed.min() >= j - K.REACH and changed.max() <= j + K.REACH, (j, changed)
+
+
+def test_insertion_smoothing_matches_dense_least_squares(load_named):
+    """The colored Jacobian and banded solve give the Newton steps of the dense column-by-column
+    Jacobian and least squares (the former method) to round-off."""
+    from tetherlab.solvers import _lumped_kernels as K
+
+    sc = load_named("paper_acceleration")
+    model = _relaxed(sc, "like-for-like", segments=14, EA_numerical=1e4)
+    n, l0 = model.n, model.settings.l0
+    uc = np.zeros(3)
+    args = (model.n, model.seg_len, 0.0, uc, model.lp, model.par, model.ipar, model.t_top, model.t_bot)
+    a_old = np.zeros_like(model.r)
+    K.accelerations(model.r, model.v, *args, a_old, model._work)
+    a_old[1 : n - 1] += 0.05 * np.random.default_rng(2).standard_normal((n - 2, 3))
+    f = 0.7
+    r_ref = model.r.copy()
+    target = a_old[1 : n - 1].copy()
+    target[-1] = (1.0 - f) * a_old[n - 3]
+    h = 1e-7 * l0
+    acc = np.zeros_like(model.r)
+    for _ in range(4):
+        K.accelerations(r_ref, model.v, *args, acc, model._work)
+        res = (acc[1 : n - 1] - target).ravel()
+        J = np.empty((res.size, res.size))
+        for col in range(res.size):
+            jn, cc = 1 + col // 3, col % 3
+            x0 = r_ref[jn, cc]
+            r_ref[jn, cc] = x0 + h
+            K.accelerations(r_ref, model.v, *args, acc, model._work)
+            J[:, col] = acc[1 : n - 1].ravel()
+            r_ref[jn, cc] = x0 - h
+            K.accelerations(r_ref, model.v, *args, acc, model._work)
+            J[:, col] = (J[:, col] - acc[1 : n - 1].ravel()) / (2.0 * h)
+            r_ref[jn, cc] = x0
+        dx = np.linalg.lstsq(J, -res, rcond=None)[0]
+        assert np.max(np.abs(dx)) < 0.05 * l0
+        r_ref[1 : n - 1] += dx.reshape(-1, 3)
+        if np.max(np.abs(dx)) < 1e-12 * l0:
+            break
+    r = model.r.copy()
+    K._consistent_insertion(r, model.v, n, model.seg_len, f, a_old, 0.0, uc, model.lp, model.par, model.ipar,
+                            model.t_top, model.t_bot, model._work)
+    moved = np.max(np.abs(r_ref[:n] - model.r[:n]))
+    assert moved > 1e-6 * l0  # a real correction
+    assert np.max(np.abs(r[:n] - r_ref[:n])) < 1e-9 * moved
