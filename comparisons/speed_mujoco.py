@@ -30,6 +30,7 @@ import json
 import logging
 import math
 import os
+import resource
 import subprocess
 import sys
 import tempfile
@@ -127,7 +128,7 @@ def full_vs_bare(sc: Scenario, options: dict[str, Any], chunk: int) -> dict[str,
 
 
 def cold_start(duration: float = 1.0) -> dict[str, Any]:
-    """Wall times of a short run in a process with an empty numba cache, then with that cache filled, s."""
+    """Wall and CPU times of a short run in a process with an empty numba cache, then with it filled, s."""
     code = ("import time; t = time.perf_counter(); "
             "from tetherlab.scenario import load_scenario; from tetherlab.solvers import run; "
             f"sc = load_scenario({str(SCENARIO)!r}).override({{'simulation': {{'duration': {duration}}}}}); "
@@ -137,11 +138,15 @@ def cold_start(duration: float = 1.0) -> dict[str, Any]:
         env = dict(os.environ, NUMBA_CACHE_DIR=cache)
         for label in ("cold", "warm"):
             w = time.perf_counter()
+            r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
             res = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
+            r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
             out[label + "_process_s"] = time.perf_counter() - w
+            out[label + "_process_cpu_s"] = r1.ru_utime + r1.ru_stime - r0.ru_utime - r0.ru_stime
             out[label + "_run_s"] = float(res.stdout.strip().splitlines()[-1])
             out[label + "_loadavg"] = loadavg()
     out["cold_minus_warm_s"] = out["cold_process_s"] - out["warm_process_s"]
+    out["cold_minus_warm_cpu_s"] = out["cold_process_cpu_s"] - out["warm_process_cpu_s"]
     return out
 
 
@@ -200,8 +205,9 @@ def main() -> int:
     if args.cold:
         out["cold_start"] = cold_start()
         c = out["cold_start"]
-        log.info("cold process %.1f s (load %s), warm %.1f s (load %s): cold - warm = %.1f s", c["cold_process_s"],
-                 c["cold_loadavg"], c["warm_process_s"], c["warm_loadavg"], c["cold_minus_warm_s"])
+        log.info("cold process %.1f s (load %s), warm %.1f s (load %s): cold - warm = %.1f s wall, %.1f s CPU",
+                 c["cold_process_s"], c["cold_loadavg"], c["warm_process_s"], c["warm_loadavg"],
+                 c["cold_minus_warm_s"], c["cold_minus_warm_cpu_s"])
     if args.m1:
         out["m1_cross_check"] = m1_cross_check(load_scenario(SCENARIO).override(
             {"simulation": {"duration": args.duration}}), args.dts)
