@@ -40,6 +40,9 @@ P_CV, P_BDF_A, P_DYN, P_INERTIA, P_HW1, P_HW2, P_TIME = range(7)
 N_PAR = 7
 #: layout of one history record's ``ext`` row: ℓ^j, r(ℓ^j) (3), r'(ℓ^j) (3), V(ℓ^j) (3), knot count
 N_EXT = 11
+#: the RK4 stage rows of a history-table step (start, middle, end), read as array items so
+#: that numba sees integers, not literals
+STAGES = np.array([0, 1, 2], dtype=np.int64)
 
 
 @numba.njit(cache=True)
@@ -107,35 +110,31 @@ def _history(s: float, hk: np.ndarray, hc: np.ndarray, he: np.ndarray, par: np.n
 
 @numba.njit(cache=True, inline="always")
 def _load_and_inertia(
-    s: float, rx: float, ry: float, rz: float, tx: float, ty: float, tz: float, eps: float, wet: int,
-    lp: LoadParams, par: np.ndarray, hk: np.ndarray, hc: np.ndarray, he: np.ndarray, nx: float, ny: float,
-    nz: float, work: np.ndarray, htab: np.ndarray, it: int, st: int,
+    r: tuple[float, float, float], t: tuple[float, float, float], eps: float, wet: int, lp: LoadParams,
+    q: tuple[float, float, float, float, float], h: tuple[float, float, float, float, float, float],
+    n: tuple[float, float, float],
 ) -> tuple[float, float, float]:
     """μ a − f (3 values): inertia minus the external load at one point (r, unit t, normal n).
 
-    The history (h_v, h_a) at s is ``htab[it, st]`` when tabulated (:func:`history_table`;
-    ``htab`` of shape (n_steps, 3, 6)), else (``htab`` of shape (1, 3, 0)) evaluated here.
-    Scalars in and out, no array views: this runs four times per RK4 step (inlined).
+    Tuples of floats only (no arrays, so the call costs no reference counting, and few
+    arguments, which keeps numba's compile time down): ``q`` = the ``par`` slots (P_DYN,
+    P_INERTIA, P_CV, P_BDF_A, P_TIME), ``h`` the history (h_v, h_a) at the point
+    (:func:`_history_at`).
 
     f and the normal added mass come from :func:`tetherlab.loads.point_load` with the wet
     fraction 1.0 (water, ``wet`` = 1) or 0.0 (air): M1 switches the medium sharply at z = 0.
     μ a = m (a·t) t + (m + C_a ρ A)(a − (a·t) t) with V = c_v r + h_v, a = c_a V + h_a.
     """
-    if par[P_DYN] > 0.0:
-        if htab.shape[2] == 6:
-            h0, h1, h2 = htab[it, st, 0], htab[it, st, 1], htab[it, st, 2]
-            h3, h4, h5 = htab[it, st, 3], htab[it, st, 4], htab[it, st, 5]
-        else:
-            _history(s, hk, hc, he, par, work, work[0:6])
-            h0, h1, h2, h3, h4, h5 = work[0], work[1], work[2], work[3], work[4], work[5]
-        cv = par[P_CV]
-        ca = par[P_BDF_A]
-        vx = cv * rx + h0
-        vy = cv * ry + h1
-        vz = cv * rz + h2
-        ax = ca * vx + h3
-        ay = ca * vy + h4
-        az = ca * vz + h5
+    rx, ry, rz = r
+    tx, ty, tz = t
+    dyn, inertia, cv, ca, time = q
+    if dyn > 0.0:
+        vx = cv * rx + h[0]
+        vy = cv * ry + h[1]
+        vz = cv * rz + h[2]
+        ax = ca * vx + h[3]
+        ay = ca * vy + h[4]
+        az = ca * vz + h[5]
     else:
         vx = 0.0
         vy = 0.0
@@ -143,10 +142,10 @@ def _load_and_inertia(
         ax = 0.0
         ay = 0.0
         az = 0.0
-    ux, uy, uz = current_at(lp, par[P_TIME])
+    ux, uy, uz = current_at(lp, time)
     fx, fy, fz, added = point_load(lp, ux, uy, uz, 1.0 if wet == 1 else 0.0, tx, ty, tz, vx, vy, vz,
-                                   math.sqrt(1.0 + eps), nx, ny, nz)
-    if par[P_INERTIA] > 0.0 and par[P_DYN] > 0.0:
+                                   math.sqrt(1.0 + eps), n[0], n[1], n[2])
+    if inertia > 0.0 and dyn > 0.0:
         at = ax * tx + ay * ty + az * tz
         mt = lp.mass_per_length
         mu_n = mt + added
@@ -156,6 +155,25 @@ def _load_and_inertia(
 
 
 @numba.njit(cache=True, inline="always")
+def _par_slots(par: np.ndarray) -> tuple[float, float, float, float, float]:
+    """(P_DYN, P_INERTIA, P_CV, P_BDF_A, P_TIME) of ``par``."""
+    return par[P_DYN], par[P_INERTIA], par[P_CV], par[P_BDF_A], par[P_TIME]
+
+
+@numba.njit(cache=True, inline="always")
+def _history_at(s: float, par: np.ndarray, hk: np.ndarray, hc: np.ndarray, he: np.ndarray, work: np.ndarray,
+                htab: np.ndarray, it: int, st: int) -> tuple[float, float, float, float, float, float]:
+    """(h_v, h_a) at s: ``htab[it, st]`` when tabulated (shape (n_steps, 3, 6)), else evaluated
+    (``htab`` of shape (1, 3, 0)); zeros in the static solve."""
+    if par[P_DYN] <= 0.0:
+        return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    if htab.shape[2] == 6:
+        return htab[it, st, 0], htab[it, st, 1], htab[it, st, 2], htab[it, st, 3], htab[it, st, 4], htab[it, st, 5]
+    _history(s, hk, hc, he, par, work, work[0:6])
+    return work[0], work[1], work[2], work[3], work[4], work[5]
+
+
+@numba.njit(cache=True)
 def rhs(s: float, y: np.ndarray, wet: int, flex: int, lp: LoadParams, par: np.ndarray, hk: np.ndarray,
         hc: np.ndarray, he: np.ndarray, work: np.ndarray, dy: np.ndarray, htab: np.ndarray, it: int,
         st: int) -> None:
@@ -173,8 +191,11 @@ def rhs(s: float, y: np.ndarray, wet: int, flex: int, lp: LoadParams, par: np.nd
         dy[0] = (1.0 + eps) * tx
         dy[1] = (1.0 + eps) * ty
         dy[2] = (1.0 + eps) * tz
-        dy[3], dy[4], dy[5] = _load_and_inertia(s, y[0], y[1], y[2], tx, ty, tz, eps, wet, lp, par, hk, hc, he,
-                                                tx, ty, tz, work, htab, it, st)
+        o0, o1, o2 = _load_and_inertia((y[0], y[1], y[2]), (tx, ty, tz), eps, wet, lp, _par_slots(par),
+                                       _history_at(s, par, hk, hc, he, work, htab, it, st), (tx, ty, tz))
+        dy[3] = o0
+        dy[4] = o1
+        dy[5] = o2
         return
     tx, ty, tz = y[3], y[4], y[5]
     Fx, Fy, Fz = y[6], y[7], y[8]
@@ -193,8 +214,11 @@ def rhs(s: float, y: np.ndarray, wet: int, flex: int, lp: LoadParams, par: np.nd
     dy[3] = ky * tz - kz * ty
     dy[4] = kz * tx - kx * tz
     dy[5] = kx * ty - ky * tx
-    dy[6], dy[7], dy[8] = _load_and_inertia(s, y[0], y[1], y[2], tx, ty, tz, eps, wet, lp, par, hk, hc, he,
-                                            y[12], y[13], y[14], work, htab, it, st)
+    o0, o1, o2 = _load_and_inertia((y[0], y[1], y[2]), (tx, ty, tz), eps, wet, lp, _par_slots(par),
+                                   _history_at(s, par, hk, hc, he, work, htab, it, st), (y[12], y[13], y[14]))
+    dy[6] = o0
+    dy[7] = o1
+    dy[8] = o2
     dy[9] = -(1.0 + eps) * (ty * Fz - tz * Fy)
     dy[10] = -(1.0 + eps) * (tz * Fx - tx * Fz)
     dy[11] = -(1.0 + eps) * (tx * Fy - ty * Fx)
@@ -224,16 +248,19 @@ def rk4_step(s: float, y: np.ndarray, hs: float, wet: int, flex: int, lp: LoadPa
     k3 = k[2]
     k4 = k[3]
     yt = k[4]
-    rhs(s, y, wet, flex, lp, par, hk, hc, he, work, k1, htab, it, 0)
+    # stage indices as variables, not literals: a literal argument makes numba compile one
+    # specialisation of rhs per value (three times the compile time)
+    st0, st1, st2 = STAGES[0], STAGES[1], STAGES[2]
+    rhs(s, y, wet, flex, lp, par, hk, hc, he, work, k1, htab, it, st0)
     for j in range(ny):
         yt[j] = y[j] + 0.5 * hs * k1[j]
-    rhs(s + 0.5 * hs, yt, wet, flex, lp, par, hk, hc, he, work, k2, htab, it, 1)
+    rhs(s + 0.5 * hs, yt, wet, flex, lp, par, hk, hc, he, work, k2, htab, it, st1)
     for j in range(ny):
         yt[j] = y[j] + 0.5 * hs * k2[j]
-    rhs(s + 0.5 * hs, yt, wet, flex, lp, par, hk, hc, he, work, k3, htab, it, 1)
+    rhs(s + 0.5 * hs, yt, wet, flex, lp, par, hk, hc, he, work, k3, htab, it, st1)
     for j in range(ny):
         yt[j] = y[j] + hs * k3[j]
-    rhs(s + hs, yt, wet, flex, lp, par, hk, hc, he, work, k4, htab, it, 2)
+    rhs(s + hs, yt, wet, flex, lp, par, hk, hc, he, work, k4, htab, it, st2)
     for j in range(ny):
         out[j] = y[j] + hs / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
 
@@ -259,8 +286,8 @@ def free_tip_tangent(s: float, y: np.ndarray, lp: LoadParams, par: np.ndarray, h
     g = np.empty(3)
     notab = np.empty((1, 3, 0))
     for _it in range(500):
-        g[0], g[1], g[2] = _load_and_inertia(s, y[0], y[1], y[2], t[0], t[1], t[2], 0.0, wet, lp, par, hk, hc, he,
-                                             t[0], t[1], t[2], work, notab, 0, 0)
+        g[0], g[1], g[2] = _load_and_inertia((y[0], y[1], y[2]), (t[0], t[1], t[2]), 0.0, wet, lp, _par_slots(par),
+                                             _history_at(s, par, hk, hc, he, work, notab, STAGES[0], STAGES[0]), (t[0], t[1], t[2]))
         n = math.sqrt(g[0] * g[0] + g[1] * g[1] + g[2] * g[2])
         if not n > 0.0:
             break
@@ -285,7 +312,7 @@ def _start_medium(s: float, y: np.ndarray, flex: int, lp: LoadParams, par: np.nd
         return 1
     if z > 0.0:
         return 0
-    rhs(s, y, 1, flex, lp, par, hk, hc, he, work, scratch, np.empty((1, 3, 0)), 0, 0)
+    rhs(s, y, STAGES[1], flex, lp, par, hk, hc, he, work, scratch, np.empty((1, 3, 0)), STAGES[0], STAGES[0])
     return 1 if scratch[2] < 0.0 else 0
 
 
@@ -307,7 +334,7 @@ def _surface_step(s: float, y: np.ndarray, rem: float, h: float, wet: int, flex:
         if fb == fa:
             break
         x = b - fb * (b - a) / (fb - fa)
-        rk4_step(s, y, x, wet, flex, lp, par, hk, hc, he, work, k, ytry, notab, 0)
+        rk4_step(s, y, x, wet, flex, lp, par, hk, hc, he, work, k, ytry, notab, STAGES[0])
         fx = ytry[2]
         if abs(fx) < 1e-14 or abs(b - a) < 1e-15 * h:
             break
@@ -323,7 +350,7 @@ def _surface_step(s: float, y: np.ndarray, rem: float, h: float, wet: int, flex:
             if side == 1:
                 fb *= 0.5
             side = 1
-    rk4_step(s, y, x, wet, flex, lp, par, hk, hc, he, work, k, ytry, notab, 0)
+    rk4_step(s, y, x, wet, flex, lp, par, hk, hc, he, work, k, ytry, notab, STAGES[0])
     ytry[2] = 0.0
     return x
 
@@ -418,7 +445,7 @@ def integrate(y0: np.ndarray, i0: int, i1: int, h: float, flex: int, lp: LoadPar
                     rk4_step(s, y, rem, wet, flex, lp, par, hk, hc, he, work, k, ynew, htab, i)
                     whole = False
                 else:
-                    rk4_step(s, y, rem, wet, flex, lp, par, hk, hc, he, work, k, ynew, notab, 0)
+                    rk4_step(s, y, rem, wet, flex, lp, par, hk, hc, he, work, k, ynew, notab, STAGES[0])
                 zn = ynew[2]
                 crossed = (wet == 1 and zn > 0.0) or (wet == 0 and zn < 0.0)
                 if not crossed:
@@ -448,13 +475,38 @@ def integrate(y0: np.ndarray, i0: int, i1: int, h: float, flex: int, lp: LoadPar
     return y
 
 
+@numba.njit(cache=True, inline="always")
+def _piece_add(s: float, knots: np.ndarray, coef: np.ndarray, ext: np.ndarray, w: float, out: np.ndarray,
+               i: int, st: int) -> None:
+    """out[i, st] += w · (r, V) of one stored level at s (as :func:`piece_eval`, without array views)."""
+    ell = ext[0]
+    if s > ell:
+        d = s - ell
+        for j in range(3):
+            out[i, st, j] += w * (ext[1 + j] + d * ext[4 + j])
+            out[i, st, 3 + j] += w * ext[7 + j]
+        return
+    lo = 0
+    hi = int(ext[10]) - 1
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        if knots[mid] <= s:
+            lo = mid
+        else:
+            hi = mid
+    u = s - knots[lo]
+    for j in range(6):
+        out[i, st, j] += w * (((coef[lo, 0, j] * u + coef[lo, 1, j]) * u + coef[lo, 2, j]) * u + coef[lo, 3, j])
+
+
 @numba.njit(cache=True)
 def history_table(n_steps: int, h: float, par: np.ndarray, hk: np.ndarray, hc: np.ndarray, he: np.ndarray,
                   brk: np.ndarray) -> np.ndarray:
     """The history (h_v, h_a) at the three RK4 stage points of every whole grid step.
 
     The stage points are computed as :func:`integrate` computes them (s = i h, s + rem/2,
-    s + rem with rem = (i + 1) h − i h), so the tabulated values are the ones the stages would
+    s + rem with rem = (i + 1) h − i h) and the weighting as in :func:`_history`
+    (w1 a + w2 b, or w1 a alone), so the tabulated values are the ones the stages would
     evaluate, bit for bit; one table serves every shot of a time step.
 
     Returns
@@ -462,14 +514,19 @@ def history_table(n_steps: int, h: float, par: np.ndarray, hk: np.ndarray, hc: n
     ndarray, shape (n_steps, 3, 6)
         Rows of steps split by a history kink (``brk``) are never read.
     """
-    out = np.empty((n_steps, 3, 6))
-    work = np.empty(24)
+    out = np.zeros((n_steps, 3, 6))
+    w1 = par[P_HW1]
+    w2 = par[P_HW2]
+    k0, c0, e0 = hk[0], hc[0], he[0]
+    k1, c1, e1 = hk[1], hc[1], he[1]
     for i in range(n_steps):
         s = i * h
         rem = (i + 1) * h - s
-        _history(s, hk, hc, he, par, work, out[i, 0])
-        _history(s + 0.5 * rem, hk, hc, he, par, work, out[i, 1])
-        _history(s + rem, hk, hc, he, par, work, out[i, 2])
+        for st in range(3):
+            sv = s if st == 0 else (s + 0.5 * rem if st == 1 else s + rem)
+            _piece_add(sv, k0, c0, e0, w1, out, i, st)
+            if w2 != 0.0:
+                _piece_add(sv, k1, c1, e1, w2, out, i, st)
     return out
 
 
