@@ -3,7 +3,7 @@
 :class:`Executor` runs a list of independent calls on Dask (``dask.distributed``):
 
 * **Where.** ``scheduler`` (or ``$TETHERLAB_SCHEDULER``) names a running scheduler, e.g.
-  ``tcp://10.0.0.5:8786``; without one a :class:`distributed.LocalCluster` is started on
+  ``tcp://SCHEDULER-HOST:8786``; without one a :class:`distributed.LocalCluster` is started on
   127.0.0.1 sized to the machine: worker *processes*, one thread each.
 * **One simulation per process.** MuJoCo's passive-force callback is process-global, so no two
   simulations may share a process. Local workers have one thread; on a remote cluster whose
