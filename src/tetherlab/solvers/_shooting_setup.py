@@ -51,7 +51,7 @@ OPTIONS: tuple[Option, ...] = (
            "scaled by ℓ, the largest force and EI/ℓ", low=1e-14, high=1e-6),
     Option("max_newton", int, 30, "-", "most Newton iterations per time step", low=1, high=500),
     Option("fd_step", float, 1e-8, "-", "relative step of the forward-difference Jacobian", low=1e-12, high=1e-4),
-    Option("reuse_jacobian", bool, True, "-", "reuse the previous (Broyden-updated) Jacobian while Newton converges"),
+    Option("reuse_jacobian", bool, True, "-", "reuse the previous (frozen) Jacobian while each Newton iteration halves the residual"),
     Option("inertia", bool, True, "-", "false: the quasi-steady sub-case (drag kept, inertia dropped)"),
 )
 
