@@ -123,8 +123,9 @@ def _nodal_forces(
     r: FloatArray, v: FloatArray, n: int, seg_len: FloatArray, top_rate: float, ux: float, uy: float, uz: float,
     lp: LoadParams, par: FloatArray, ipar: IntArray, t_top: FloatArray, t_bot: FloatArray, work: tuple,
 ) -> None:
-    """:func:`nodal_forces`, inlined where it is called (the RK4 stages: no call per stage), with the
-    current as three scalars (no array view, whose reference count costs a pair of atomics)."""
+    """The body of :func:`nodal_forces` (its stages inlined), the current as three scalars. One
+    compiled copy of the force code: the RK4 stages call :func:`accelerations`, which calls
+    :func:`nodal_forces` (inlining them into the step loop cost 5 s of compilation, no speed)."""
     force, mass_axial, mass_added, node_tangent, seg_dir, seg_stretch, seg_tension, seg_strain, seg_wet, seg_inv = work
     _segment_tensions(r, v, n, seg_len, top_rate, par, ipar, seg_dir, seg_stretch, seg_tension, seg_strain, seg_wet,
                       seg_inv)
@@ -331,16 +332,7 @@ def accelerations(
     The nodal mass matrix m Λ I + a (I − q̂q̂ᵀ) is inverted in closed form:
     M⁻¹ f = (f·q̂) q̂ / (mΛ) + (f − (f·q̂) q̂) / (mΛ + a).
     """
-    _accelerations(r, v, n, seg_len, top_rate, uc[0], uc[1], uc[2], lp, par, ipar, t_top, t_bot, acc, work)
-
-
-@numba.njit(cache=True, inline="always", error_model="numpy", fastmath=_FASTMATH)
-def _accelerations(
-    r: FloatArray, v: FloatArray, n: int, seg_len: FloatArray, top_rate: float, ux: float, uy: float, uz: float,
-    lp: LoadParams, par: FloatArray, ipar: IntArray, t_top: FloatArray, t_bot: FloatArray, acc: FloatArray, work: tuple,
-) -> None:
-    """:func:`accelerations`, inlined where it is called (the current as three scalars)."""
-    _nodal_forces(r, v, n, seg_len, top_rate, ux, uy, uz, lp, par, ipar, t_top, t_bot, work)
+    nodal_forces(r, v, n, seg_len, top_rate, uc, lp, par, ipar, t_top, t_bot, work)
     force, mass_axial, mass_added, node_tangent = work[0], work[1], work[2], work[3]
     first = 0 if ipar[I_FREE_BOTTOM] != 0 else 1
     for c in range(3):
@@ -640,8 +632,7 @@ def _rk4_step(
                 rs[0, c] = tab_rb[j, c]
                 vs[0, c] = tab_vb[j, c]
         kv = scratch[3 + 2 * stage] if stage < 3 else scratch[8]
-        _accelerations(rs, vs, n, seg_len, tab_rate[j], tab_uc[j, 0], tab_uc[j, 1], tab_uc[j, 2], lp, par, ipar,
-                       t_top, t_bot, kv, work)
+        accelerations(rs, vs, n, seg_len, tab_rate[j], tab_uc[j], lp, par, ipar, t_top, t_bot, kv, work)
         if stage < 3:
             kr = scratch[2 + 2 * stage]
             h = 0.5 * dt if stage < 2 else dt
