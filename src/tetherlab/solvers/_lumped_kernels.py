@@ -399,8 +399,9 @@ def _consistent_insertion(
     An acceleration depends only on the nodes within ``REACH`` of it, so ∂a/∂r is banded: the
     columns of nodes 2 REACH + 1 apart are differenced in one evaluation (the same Jacobian as
     column by column, 30 evaluations per step instead of 6 N) and the square system is solved
-    by banded Gaussian elimination (:func:`_band_solve`); least squares only when the system
-    is not square (fewer moved nodes than checked ones) or singular.
+    by banded Gaussian elimination (:func:`_band_solve`). With fewer moved nodes than checked
+    ones (``INSERT_NODES`` below the node count) or a singular Jacobian the nodes stay where
+    they are (no least squares: compiling np.linalg.lstsq cost seconds of every cold start).
     """
     first = 0 if ipar[I_FREE_BOTTOM] != 0 else 1
     j0 = max(n - 1 - INSERT_NODES, first)  # moved nodes j0 .. n−2
@@ -450,12 +451,8 @@ def _consistent_insertion(
                 for jn in range(j0 + color, n - 1, stride):
                     r[jn, cc] = x0[jn]
         dx = -res
-        solved = False
-        if mr == m:
-            A = J.copy()
-            solved = _band_solve(A, dx, 3 * REACH + 2, 3 * REACH + 2)
-        if not solved:
-            dx = np.linalg.lstsq(J, -res)[0]
+        if mr != m or not _band_solve(J.copy(), dx, 3 * REACH + 2, 3 * REACH + 2):
+            return  # fewer moved nodes than checked ones, or a singular Jacobian: leave the nodes
         big = 0.0
         for col in range(m):
             big = max(big, abs(dx[col]))
