@@ -126,11 +126,12 @@ def _nodal_forces(
     """The body of :func:`nodal_forces` (its stages inlined), the current as three scalars. One
     compiled copy of the force code: the RK4 stages call :func:`accelerations`, which calls
     :func:`nodal_forces` (inlining them into the step loop cost 5 s of compilation, no speed)."""
-    force, mass_axial, mass_added, node_tangent, seg_dir, seg_stretch, seg_tension, seg_strain, seg_wet, seg_inv = work
+    force, mass_axial, mass_added, node_tangent, seg_dir, seg_stretch, seg_tension = work[:7]
+    seg_strain, seg_wet, seg_inv = work[7], work[8], work[9]
     _segment_tensions(r, v, n, seg_len, top_rate, par, ipar, seg_dir, seg_stretch, seg_tension, seg_strain, seg_wet,
                       seg_inv)
-    _node_loads(r, v, n, seg_len, ux, uy, uz, lp, seg_dir, seg_tension, seg_strain, seg_wet, force, mass_axial, mass_added,
-                node_tangent)
+    _node_loads(r, v, n, seg_len, ux, uy, uz, lp, seg_dir, seg_tension, seg_strain, seg_wet, force, mass_axial,
+                mass_added, node_tangent)
     if ipar[I_BENDING] != 0:
         _bending_forces(force, seg_dir, seg_inv, seg_len, n, lp.bending_stiffness, par, ipar, t_top, t_bot)
 
@@ -208,7 +209,7 @@ def _node_loads(
             lw += 0.5 * seg_wet[i] * seg_len[i]
             es += seg_strain[i]
             cnt += 1.0
-        strain = max(es / cnt, -0.99)
+        strain = max(es if cnt == 1.0 else 0.5 * es, -0.99)  # the mean (× 0.5 is exact, no division)
         # nodal tangent
         if i == 0:
             tx, ty, tz = seg_dir[0, 0], seg_dir[0, 1], seg_dir[0, 2]
@@ -225,8 +226,9 @@ def _node_loads(
         node_tangent[i, 2] = tz
         # weight, buoyancy, drag (wet share in water relative to the current, dry share in
         # still air) and added mass per unit length: the shared kernel, times Λ_i
+        wet = 1.0 if lw == lt else lw / lt  # (lw == lt: wholly wet, no division)
         fx, fy, fz, ma = point_load(
-            lp, ux, uy, uz, lw / lt, tx, ty, tz, v[i, 0], v[i, 1], v[i, 2], math.sqrt(1.0 + strain), 0.0, 0.0, 0.0,
+            lp, ux, uy, uz, wet, tx, ty, tz, v[i, 0], v[i, 1], v[i, 2], math.sqrt(1.0 + strain), 0.0, 0.0, 0.0,
         )
         mass_axial[i] = lp.mass_per_length * lt
         mass_added[i] = ma * lt
