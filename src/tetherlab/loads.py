@@ -431,35 +431,9 @@ def point_wet_fraction(z: FloatArray, half_width: float) -> FloatArray:
 
 
 # ---------------------------------------------------------------------------------------
-# the former array kernels: thin wrappers over the building blocks (kept importable until
-# every caller uses point_load / distributed_load)
+# batch drag over arrays (CableLoads.drag_in and the tests of the drag laws): loops over the
+# point formulas above, no formula of their own
 # ---------------------------------------------------------------------------------------
-
-
-@numba.njit(cache=True)
-def net_weight_kernel(
-    mass_per_length: float, area: float, gravity: float, water_density: float, air_density: float, wet_fraction: FloatArray
-) -> FloatArray:
-    """Net weight (m − ρ(F)A) g for each wet fraction, N/m; shape (n,). Prefer :func:`point_weight`."""
-    n = wet_fraction.shape[0]
-    out = np.empty(n)
-    for i in range(n):
-        rho = medium_density(water_density, air_density, wet_fraction[i])
-        out[i] = net_weight_per_length(mass_per_length, area, gravity, rho)
-    return out
-
-
-@numba.njit(cache=True)
-def added_mass_kernel(
-    added_mass_coefficient: float, area: float, water_density: float, air_density: float, wet_fraction: FloatArray
-) -> FloatArray:
-    """Normal added mass C_a ρ(F) A for each wet fraction, kg/m; shape (n,). Prefer :func:`point_weight`."""
-    n = wet_fraction.shape[0]
-    out = np.empty(n)
-    for i in range(n):
-        rho = medium_density(water_density, air_density, wet_fraction[i])
-        out[i] = added_mass_per_length(added_mass_coefficient, area, rho)
-    return out
 
 
 @numba.njit(cache=True)

@@ -162,7 +162,7 @@ def resolve_settings(scenario: Scenario, variant: str | None, options: dict[str,
     variable = bool(np.ptp(scenario.motion.length(t)) > 1e-12 * ell0)
     EI = cable.EI if bending else 0.0
     zeta = float(opts["damping_ratio"])
-    omega, limit = stability_limit(EA, EI, cable.mass_per_length, l0, variable, zeta)
+    omega, limit = stability_limit(EA, EI, load_params(scenario).mass_per_length, l0, variable, zeta)
     safety = float(opts["safety"])
     dt = opts["dt"]
     if dt is None:
@@ -293,7 +293,8 @@ def initial_static_state(scenario: Scenario, settings: LumpedSettings) -> Any:
     except StaticsError as exc:
         raise SolverError(NAME, f"no initial static state: {exc}", time=scenario.t_start + 0.0, step=0) from None
     tension = np.asarray(st.tension, dtype=float)
-    weight = scenario.cable.mass_per_length * max(scenario.environment.gravity, 1e-3) * st.length
+    lp = load_params(scenario)
+    weight = lp.mass_per_length * max(lp.gravity, 1e-3) * st.length
     floor = COMPRESSION_TOL * max(float(np.max(np.abs(tension))), weight)
     if settings.no_compression and float(np.min(tension)) < -floor:
         k = int(np.argmin(tension))
@@ -335,7 +336,7 @@ class LumpedModel:
         #: the method's numerical parameters: the EA actually used, damping, segment lengths
         self.par = np.zeros(K.N_PAR)
         self.par[K.P_EA] = settings.EA
-        self.par[K.P_DAMP] = settings.damping_ratio * math.sqrt(settings.EA * c.mass_per_length)
+        self.par[K.P_DAMP] = settings.damping_ratio * math.sqrt(settings.EA * self.lp.mass_per_length)
         self.par[K.P_L0] = settings.l0
         self.par[K.P_LBAR_CLAMP] = 0.5 * settings.l0
         self.ipar = np.zeros(K.N_IPAR, dtype=np.int64)
