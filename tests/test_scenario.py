@@ -394,6 +394,7 @@ def test_not_a_text_file(tmp_path, content, value):
 # ---------------------------------------------------------------------------------------
 
 FREE_DEPTH = scenario_path("paper_acceleration_free_depth")
+DROP = scenario_path("vehicle_drop")
 
 
 def test_body_scenarios_load_with_their_data():
@@ -437,7 +438,7 @@ def test_prescribed_vehicle_has_no_body():
         ("heading = 'north'\n", "[lower_end] heading", "north", "deg"),
         ("kind = 'boat'\n", "[lower_end] kind", "boat", "one of ['vehicle', 'free', 'body']"),
         ("ballast = 3.0\n", "[lower_end] ballast", "3.0", "no such key"),
-        ("[lower_end.controller]\nkind = 'pid'\n", "[lower_end.controller] kind", "pid", "one of ['track', 'none']"),
+        ("[lower_end.controller]\nkind = 'pid'\n", "[lower_end.controller] kind", "pid", "one of ['track', 'constant', 'none']"),
         ("[lower_end.controller]\nkind = 'track'\ndepth = 'up'\n", "[lower_end.controller] depth", "up", "one of ['hold', 'free']"),
         ("[lower_end.controller]\nkind = 'track'\ndepth = 'hold'\nbandwidth = 0.0\n", "[lower_end.controller] bandwidth",
          "0.0", "positive"),
@@ -449,6 +450,8 @@ def test_prescribed_vehicle_has_no_body():
          "no such key"),
         ("[lower_end.controller]\nkind = 'none'\ndepth = 'hold'\n", "[lower_end.controller] depth", "hold", "no settings"),
         ("controller = 3\n", "lower_end.controller", "3", "a table"),
+        ("[lower_end.controller]\nkind = 'track'\ndepth = 'free'\nthrust = [1.0, 0.0, 0.0]\n",
+         "[lower_end.controller] thrust", "[1.0, 0.0, 0.0]", "constant"),
     ],
 )
 def test_body_keys_validated(tmp_path, text, key, value, expected):
@@ -491,3 +494,44 @@ def test_body_displaced_volume_instead_of_net_buoyancy(tmp_path):
     body = sc.lower_end.body
     assert body.displaced_volume == 0.1 and body.size is None
     assert body.controller.speed_kp == 10.0 and body.controller.speed_ki is None and body.controller.bandwidth == 0.5
+
+
+def _constant_thrust_case(tmp_path, controller: str):
+    """vehicle_drop (a body at rest, pay-out table) with another controller table."""
+    path = tmp_path / "constant.toml"
+    path.write_text(f'base = "{DROP}"\n[lower_end.controller]\n{controller}')
+    return path
+
+
+def test_constant_thrust_controller(tmp_path):
+    from tetherlab import vehicle as V
+
+    sc = load_scenario(_constant_thrust_case(tmp_path, "kind = 'constant'\nthrust = [0.0, -100.0, 5.0]\n"))
+    assert sc.lower_end.body.controller.thrust == (0.0, -100.0, 5.0)
+    b = V.body_params(sc)
+    thrust, integ = np.empty(3), np.array([1.0, 2.0, 3.0])
+    V.controller_update(b, 0.0, np.zeros(3), np.ones(3), np.zeros(3), np.zeros(3), integ, thrust, integ)
+    assert thrust.tolist() == [0.0, -100.0, 5.0] and integ.tolist() == [1.0, 2.0, 3.0]
+    err = expect_error(_constant_thrust_case(tmp_path, "kind = 'constant'\n"), "[lower_end.controller] thrust", "<missing>")
+    assert "world frame" in err.expected
+    err = expect_error(_constant_thrust_case(tmp_path, "kind = 'constant'\nthrust = [1.0, 2.0]\n"),
+                       "[lower_end.controller] thrust", "[1.0, 2.0]")
+    assert "3-vector" in err.expected
+    err = expect_error(_constant_thrust_case(tmp_path, "kind = 'constant'\nthrust = [1.0, 2.0, 3.0]\ndepth = 'free'\n"),
+                       "[lower_end.controller] depth", "free")
+    assert "only thrust" in err.expected
+
+
+def test_a_taut_elastic_start_may_stretch_the_cable(tmp_path):
+    """The winch–vehicle distance may exceed ℓ by MAX_START_STRAIN (a line hanging taut), not more."""
+    from tetherlab.scenario import MAX_START_STRAIN
+
+    def case(stretch: float):
+        path = tmp_path / "taut.toml"
+        z = 2.0 - 6.0 * (1.0 + stretch)  # vehicle_drop: the winch at z = +2 m, ℓ = 6 m
+        path.write_text(f'base = "{DROP}"\n[lower_end]\nposition = [0.0, 0.0, {z!r}]\n')
+        return path
+
+    assert load_scenario(case(0.5 * MAX_START_STRAIN)).lower_end.kind == "body"
+    err = expect_error(case(2.0 * MAX_START_STRAIN), "[cable] length", "6.0")
+    assert "cannot reach" in err.expected

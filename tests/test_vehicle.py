@@ -135,7 +135,7 @@ def test_mass_matrix_rotates_the_added_mass(free_depth):
 
 
 def test_attitude_is_a_rotation_with_roll():
-    b = V.BodyParams(*([1.0] * 24))._replace(heading=0.3, roll_rate=0.2, roll_max=0.5, roll_start=1.0)
+    b = V.BodyParams(*([1.0] * len(V.BodyParams._fields)))._replace(heading=0.3, roll_rate=0.2, roll_max=0.5, roll_start=1.0)
     R = np.empty((3, 3))
     for t, gamma in ((0.0, 0.0), (2.0, 0.2), (10.0, 0.5)):
         V.attitude(b, t, R)

@@ -253,7 +253,10 @@ _BODY_KEYS = {
 _LOWER_KEYS = {"kind", "position", "motion", "roll_rate", "roll_max", "roll_start", "bending"} | _BODY_KEYS
 _CONTROLLER_KEYS = {
     "kind", "depth", "bandwidth", "speed_kp", "speed_ki", "depth_kp", "depth_ki", "depth_kd", "sample_time",
+    "thrust",
 }
+#: a taut start may stretch the cable this much (the winch–vehicle distance may exceed ℓ by it)
+MAX_START_STRAIN = 1e-3
 _SIM_KEYS = {"duration", "dt", "segments", "output_interval", "output_points", "prerun"}
 
 
@@ -444,12 +447,13 @@ def _build(data: dict[str, Any], source: Path | None) -> Scenario:
         if vpos[2] < floor:
             raise lr.err("position", vpos.tolist(), f"a vehicle above the pool floor (z ≥ {floor} m)")
         chord = float(np.linalg.norm(winch_pos - vpos))
-        if chord > cable.length:
+        if chord > cable.length * (1.0 + MAX_START_STRAIN):
             raise ScenarioError(
                 source,
                 "[cable] length",
                 cable.length,
-                f"at least the distance between winch and vehicle ({chord:.6g} m): the cable cannot reach",
+                f"at least the distance between winch and vehicle ({chord:.6g} m) less the stretch of a taut "
+                f"elastic cable (at most {MAX_START_STRAIN:.0e} of the length): the cable cannot reach",
             )
         trajectory = _build_trajectory(lr, vpos, t_start, floor)
         bending = lr.choice("bending", ("pinned", "clamped"), "pinned")
@@ -544,7 +548,20 @@ def _build_body(
             raise r.err("motion", r.table["motion"], 'nothing: a body without a controller (kind = "none") follows no '
                         "track (give the pay-out as a table)")
         controller = ControllerSpec(kind="none", sample_time=sim.dt)
+    elif ckind == "constant":
+        for k in sorted(set(cr.table) - {"kind", "thrust"}):
+            raise cr.err(k, cr.table[k], 'only thrust: controller kind = "constant" holds a fixed world thrust')
+        if track.kind != "rest":
+            raise r.err("motion", r.table["motion"], 'nothing: a body with a constant thrust follows no track '
+                        "(give the pay-out as a table)")
+        if not cr.has("thrust"):
+            raise cr.err("thrust", "<missing>", 'the thrust [x, y, z] in N, world frame (controller kind = "constant")')
+        thrust = cr.vector("thrust", unit="N")
+        controller = ControllerSpec(kind="constant", sample_time=sim.dt,
+                                    thrust=(float(thrust[0]), float(thrust[1]), float(thrust[2])))
     else:
+        if cr.has("thrust"):
+            raise cr.err("thrust", cr.table["thrust"], 'nothing: thrust is for controller kind = "constant" only')
         gains = {k: cr.optional_number(k, nonnegative=True, unit=u) for k, u in (
             ("speed_kp", "N·s/m"), ("speed_ki", "N/m"), ("depth_kp", "N/m"), ("depth_ki", "N/(m·s)"), ("depth_kd", "N·s/m"))}
         ts = cr.number("sample_time", sim.dt, positive=True, unit="s")
@@ -735,12 +752,13 @@ def _check_reach(source: Path | None, motion: Motion, sim: SimulationSettings, f
         k = int(np.argmax(length <= 0))
         raise ScenarioError(source, "[winch] payout", f"ℓ = {length[k]:.4g} m at t = {t[k]:.4g} s", "a positive deployed length")
     chord = motion.chord(t)
-    short = chord > length * (1.0 + 1e-9)
+    short = chord > length * (1.0 + MAX_START_STRAIN)
     if np.any(short):
         k = int(np.argmax(short))
         raise ScenarioError(
             source,
             "[winch] payout",
             f"ℓ = {length[k]:.6g} m at t = {t[k]:.4g} s",
-            f"a deployed length at least the winch–vehicle distance ({chord[k]:.6g} m): the cable cannot reach",
+            f"a deployed length at least the winch–vehicle distance ({chord[k]:.6g} m) less a taut elastic "
+            f"cable's stretch (at most {MAX_START_STRAIN:.0e} of ℓ): the cable cannot reach",
         )

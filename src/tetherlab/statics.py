@@ -281,6 +281,10 @@ class _StaticProblem:
         return dy
 
 
+#: a Newton solve whose line search stalls below this × its tolerance has converged to round-off
+ROUND_OFF_FACTOR = 100.0
+
+
 def _newton(
     residual: Callable[[FloatArray], FloatArray],
     p0: FloatArray,
@@ -328,6 +332,10 @@ def _newton(
                 break
             lam *= 0.5
         else:
+            if norm < ROUND_OFF_FACTOR * tol:
+                # converged to round-off: at a zero end force (a line hanging straight down to a
+                # neutral body) r(ℓ) has a kink in F(0) and the difference Jacobian can go no further
+                return p, it, norm
             raise StaticsError(f"{what}: line search failed at iteration {it} (residual {norm:.3e})")
         p = p + lam * step
         r, norm = r_new, n_new

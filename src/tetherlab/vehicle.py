@@ -47,7 +47,7 @@ if typing.TYPE_CHECKING:  # pragma: no cover
 FloatArray = NDArray[np.float64]
 
 #: controller kinds and depth modes (``[lower_end.controller]``)
-CONTROLLER_KINDS: tuple[str, ...] = ("track", "none")
+CONTROLLER_KINDS: tuple[str, ...] = ("track", "constant", "none")
 DEPTH_MODES: tuple[str, ...] = ("hold", "free")
 
 
@@ -62,10 +62,11 @@ class ControllerSpec:
 
     Parameters
     ----------
-    kind : {"track", "none"}
+    kind : {"track", "constant", "none"}
         ``track``: follow the lower end's motion law (``[lower_end.motion]``) with a PI speed
         controller on the horizontal velocity and, with ``depth = "hold"``, a PID on depth;
-        ``none``: no thrust (the body hangs or drifts).
+        ``constant``: a fixed thrust ``thrust`` (world frame, N; e.g. a bollard pull that holds
+        the body off against its tether); ``none``: no thrust (the body hangs or drifts).
     depth : {"hold", "free"}
         ``free``: no vertical thrust (the world-vertical thrust component is removed).
     bandwidth : float
@@ -76,6 +77,8 @@ class ControllerSpec:
     sample_time : float
         Controller period, s (a whole multiple of ``[simulation] dt``); the thrust is held
         between samples.
+    thrust : tuple of float
+        ``constant`` only: the thrust, N, world frame (x, y, z); not clipped by ``max_thrust``.
     """
 
     kind: str = "none"
@@ -87,6 +90,7 @@ class ControllerSpec:
     depth_ki: float | None = None
     depth_kd: float | None = None
     sample_time: float = 0.1
+    thrust: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
 
 @dataclass(frozen=True)
@@ -151,7 +155,7 @@ class BodyParams(typing.NamedTuple):
     roll_rate: float  #: rad/s
     roll_max: float  #: rad (inf = no limit)
     roll_start: float  #: s
-    controller: float  #: 0 = none, 1 = track
+    controller: float  #: 0 = none, 1 = track, 2 = constant
     depth_hold: float  #: 1.0 = PID on depth, 0.0 = free depth
     speed_kp: float  #: N·s/m
     speed_ki: float  #: N/m
@@ -159,6 +163,9 @@ class BodyParams(typing.NamedTuple):
     depth_ki: float  #: N/(m·s)
     depth_kd: float  #: N·s/m
     sample_time: float  #: s
+    thrust_x: float  #: controller ``constant``: the thrust, N, world
+    thrust_y: float
+    thrust_z: float
 
 
 def body_params(scenario: "Scenario") -> BodyParams:
@@ -192,10 +199,11 @@ def body_params(scenario: "Scenario") -> BodyParams:
         half_height=0.0 if body.size is None else 0.5 * float(body.size[2]),
         heading=float(body.heading), roll_rate=float(roll.rate), roll_max=float(roll.max_angle),
         roll_start=float(roll.start),
-        controller=1.0 if c.kind == "track" else 0.0, depth_hold=1.0 if c.depth == "hold" else 0.0,
+        controller={"none": 0.0, "track": 1.0, "constant": 2.0}[c.kind], depth_hold=1.0 if c.depth == "hold" else 0.0,
         speed_kp=gain(c.speed_kp, 2.0 * w * m_h), speed_ki=gain(c.speed_ki, w * w * m_h),
         depth_kp=gain(c.depth_kp, 3.0 * w * w * m_z), depth_ki=gain(c.depth_ki, w**3 * m_z),
         depth_kd=gain(c.depth_kd, 3.0 * w * m_z), sample_time=float(c.sample_time),
+        thrust_x=float(c.thrust[0]), thrust_y=float(c.thrust[1]), thrust_z=float(c.thrust[2]),
     )
 
 
@@ -442,7 +450,8 @@ def controller_update(b: BodyParams, t: float, pos: FloatArray, vel: FloatArray,
 
     is turned into body axes, clipped to ±max_thrust per axis and turned back; with free depth
     its world-vertical part is removed. I_{k+1} = I_k + T_s (e_vx, e_vy, e_z), frozen on an
-    axis whose body thrust is saturated (anti-windup). Controller ``none``: zero thrust.
+    axis whose body thrust is saturated (anti-windup). Controller ``none``: zero thrust;
+    ``constant``: the record's (thrust_x, thrust_y, thrust_z), the integrators unchanged.
 
     Parameters
     ----------
@@ -457,9 +466,12 @@ def controller_update(b: BodyParams, t: float, pos: FloatArray, vel: FloatArray,
     integ_out : ndarray, shape (3,)
         I_{k+1} (may be the same array as ``integ``).
     """
-    if b.controller == 0.0:
+    if b.controller != 1.0:
+        constant = b.controller == 2.0
+        thrust_out[0] = b.thrust_x if constant else 0.0
+        thrust_out[1] = b.thrust_y if constant else 0.0
+        thrust_out[2] = b.thrust_z if constant else 0.0
         for i in range(3):
-            thrust_out[i] = 0.0
             integ_out[i] = integ[i]
         return
     R = np.empty((3, 3))
@@ -520,7 +532,7 @@ def balanced_integrator(b: BodyParams, p: LoadParams, t: float, pos: FloatArray,
     external_load(b, p, float(t), np.asarray(pos, dtype=float), np.zeros(3), R, f)
     need = -(f + np.asarray(tether_force, dtype=float))
     out = np.zeros(3)
-    if b.controller == 0.0:
+    if b.controller != 1.0:
         return out
     if b.speed_ki > 0.0:
         out[:2] = need[:2] / b.speed_ki
