@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -16,6 +17,7 @@ from numpy.typing import NDArray
 from tetherlab.frames import geometric_frame, project_loads, unit
 from tetherlab.loads import LoadParams
 from tetherlab.solvers import _shooting_kernel as K
+from tetherlab.solvers._shooting_body import lower_state_body
 
 FloatArray = NDArray[np.float64]
 
@@ -86,6 +88,9 @@ class NodeProblem:
         The two stored time levels (knots, coefficients, extension rows) for the kernel.
     breaks : ndarray, shape (nb,)
         Kinks of the history (its waterline crossings), where the RK4 steps are split.
+    body : tuple, optional
+        A rigid-body lower end (:mod:`._shooting_body`): r(0) follows from F(0) by the body's
+        BDF step in every shot (``r_lower`` is then only its prediction).
     """
 
     length: float
@@ -109,11 +114,14 @@ class NodeProblem:
     tol_position: float
     tol_angle: float
     tol_continuity: float
+    #: a body lower end: the arguments of :func:`._shooting_body.lower_state_body` after (bc, p)
+    body: tuple[Any, ...] | None = None
     e_lower: tuple[FloatArray, FloatArray] = field(init=False)
     e_upper: tuple[FloatArray, FloatArray] = field(init=False)
     _htab: FloatArray | None = field(init=False, default=None, repr=False)
     _bc: FloatArray | None = field(init=False, default=None, repr=False)
     _segment_cache: dict[int, tuple[int, NDArray[np.int_]]] = field(init=False, default_factory=dict, repr=False)
+    _body_rv: FloatArray = field(init=False, default_factory=lambda: np.zeros(6), repr=False)
 
     def __setattr__(self, name: str, value: object) -> None:
         # the compiled boundary record and the history table follow the fields they are built from
@@ -200,6 +208,9 @@ class NodeProblem:
     def lower_state(self, p: FloatArray) -> FloatArray:
         """The state at s = 0 from the unknowns p; shape (ny,) (compiled: :func:`._shooting_kernel.lower_state`)."""
         out = np.empty(self.ny)
+        if self.body is not None:
+            lower_state_body(self.bc, np.ascontiguousarray(p, dtype=float), *self.body, out, self._body_rv)
+            return out
         K.lower_state(self.bc, np.ascontiguousarray(p, dtype=float), out)
         return out
 

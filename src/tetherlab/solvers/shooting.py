@@ -59,6 +59,7 @@ from tetherlab.result import PROFILE_FIELDS, Result, ResultRecorder, RunStats
 from tetherlab.scenario import Scenario, ScenarioError
 from tetherlab.solvers import MethodSpec, SolverError
 from tetherlab.solvers import _shooting_kernel as K
+from tetherlab.solvers._shooting_body import BodyMarch
 from tetherlab.solvers._shooting_history import _History, _history_of, _hv_at, _pack
 from tetherlab.solvers._shooting_newton import _Shooter, _solve_with_fallback
 from tetherlab.solvers._shooting_node import NodeSolution, _NewtonFailure, kappa_length
@@ -164,6 +165,8 @@ class _TimeMarch:
         self.sols: list[NodeSolution] = [sol0]
         self.shooter = _Shooter(opts)
         self.Fs = max(float(np.max(np.linalg.norm(sol0.force, axis=1))), 1e-6)
+        #: a rigid-body lower end (docs/vehicle.md §M1), started from the shared static state's F(0)
+        self.body = BodyMarch(scenario, grid.times, static_state(scenario).force[0]) if scenario.lower_end_body else None
         self.record(0, sol0)
 
     def record(self, i: int, sol: NodeSolution) -> None:
@@ -177,8 +180,9 @@ class _TimeMarch:
         else:
             gam = sol.twist()
             loads = sol.loads(gam)
+        vehicle = None if self.body is None else self.body.series(sol.force[0], at_start=i == 0)
         self.recorder.record(self.grid.want[i], float(sol.s[-1]), sol.s, sol.position, loads, twist=gam,
-                             wet_length=sol.wet_length, entry_angle=sol.entry_angle)
+                             wet_length=sol.wet_length, entry_angle=sol.entry_angle, vehicle=vehicle)
 
     def _kappa_l(self, bdf2: bool, ell: float) -> float:
         """κℓ of this step from the previous tensions (κ grows with T for a rod, as 1/√T flexible)."""
@@ -208,6 +212,9 @@ class _TimeMarch:
         par[K.P_HW2] = w2
         pb = make_problem(self.sc, self.opts, self.lp, par, t, ell, self.n_steps, _pack(levels), self.t_low,
                           self.t_up, False, self.Fs, breaks=np.concatenate([lv.cuts for lv in levels]))
+        if self.body is not None:
+            pb.body = self.body.shot_data(t, dt, bdf2)
+            pb.r_lower = self.body.predicted_position(dt)
         kl = self._kappa_l(bdf2, ell)
         mode = self.opts["shooting"]
         if mode == "auto":
@@ -228,6 +235,11 @@ class _TimeMarch:
         self.hist.append(_history_of(sol, V, Vc))
         if len(self.hist) > 2:
             self.hist.pop(0)
+        if self.body is not None:
+            r0 = sol.position[0]
+            a0, a1, a2 = (1.5, -2.0, 0.5) if bdf2 else (1.0, -1.0, 0.0)
+            v0 = (a0 * r0 + a1 * self.body.r_hist[0] + a2 * self.body.r_hist[1]) / dt
+            self.body.accept(i, t, r0, v0)
         self.sols.append(sol)
         if len(self.sols) > 3:
             self.sols.pop(0)
@@ -327,4 +339,5 @@ METHOD = MethodSpec(
                     "cable in a current (physics.md §6.1, §6.5), default options, run to t = 2 s"),
     models=_models,
     solve=solve,
+    supports_body=True,
 )
