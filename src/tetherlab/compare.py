@@ -15,7 +15,10 @@
    error, wall time, the time step actually used and the run statistics, warnings, the end
    loads at chosen times, the errors against the method's documented tolerance),
    ``pairwise.csv``, ``end_loads.png``, ``shapes.png``, ``reference_difference.png``,
-   ``comparison.rrd`` and ``results/<method>.npz``.
+   ``comparison.rrd`` and ``results/<method>.npz``; with a vehicle (any lower end but a free
+   one) also the vehicle table (in ``comparison.md`` and ``vehicle.csv``,
+   :mod:`tetherlab.vehicle_report`) and ``vehicle_depth.png``, ``vehicle_pull.png``,
+   ``vehicle_thrust.png`` (:func:`tetherlab.figures.vehicle_figures`).
 
 Interrupted (SIGINT/SIGTERM), it keeps the Results that had finished, writes their tables
 marked INCOMPLETE (no figures, no recording) and :func:`compare_cli` returns 130 / 143.
@@ -71,6 +74,7 @@ from tetherlab.result import Result
 from tetherlab.observations import OBSERVED_QUANTITIES, ObservationTable, fig9, observation_tables  # noqa: F401
 from tetherlab.runner import Job, Run, RunList, run_methods  # noqa: F401  (re-exported)
 from tetherlab.scenario import Scenario, ScenarioError, load_scenario
+from tetherlab.vehicle_report import vehicle_markdown, vehicle_rows
 
 FloatArray = NDArray[np.float64]
 log = logging.getLogger(__name__)
@@ -545,6 +549,8 @@ def comparison_markdown(cmp: Comparison) -> str:
     out.write("\nRun statistics (from each Result's RunStats)\n\n")
     out.write(stats_table([r.label for r in cmp.runs], [r.result for r in cmp.runs]))
     out.write(_end_load_tables(cmp, rows))
+    if not sc.lower_end_free:
+        out.write(vehicle_markdown(vehicle_rows(cmp)))
     labels = [r.label for r in cmp.runs if r.ok]
     if len(labels) > 1:
         out.write("\nPairwise tension differences over all times and σ, max |ΔT| / RMS ΔT (N)\n\n")
@@ -586,6 +592,14 @@ def _write_figures(cmp: Comparison, out_dir: Path, files: dict[str, Path]) -> No
     if cmp.reference is not None:
         files["reference_difference"] = figures.reference_difference(
             reference_curves(cmp), out_dir / "reference_difference.png", title=f"{name}: tension minus {cmp.reference.name}")
+    with_vehicle = [r for r in results if r.has_vehicle_series()]
+    if with_vehicle and not cmp.scenario.lower_end_free:
+        ref = cmp.reference
+        ref_vehicle = None
+        if ref is not None and ref.vehicle and ref.kind != "method":  # a method reference is already a curve
+            ok = np.asarray(ref.valid, dtype=bool)
+            ref_vehicle = (ref.time[ok], {k: v[ok] for k, v in ref.vehicle.items()})
+        files.update(figures.vehicle_figures(with_vehicle, out_dir, reference=ref_vehicle, title=name))
 
 
 def write_outputs(cmp: Comparison, out_dir: Path) -> dict[str, Path]:
@@ -606,6 +620,9 @@ def write_outputs(cmp: Comparison, out_dir: Path) -> dict[str, Path]:
     pw = [{"method": a, "statistic": stat, **{b: (0.0 if a == b else table.get((a, b))) for b in labels}}
           for stat, table in (("max_abs_dT_N", cmp.pairwise), ("rms_dT_N", cmp.pairwise_rms)) for a in labels]
     files["pairwise"] = atomic_write_text(out_dir / "pairwise.csv", csv_text(pw))
+    vrows = vehicle_rows(cmp) if not cmp.scenario.lower_end_free else []
+    if vrows:
+        files["vehicle"] = atomic_write_text(out_dir / "vehicle.csv", csv_text(vrows))
     cmp.timings["log_tables"] = _time.perf_counter() - t
     t = _time.perf_counter()
     for r in cmp.runs:

@@ -20,7 +20,16 @@ Everything that judges a :class:`~tetherlab.result.Result` lives here, once:
     d = |T_ref| at a loaded end and d = max(|T_ref(0)|, |T_ref(ℓ)|) at a free end (where
     |T_ref| ≤ :data:`FREE_END_FRACTION` of the larger end tension: the tank's lower end);
   - ``shape_error`` — RMS over the samples and σ of |r − r_ref|, m;
-  - ``tension_max`` / ``tension_rms`` — max and RMS of |T − T_ref| over the samples and σ, N.
+  - ``tension_max`` / ``tension_rms`` — max and RMS of |T − T_ref| over the samples and σ, N;
+  - the vehicle metrics (:func:`vehicle_scores`, issue #12; NaN where the reference has no
+    vehicle series): ``vehicle_position_error`` — max over the samples of |r_v − r_v,ref|, m;
+    ``vehicle_depth_error`` — max of |z_v − z_v,ref|, m; ``tether_force_error`` — max over the
+    samples of |F − F_ref| / d for the tether's pull on the vehicle (``tether_force_on_vehicle``),
+    d = |F_ref| or, where |F_ref| ≤ :data:`FREE_END_FRACTION` of the larger reference end
+    tension (a slack or free end), that end tension (the tension rule), and ``tether_force_max``
+    = max |F − F_ref|, N; ``thrust_error`` — max |F_thr − F_thr,ref| / max |F_thr,ref| (the
+    largest reference thrust: the thrust crosses zero), only when both model thrust, and
+    ``thrust_max`` = max |F_thr − F_thr,ref|, N.
 
   The *scored samples* are the output times where the reference holds (``Reference.valid``);
   a steady closed form (``Reference.average``) is compared with the mean of the Result over
@@ -49,7 +58,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from tetherlab.reference import TANK_AVERAGE_WINDOW, reference_for
-from tetherlab.result import LOAD_FIELDS, Result, load_result
+from tetherlab.result import LOAD_FIELDS, VEHICLE_FIELDS, Result, load_result
 from tetherlab.scenario import Scenario
 
 FloatArray = NDArray[np.float64]
@@ -68,7 +77,8 @@ CACHE_ENV: str = "TETHERLAB_CACHE"
 #: modules that do not change a solution (presentation and evaluation): left out of the code hash
 NOT_IN_CODE_HASH: frozenset[str] = frozenset(
     {"compare.py", "bench.py", "figures.py", "evaluate.py", "cli.py", "rerun_log.py", "mujoco_env.py",
-     "runner.py", "regression.py", "bench_report.py", "observations.py", "presentation.py", "resources.py"}
+     "runner.py", "regression.py", "bench_report.py", "observations.py", "presentation.py", "resources.py",
+     "vehicle_report.py", "_rerun_vehicle.py"}
 )
 #: the loads reported at the ends, with units
 END_QUANTITIES: tuple[tuple[str, str], ...] = (
@@ -81,6 +91,9 @@ END_QUANTITIES: tuple[tuple[str, str], ...] = (
 )
 #: the metrics every score reports (bench sweeps, regression baselines)
 METRICS: tuple[str, ...] = ("tension_error", "shape_error")
+#: the vehicle metrics of a score (:func:`vehicle_scores`; NaN without reference vehicle series)
+VEHICLE_METRICS: tuple[str, ...] = ("vehicle_position_error", "vehicle_depth_error", "tether_force_error",
+                                    "tether_force_max", "thrust_error", "thrust_max")
 
 Runner = Callable[..., Result]
 
@@ -112,6 +125,9 @@ class Reference:
         Compare the mean of a Result over the valid times (a steady closed form), not each time.
     scalars : dict
         Named scalars (H, sag, … for a closed form; ``dt``, ``wall_time_s`` for a converged one).
+    vehicle : dict of ndarray, each shape (nt, 3)
+        The reference's vehicle series where it has them (:data:`tetherlab.result.VEHICLE_FIELDS`;
+        a Result's: those not all NaN; a closed form's: ``vehicle_position`` = its shape at s = 0).
     """
 
     name: str
@@ -123,6 +139,7 @@ class Reference:
     valid: NDArray[np.bool_] | None = None
     average: bool = False
     scalars: dict[str, float] = field(default_factory=dict)
+    vehicle: dict[str, FloatArray] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if self.valid is None:
@@ -177,8 +194,10 @@ def closed_form_reference(scenario: Scenario, time: FloatArray | None = None, si
     lo, hi = ref.window
     eps = 1e-9 * max(1.0, float(np.max(np.abs(time)))) if time.size else 0.0
     valid = (time >= lo - eps) & (time <= hi + eps)
+    vehicle = {"vehicle_position": position[:, 0].copy()} if position is not None else {}
     return Reference(name=f"closed form: {ref.description}", kind="closed_form", time=time, sigma=sigma, fields=fields,
-                     position=position, valid=valid, average=True, scalars={k: float(v) for k, v in ref.scalars.items()})
+                     position=position, valid=valid, average=True, scalars={k: float(v) for k, v in ref.scalars.items()},
+                     vehicle=vehicle)
 
 
 def result_reference(result: Result, time: FloatArray | None = None, sigma: FloatArray | None = None, *,
@@ -192,8 +211,10 @@ def result_reference(result: Result, time: FloatArray | None = None, sigma: Floa
     fields["force_magnitude"] = r.force_magnitude()
     stats = _stats_dict(result)
     dt = stats.get("dt", result.meta.get("settings", {}).get("dt", float("nan")))
+    vehicle = {n: getattr(r, n) for n in VEHICLE_FIELDS if n not in r.not_modelled and not np.all(np.isnan(getattr(r, n)))}
     return Reference(name=name or f"method {result.method}", kind=kind, time=r.time, sigma=r.sigma, fields=fields,
-                     position=r.position, scalars={"dt": float(dt), "wall_time_s": float(result.meta.get("wall_time_s", float("nan")))})
+                     position=r.position, scalars={"dt": float(dt), "wall_time_s": float(result.meta.get("wall_time_s", float("nan")))},
+                     vehicle=vehicle)
 
 
 # ---------------------------------------------------------------------------------------
@@ -251,6 +272,8 @@ def resample(result: Result, time: FloatArray, sigma: FloatArray) -> Result:
     kw["position"] = _interp_time(time, result.time, _interp_sigma(sigma, result.sigma, result.position))
     for name in LOAD_FIELDS + ("twist",):
         kw[name] = _interp_time(time, result.time, _interp_sigma(sigma, result.sigma, getattr(result, name)))
+    for name in VEHICLE_FIELDS:  # (nt, 3), world frame; all NaN (absent, not modelled) stays all NaN
+        kw[name] = _interp_time(time, result.time, getattr(result, name))
     out = Result(time=time, sigma=sigma, meta=dict(result.meta), **kw)
     if getattr(result, "stats", None) is not None:
         out.stats = result.stats  # type: ignore[attr-defined]
@@ -408,6 +431,14 @@ class Score:
         The method's documented tolerance (NaN: none).
     within : bool or None
         ``tension_error <= tolerance`` against a closed form; None when no verdict applies.
+    vehicle_position_error, vehicle_depth_error : float
+        Max |r_v − r_v,ref| and max |z_v − z_v,ref| over the samples, m.
+    tether_force_error, tether_force_max : float
+        The tether's pull on the vehicle: max relative error (1) and max |F − F_ref|, N.
+    thrust_error, thrust_max : float
+        Max |F_thr − F_thr,ref| relative to the largest reference thrust (1), and in N.
+
+    The vehicle metrics are NaN where the reference (or the Result) lacks the series.
     """
 
     tension_error: float
@@ -416,6 +447,12 @@ class Score:
     tension_rms: float
     tolerance: float = float("nan")
     within: bool | None = None
+    vehicle_position_error: float = float("nan")
+    vehicle_depth_error: float = float("nan")
+    tether_force_error: float = float("nan")
+    tether_force_max: float = float("nan")
+    thrust_error: float = float("nan")
+    thrust_max: float = float("nan")
 
     @property
     def end_tension_error(self) -> float:
@@ -445,6 +482,67 @@ def end_tension_error(tension: FloatArray, reference: FloatArray) -> float:
     return float(np.max(np.abs(t - tr) / denom))
 
 
+def _has(result: Result, name: str) -> bool:
+    return name not in result.not_modelled and not bool(np.all(np.isnan(getattr(result, name))))
+
+
+def tether_force_error(force: FloatArray, reference: FloatArray, end_tension: FloatArray) -> float:
+    """Max over samples of |F − F_ref| / d, d = |F_ref|, or at a slack or free end (|F_ref| ≤
+    :data:`FREE_END_FRACTION` × the larger reference end tension) that end tension.
+
+    Parameters
+    ----------
+    force, reference : ndarray, shape (n, 3)
+        The tether's pull on the vehicle, N.
+    end_tension : ndarray, shape (n,)
+        The larger of |T_ref(0)| and |T_ref(ℓ)| at each sample, N.
+    """
+    if force.size == 0:
+        return float("nan")
+    mag = np.linalg.norm(reference, axis=1)
+    scale = np.abs(np.asarray(end_tension, dtype=float))
+    denom = np.where(mag > FREE_END_FRACTION * scale, mag, scale)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return float(np.max(np.linalg.norm(force - reference, axis=1) / denom))
+
+
+def vehicle_scores(result: Result, reference: Reference) -> dict[str, float]:
+    """The vehicle metrics (:data:`VEHICLE_METRICS`, module docstring) of a Result already on the
+    reference's grid, over the scored samples (their mean for an averaging reference).
+
+    Returns
+    -------
+    dict
+        metric -> value; NaN where the Result or the reference lacks the series.
+    """
+    out = {m: float("nan") for m in VEHICLE_METRICS}
+    v = np.asarray(reference.valid, dtype=bool)
+    if not np.any(v) or not result.has_vehicle_series():
+        return out
+
+    def pair(name: str) -> tuple[FloatArray, FloatArray] | None:
+        ref = reference.vehicle.get(name)
+        if ref is None or not _has(result, name) or np.all(np.isnan(ref)):
+            return None
+        a, b = getattr(result, name)[v], ref[v]
+        return (a.mean(axis=0, keepdims=True), b.mean(axis=0, keepdims=True)) if reference.average else (a, b)
+
+    if (p := pair("vehicle_position")) is not None:
+        out["vehicle_position_error"] = float(np.max(np.linalg.norm(p[0] - p[1], axis=1)))
+        out["vehicle_depth_error"] = float(np.max(np.abs(p[0][:, 2] - p[1][:, 2])))
+    if (p := pair("tether_force_on_vehicle")) is not None:
+        Tr = reference.fields["tension"][v][:, [0, -1]]
+        Tr = Tr.mean(axis=0, keepdims=True) if reference.average else Tr
+        out["tether_force_error"] = tether_force_error(p[0], p[1], np.max(np.abs(Tr), axis=1))
+        out["tether_force_max"] = float(np.max(np.linalg.norm(p[0] - p[1], axis=1)))
+    if (p := pair("thrust")) is not None:
+        d = np.linalg.norm(p[0] - p[1], axis=1)
+        scale = float(np.max(np.linalg.norm(p[1], axis=1)))
+        out["thrust_max"] = float(np.max(d))
+        out["thrust_error"] = float(np.max(d) / scale) if scale > 0 else (0.0 if np.max(d) == 0 else float("inf"))
+    return out
+
+
 def score(result: Result, reference: Reference, tolerance: float = float("nan")) -> Score:
     """Score a Result against a reference (put on the reference's grid first).
 
@@ -468,7 +566,7 @@ def score(result: Result, reference: Reference, tolerance: float = float("nan"))
     err = end_tension_error(T, Tr)
     within = bool(err <= tolerance) if reference.closed_form and math.isfinite(tolerance) else None
     return Score(tension_error=err, shape_error=shape, tension_max=float(np.max(np.abs(d))),
-                 tension_rms=float(np.sqrt(np.mean(d**2))), tolerance=tolerance, within=within)
+                 tension_rms=float(np.sqrt(np.mean(d**2))), tolerance=tolerance, within=within, **vehicle_scores(r, reference))
 
 
 def pairwise_differences(results: Mapping[str, Result], rms: bool = False) -> dict[tuple[str, str], float]:

@@ -5,6 +5,11 @@
 * :func:`end_loads_comparison`, :func:`shape_snapshots`, :func:`reference_difference`,
   :func:`observation_series` — the side-by-side figures written by :mod:`tetherlab.compare`
   and ``comparisons/fig9.py``.
+* :func:`vehicle_figures` — the vehicle against time, one curve per method (issue #12):
+  ``vehicle_depth.png`` (z of the vehicle), ``vehicle_pull.png`` (the tether's pull
+  ``tether_force_on_vehicle``: |F|, horizontal |F_h| and vertical F_z) and ``vehicle_thrust.png``
+  (horizontal |F_h| and vertical F_z of the thrust; "not modelled" for a prescribed vehicle),
+  written by :mod:`tetherlab.compare` and ``comparisons/vehicle_cases.py``.
 * :func:`bench_plots` (:func:`pareto_plot`, :func:`convergence_plot`, :func:`scaling_plot`) —
   the plots of a ``tetherlab bench`` report.
 
@@ -319,6 +324,90 @@ def observation_series(
     if title:
         fig.suptitle(title)
     return save_figure(fig, path)
+
+
+# ---------------------------------------------------------------------------------------
+# the vehicle (issue #12)
+# ---------------------------------------------------------------------------------------
+
+#: the vehicle figures: file stem -> (series, panels as (label, function of the (n, 3) series))
+VEHICLE_FIGURES: dict[str, tuple[str, tuple[tuple[str, Any], ...]]] = {
+    "vehicle_depth": ("vehicle_position", (("vehicle z (m)", lambda v: v[:, 2]),)),
+    "vehicle_pull": ("tether_force_on_vehicle", (
+        ("tether pull |F| (N)", lambda v: np.linalg.norm(v, axis=1)),
+        ("horizontal |F_h| (N)", lambda v: np.hypot(v[:, 0], v[:, 1])),
+        ("vertical F_z (N)", lambda v: v[:, 2]))),
+    "vehicle_thrust": ("thrust", (
+        ("thrust, horizontal |F_h| (N)", lambda v: np.hypot(v[:, 0], v[:, 1])),
+        ("thrust, vertical F_z (N)", lambda v: v[:, 2]))),
+}
+#: figure titles of :data:`VEHICLE_FIGURES`
+_VEHICLE_TITLES = {"vehicle_depth": "vehicle depth", "vehicle_pull": "the tether's pull on the vehicle (world frame)",
+                   "vehicle_thrust": "vehicle thrust (world frame)"}
+
+
+def _modelled(res: Result, name: str) -> bool:
+    return name not in res.not_modelled and not bool(np.all(np.isnan(getattr(res, name))))
+
+
+def vehicle_figure(
+    results: Sequence[Result],
+    kind: str,
+    path: str | Path,
+    *,
+    reference: tuple[FloatArray, Mapping[str, FloatArray]] | None = None,
+    title: str = "",
+) -> Path:
+    """One vehicle figure (:data:`VEHICLE_FIGURES` ``kind``) against time, one curve per method.
+
+    Parameters
+    ----------
+    results : sequence of Result
+        With the vehicle series (``Result.has_vehicle_series()``).
+    kind : {"vehicle_depth", "vehicle_pull", "vehicle_thrust"}
+    path : path
+        Output PNG.
+    reference : (ndarray (nt,), dict of ndarray (nt, 3)), optional
+        Times (s) and the reference's vehicle series by Result name, drawn black dashed.
+    title : str
+        Prefix of the figure title (e.g. the scenario name).
+    """
+    name, panels = VEHICLE_FIGURES[kind]
+    fig = Figure(figsize=(9, 2.2 + 2.3 * len(panels)), layout="constrained")
+    axes = np.atleast_1d(fig.subplots(len(panels), 1, sharex=True))
+    for ax, (label, fn) in zip(axes, panels):
+        for res, c in zip(results, _colors(len(results))):
+            if _modelled(res, name):
+                ax.plot(res.time, fn(getattr(res, name)), color=c, label=res.method, lw=1.2)
+        if reference is not None and name in reference[1] and not np.all(np.isnan(reference[1][name])):
+            ax.plot(reference[0], fn(np.asarray(reference[1][name])), "k--", lw=1.0, label="reference")
+        if not ax.lines:
+            _not_modelled(ax, name)
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+    axes[-1].set_xlabel("t (s)")
+    if axes[0].lines:
+        axes[0].legend(fontsize=8)
+    fig.suptitle(f"{title}: {_VEHICLE_TITLES[kind]}" if title else _VEHICLE_TITLES[kind])
+    return save_figure(fig, path)
+
+
+def vehicle_figures(
+    results: Sequence[Result],
+    out_dir: str | Path,
+    *,
+    reference: tuple[FloatArray, Mapping[str, FloatArray]] | None = None,
+    title: str = "",
+) -> dict[str, Path]:
+    """The three vehicle figures (:func:`vehicle_figure`) into ``out_dir``.
+
+    Returns
+    -------
+    dict
+        ``vehicle_depth``, ``vehicle_pull``, ``vehicle_thrust`` -> the PNG written.
+    """
+    out = Path(out_dir)
+    return {kind: vehicle_figure(results, kind, out / f"{kind}.png", reference=reference, title=title) for kind in VEHICLE_FIGURES}
 
 
 # ---------------------------------------------------------------------------------------

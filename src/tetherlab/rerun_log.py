@@ -8,7 +8,8 @@ Layout of the recording (timeline ``sim_time``, a duration in seconds; z up, met
   method's title below it (one row per method, :data:`LABEL_ROW`, so that the labels of cables
   within millimetres of each other do not overlap) with a ``leader`` line, in the method's colour;
 * ``/winch`` (box), ``/rov`` (transform on the prescribed lower-end path, box at ``/rov/body``)
-  for a vehicle;
+  for a vehicle; ``/vehicle/<method>/{body,tether_pull,thrust}`` and the scalars
+  ``/vehicle_series/<quantity>/<method>`` (:mod:`tetherlab._rerun_vehicle`);
 * ``/environment/water_surface`` — a line grid at z = 0 and ``/environment/pool_floor`` — an
   outline with a coarse grid at z = −depth, both trimmed to the cable's horizontal extent;
 * ``/legend/tension_scale`` — the colour bar, in the air above the water beside the cable, with
@@ -51,6 +52,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from tetherlab import _rerun_vehicle as _vehicle
 from tetherlab.atomic import atomic_path
 from tetherlab.result import LOAD_FIELDS, Result
 from tetherlab.scenario import Scenario
@@ -81,7 +83,6 @@ WATER_RGBA = (120, 165, 215, 255)
 FLOOR_RGBA = (150, 140, 120, 255)
 #: prefix of the method codes of the four methods (title of a 3D view: "M2 lumped [published]")
 METHOD_CODES = {"shooting": "M1", "lumped": "M2", "boxfd": "M3", "mujoco": "M4"}
-_ROV_HALF_SIZE = (0.4, 0.3, 0.25)
 #: vertical spacing of the method labels below the lower end, share of the cable's extent
 LABEL_ROW = 0.035
 #: camera: elevation above the horizontal, degrees, and the rerun viewer's vertical field of view
@@ -264,7 +265,9 @@ def write_recording(
                 _log_loads(rec, res, label, k, observation_points)
                 _log_difference(rec, res, label, k, ref)
                 axes.log_profile(rec, res, label, method_color(k))
-            _log_vehicle(rec, scenario, results[0].time)
+            _vehicle.log_track(rec, scenario, results[0].time)
+            _vehicle.log_vehicles(rec, scenario, results, labels, [method_title(r) for r in results],
+                                  [method_color(k) for k in range(len(results))], scene.size)
             rec.flush()
         finally:
             rec.disconnect()
@@ -372,8 +375,9 @@ def blueprint(results: Sequence[Result], labels: Sequence[str], scenario: Scenar
     context = ["+ /environment/**", "+ /winch/**", "+ /rov/**"]
     overrides = {f"/cable/{lab}": rr.LineStrips3D.from_fields(colors=[method_color(k)])
                  for k, lab in enumerate(labels)}
-    overlay = _view_3d("all methods: colour = method", ["+ /cable/**"] + context, scene, overrides)
-    per_method = [_view_3d(f"{method_title(r)}: colour = T [N]", [f"+ /cable/{lab}/**", "+ /legend/tension_scale/**"] + context, scene)
+    overlay = _view_3d("all methods: colour = method", ["+ /cable/**", "+ /vehicle/**"] + context, scene, overrides)
+    per_method = [_view_3d(f"{method_title(r)}: colour = T [N]", [f"+ /cable/{lab}/**", f"+ /vehicle/{lab}/**",
+                                                                  "+ /legend/tension_scale/**"] + context, scene)
                   for r, lab in zip(results, labels)]
     grid = rrb.Grid(*per_method, grid_columns=min(3, len(per_method)), name="one view per method")
     left = rrb.Vertical(overlay, grid, row_shares=[1, 1])
@@ -389,7 +393,8 @@ def blueprint(results: Sequence[Result], labels: Sequence[str], scenario: Scenar
     lower.append(rrb.Spatial2DView(origin="/profile", name="T [N] along s [m] from the lower end, now",
                                    visual_bounds=rrb.VisualBounds2D(x_range=axes.x_bounds, y_range=axes.y_bounds)))
     lower.append(rrb.TextDocumentView(origin="/legend/note", name="note"))
-    right = rrb.Vertical(rrb.Tabs(*_quantity_tabs(results, points), name="loads"),
+    tabs = _quantity_tabs(results, points) + [t for t in [_vehicle.vehicle_tab(scenario, results)] if t is not None]
+    right = rrb.Vertical(rrb.Tabs(*tabs, name="loads"),
                          rrb.Tabs(*lower, name="comparison"), row_shares=[1, 1])
     return rrb.Blueprint(rrb.Horizontal(left, right, column_shares=[3, 2]),
                          rrb.TimePanel(timeline=TIMELINE, play_state="paused", state="collapsed"), collapse_panels=True)
@@ -544,17 +549,6 @@ def _log_difference(rec, res: Result, label: str, k: int, ref: DifferenceReferen
         return
     for loc in ("winch", "lower_end"):
         _log_series(rec, f"/difference/tension/{loc}/{label}", res.time, ref.end_tension_difference(res, loc), color, title)
-
-
-def _log_vehicle(rec, scenario: Scenario, time: FloatArray) -> None:  # type: ignore[no-untyped-def]
-    import rerun as rr
-
-    if scenario.lower_end_free:
-        return
-    pos = np.atleast_2d(scenario.motion.vehicle_position(np.asarray(time, dtype=float)))
-    rec.log("/rov/body", rr.Boxes3D(half_sizes=[_ROV_HALF_SIZE], colors=[[230, 160, 30]], labels=["ROV"]), static=True)
-    rr.send_columns("/rov", indexes=[rr.TimeColumn(TIMELINE, duration=time)],
-                    columns=rr.Transform3D.columns(translation=pos), recording=rec)
 
 
 # ---------------------------------------------------------------------------------------
