@@ -97,6 +97,7 @@ HELD_OFFSET = (0.0, 0.3, 0.3)
 
 
 def _write(directory: Path, name: str, text: str) -> Path:
+    Path(directory).mkdir(parents=True, exist_ok=True)
     path = Path(directory) / f"{name}.toml"
     path.write_text(f'name = "{name}"\ndescription = "issue #12 test case {name}"\n' + text, encoding="utf-8")
     return path
@@ -172,6 +173,24 @@ def neutral_drift(result: Result) -> float:
     return float(np.max(np.linalg.norm(r - r[0], axis=1)))
 
 
+#: the momentum case: vehicle_drop with a fine step, outputs at every step, and the window
+#: after the release transient (the cable's step response at release is resolved neither by
+#: the outputs nor by a trapezoid of them; after it the forces are smooth)
+MOMENTUM_DT = 0.01
+MOMENTUM_DURATION = 3.0
+MOMENTUM_AFTER = 0.2
+
+
+def drop_scenario(directory: Path, *, dt: float = MOMENTUM_DT, duration: float = MOMENTUM_DURATION) -> Path:
+    """The shipped ``vehicle_drop`` with a step ``dt`` (s), an output at every step, over ``duration`` (s)."""
+    base = Path(__file__).resolve().parents[1] / "comparisons" / "scenarios" / "vehicle_drop.toml"
+    Path(directory).mkdir(parents=True, exist_ok=True)
+    path = Path(directory) / "vehicle_drop_every_step.toml"
+    path.write_text(f'base = "{base}"\nname = "vehicle_drop_every_step"\n\n[simulation]\ndt = {dt}\n'
+                    f'output_interval = {dt}\nduration = {duration}\n', encoding="utf-8")
+    return path
+
+
 def terminal_velocity_error(result: Result, scenario: Scenario, window: float = 2.0) -> float:
     """Relative misfit of W_net − F_up = ½ ρ C_z A_z v² over the last ``window`` seconds.
 
@@ -194,8 +213,8 @@ def terminal_velocity_error(result: Result, scenario: Scenario, window: float = 
     return abs(lhs - 0.5 * p.water_density * b.cda_z * v * abs(v)) / abs(lhs)
 
 
-def momentum_balance_error(result: Result, scenario: Scenario) -> float:
-    """Relative misfit of M Δv = ∫ (thrust + net weight + drag + tether force) dt over a run.
+def momentum_balance_error(result: Result, scenario: Scenario, after: float = MOMENTUM_AFTER) -> float:
+    """Relative misfit of M Δv = ∫ (thrust + net weight + drag + tether force) dt over [after, end].
 
     M is the body's mass matrix with added mass (``vehicle.mass_matrix``) at the first output,
     the external load ``vehicle.external_load`` is evaluated at every recorded state, and the
@@ -225,6 +244,7 @@ def momentum_balance_error(result: Result, scenario: Scenario) -> float:
         V.attitude(b, float(t[k]), R)
         V.external_load(b, p, float(t[k]), r[k], v[k], R, f)
         force[k] = f + thrust[k] + pull[k]
-    impulse = np.trapezoid(force, t, axis=0)
-    change = M @ (v[-1] - v[0])
+    k = int(np.searchsorted(t, after - 1e-9))
+    impulse = np.trapezoid(force[k:], t[k:], axis=0)
+    change = M @ (v[-1] - v[k])
     return float(np.linalg.norm(change - impulse) / max(np.linalg.norm(change), np.linalg.norm(impulse)))
