@@ -2,7 +2,8 @@
 
 The box scheme (:mod:`tetherlab.solvers.boxfd`) measures the tangent's azimuth θ and
 elevation φ and the twist γ in a constant frame P; these helpers choose P, turn angles into
-material frames and relate the twist in P to the global one (:mod:`tetherlab.frames`).
+material frames and relate the twist in P to the global one (:mod:`tetherlab.frames`), and
+turn a time level's unknowns into the Result's profiles (:func:`snapshot`, :func:`closure`).
 Plain numpy, no I/O.
 """
 
@@ -13,7 +14,7 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
-from tetherlab.frames import geometric_frame, unit
+from tetherlab.frames import geometric_frame, project_loads, unit
 
 FloatArray = NDArray[np.float64]
 
@@ -101,3 +102,37 @@ def twist_offset(P: FloatArray, tP: FloatArray, tilt: FloatArray) -> float:
     th, ph = angles(tP)
     _, nP, _ = frames(np.atleast_1d(th), np.atleast_1d(ph), np.zeros(1))
     return float(global_twist(P, np.atleast_2d(tP), nP)[0])
+
+
+def snapshot(P: FloatArray, flex: bool, X: FloatArray, r: FloatArray) -> tuple[FloatArray, dict[str, FloatArray], FloatArray | None]:
+    """Global positions (nn, 3), material-frame loads and twist (nn,) of the nodes of one time level.
+
+    ``P`` (3, 3) the parametrization frame; ``X`` (nn, nc) the dynamic-layout unknowns; ``r``
+    (nn, 3) the node positions, P components, m. The flexible equations give the tension only
+    and no twist (None).
+    """
+    pos = r @ P.T
+    if flex:
+        return pos, {"tension": X[:, 0].copy()}, None
+    t, n, b = frames(X[:, 6], X[:, 7], X[:, 8])
+    F = X[:, 0:1] * t + X[:, 1:2] * n + X[:, 2:3] * b
+    M = X[:, 3:4] * t + X[:, 4:5] * n + X[:, 5:6] * b
+    tg = t @ P.T
+    twist_raw = global_twist(P, t, n)
+    # continuous twist: γ_P plus the (wrapped) frame offset
+    gam = X[:, 8] + np.angle(np.exp(1j * (twist_raw - X[:, 8])))
+    loads = project_loads(F @ P.T, M @ P.T, tg, gam)
+    return pos, loads, gam
+
+
+def closure(flex: bool, EA: float, X: FloatArray, r: FloatArray, ds: FloatArray) -> tuple[float, float]:
+    """Shape closure |r_0 + Σ Δs (1+ε̄) t̄ − r_N| (m) and the largest per-cell |Δr/Δs − (1+ε̄) t̄|.
+
+    ``EA`` axial stiffness, N; ``X`` (nn, nc), ``r`` (nn, 3) P components, ``ds`` (nn − 1,) m.
+    """
+    ith = 4 if flex else 6
+    Yb = 0.5 * (X[1:] + X[:-1])
+    t, _, _ = frames(Yb[:, ith], Yb[:, ith + 1], np.zeros(Yb.shape[0]) if flex else Yb[:, 8])
+    chord = (1.0 + Yb[:, 0:1] / EA) * t * ds[:, None]
+    compat = float(np.max(np.linalg.norm((r[1:] - r[:-1]) - chord, axis=1) / ds))
+    return float(np.linalg.norm(r[0] + chord.sum(axis=0) - r[-1])), compat

@@ -33,6 +33,8 @@ import numba
 import numpy as np
 
 from tetherlab.loads import LoadParams, current_at, point_load, segment_wet_fraction
+from tetherlab.vehicle import BodyParams
+from tetherlab.vehicle import residual as body_residual
 
 # indices of the float vector ``prm`` of the method's own numerical and boundary data (the
 # cable and the medium are in the LoadParams record):
@@ -40,16 +42,19 @@ from tetherlab.loads import LoadParams, current_at, point_load, segment_wet_frac
 #: P_T_LOAD the time at which the loads (the current ramp) are evaluated, s;
 #: P_LDOT_N, P_LDOT_O pay-out rate ℓ̇ at the new and the old level, m/s;
 #: P_GAM_V, P_GAM_W imposed twist γ at the vehicle and the winch (in P), rad;
-#: P_TH_V, P_PH_V, P_TH_W, P_PH_W clamp angles θ, φ at the vehicle and the winch, rad
+#: P_TH_V, P_PH_V, P_TH_W, P_PH_W clamp angles θ, φ at the vehicle and the winch, rad;
+#: P_T_NEW, P_T_OLD the times of the new and the old level, s (the body's equation)
 P_DT, P_THETA, P_T_LOAD, P_LDOT_N, P_LDOT_O, P_GAM_V, P_GAM_W, P_TH_V, P_PH_V, P_TH_W, P_PH_W = range(11)
-N_PRM = 11
-# indices of the integer flag vector ``flg``
-F_FLEX, F_STATIC, F_FREE, F_LCLAMP, F_UCLAMP, F_SWIVEL = 0, 1, 2, 3, 4, 5
-N_FLG = 6
-# rows of the vector table ``vec`` (each a 3-vector in P components): e_z = Pᵀẑ (for the
-# heights), the vehicle velocity, the vehicle and the winch positions (static)
-V_EZ, V_VV, V_RV, V_RW = 0, 1, 2, 3
-N_VEC = 4
+P_T_NEW, P_T_OLD = 11, 12
+N_PRM = 13
+# indices of the integer flag vector ``flg`` (F_BODY: the lower end is a rigid body, docs/vehicle.md)
+F_FLEX, F_STATIC, F_FREE, F_LCLAMP, F_UCLAMP, F_SWIVEL, F_BODY = 0, 1, 2, 3, 4, 5, 6
+N_FLG = 7
+# rows of the vector table ``vec`` (each a 3-vector in P components unless said): e_z = Pᵀẑ (for
+# the heights), the vehicle velocity, the vehicle and the winch positions (static), the body's
+# thrust (global components, N)
+V_EZ, V_VV, V_RV, V_RW, V_THR = 0, 1, 2, 3, 4
+N_VEC = 5
 
 
 @numba.njit(cache=True)
@@ -463,6 +468,76 @@ def _boundary_rows(
 
 
 @numba.njit(cache=True)
+def body_state(x0: np.ndarray, f0: np.ndarray, v0: np.ndarray, r0: np.ndarray, Pm: np.ndarray, flex: bool,
+               out: np.ndarray) -> None:
+    """The body's state from node 0 (docs/vehicle.md, M3), global components, into ``out`` (3, 3).
+
+    Rows: r_v = r(0) (m), v_v = V(0) (m/s) and F_teth = T t + S_n n + S_b b at s = 0 (N; T t
+    for the flexible equations), the force of the tether on the body.
+
+    Parameters
+    ----------
+    x0 : ndarray, shape (nc,)
+        Node 0's unknowns (dynamic layout).
+    f0 : ndarray, shape (9,)
+        Its frame (t, n, b), P components (:func:`node_frames`).
+    v0, r0 : ndarray, shape (3,)
+        Its velocity (:func:`frame_velocities`) and position, P components.
+    Pm : ndarray, shape (3, 3)
+        The parametrization frame.
+    """
+    T = x0[0]
+    Sn = 0.0 if flex else x0[1]
+    Sb = 0.0 if flex else x0[2]
+    F = (T * f0[0] + Sn * f0[3] + Sb * f0[6], T * f0[1] + Sn * f0[4] + Sb * f0[7],
+         T * f0[2] + Sn * f0[5] + Sb * f0[8])
+    rows = (_to_global(Pm, r0[0], r0[1], r0[2]), _to_global(Pm, v0[0], v0[1], v0[2]), _to_global(Pm, F[0], F[1], F[2]))
+    for i in range(3):
+        for k in range(3):
+            out[i, k] = rows[i][k]
+
+
+@numba.njit(cache=True, inline="always")
+def _body_rows(
+    R: np.ndarray, X: np.ndarray, fn: np.ndarray, Vn: np.ndarray, Xo: np.ndarray, fo: np.ndarray,
+    Vo: np.ndarray, r_old: np.ndarray, lp: LoadParams, Pm: np.ndarray, prm: np.ndarray, vec: np.ndarray,
+    bp: BodyParams, flex: bool,
+) -> None:
+    """The body's equation of motion as the three lower-end rows (F_BODY; docs/vehicle.md, M3), in place.
+
+    The body block (r_v, v_v with its kinematic rows and the coupling r(0) = r_v, V(0) = v_v) is
+    condensed onto node 0: v_v is node 0's velocity V(0) = u t + v n + w b and r_v its position,
+    advanced by the scheme's trapezoidal rule r^i = r^{i−1} + Δt/2 (V^i + V^{i−1}) (the same
+    arithmetic as :func:`advance_positions`). The dynamic rows are the θ_t-weighted body residual
+    (:func:`tetherlab.vehicle.residual`) with a = (v^i − v^{i−1})/Δt:
+
+        θ_t G(t^i, r^i, v^i, a, F_thr, F_teth^i) + (1 − θ_t) G(t^{i−1}, r^{i−1}, v^{i−1}, a, F_thr, F_teth^{i−1}) = 0
+
+    (the trapezoidal rule for θ_t = ½: M Δv = Δt (F^i + F^{i−1})/2 with constant M), the thrust
+    F_thr (``vec[V_THR]``, global) constant within the step; F_teth from node 0 (:func:`body_state`).
+    Rows in global components, N.
+    """
+    dt = prm[P_DT]
+    th = prm[P_THETA]
+    r_new = np.empty(3)
+    for k in range(3):
+        r_new[k] = r_old[0, k] + 0.5 * dt * (Vn[0, k] + Vo[0, k])
+    sn = np.empty((3, 3))
+    so = np.empty((3, 3))
+    body_state(X[0], fn[0], Vn[0], r_new, Pm, flex, sn)
+    body_state(Xo[0], fo[0], Vo[0], r_old[0], Pm, flex, so)
+    acc = np.empty(3)
+    for k in range(3):
+        acc[k] = (sn[1, k] - so[1, k]) / dt
+    gn = np.empty(3)
+    go = np.empty(3)
+    body_residual(bp, lp, prm[P_T_NEW], sn[0], sn[1], acc, vec[V_THR], sn[2], gn)
+    body_residual(bp, lp, prm[P_T_OLD], so[0], so[1], acc, vec[V_THR], so[2], go)
+    for k in range(3):
+        R[k] = th * gn[k] + (1.0 - th) * go[k]
+
+
+@numba.njit(cache=True)
 def residual(
     X: np.ndarray,
     Xo: np.ndarray,
@@ -476,13 +551,14 @@ def residual(
     vec: np.ndarray,
     flg: np.ndarray,
     rsc: np.ndarray,
+    bp: BodyParams,
 ) -> np.ndarray:
     """Scaled residual of the box equations on the whole grid.
 
     Stages: positions and wet fractions of the cells (:func:`_level_positions`,
     ``segment_wet_fraction``), box averages (:func:`_cell_averages`), loads
     (:func:`_cell_loads`), cell equations (:func:`_flexible_cells` / :func:`_bending_cells`)
-    and end conditions (:func:`_boundary_rows`).
+    and end conditions (:func:`_boundary_rows`; a body's equation, :func:`_body_rows`).
 
     Parameters
     ----------
@@ -501,6 +577,8 @@ def residual(
     prm, vec, flg : the method's numerical and boundary data (indices ``P_*``, ``V_*``, ``F_*``).
     rsc : ndarray, shape (nn·nc,)
         Row scales (the residual is returned multiplied by them).
+    bp : BodyParams
+        The body of a ``[lower_end] kind = "body"`` run (``flg[F_BODY]``; any record otherwise).
 
     Returns
     -------
@@ -508,17 +586,17 @@ def residual(
     """
     flex = flg[F_FLEX] == 1
     if flg[F_STATIC] == 1:
-        return residual_core(X, Xo, Xo, Xo, ds_n, ds_o, cmove, r_old, lp, Pm, prm, vec, flg, rsc)
+        return residual_core(X, Xo, Xo, Xo, ds_n, ds_o, cmove, r_old, lp, Pm, prm, vec, flg, rsc, bp)
     fo = node_frames(Xo, flex)
     return residual_core(X, Xo, fo, frame_velocities(Xo, fo, flex), ds_n, ds_o, cmove, r_old, lp, Pm, prm, vec,
-                         flg, rsc)
+                         flg, rsc, bp)
 
 
 @numba.njit(cache=True)
 def residual_core(
     X: np.ndarray, Xo: np.ndarray, fo: np.ndarray, Vo: np.ndarray, ds_n: np.ndarray, ds_o: np.ndarray,
     cmove: np.ndarray, r_old: np.ndarray, lp: LoadParams, Pm: np.ndarray, prm: np.ndarray, vec: np.ndarray,
-    flg: np.ndarray, rsc: np.ndarray,
+    flg: np.ndarray, rsc: np.ndarray, bp: BodyParams,
 ) -> np.ndarray:
     """:func:`residual` with the old level's node frames ``fo`` (nn, 9) and velocities ``Vo`` (nn, 3)
     given (they are fixed through a time step's Newton iteration; unused, any array, when static)."""
@@ -554,6 +632,8 @@ def residual_core(
     else:
         _bending_cells(R, Yb, Ys, Yt, load, added, lp, static)
     _boundary_rows(R, X, Xo, fn, Vn, wet[0], lp, Pm, uc, prm, vec, flg)
+    if flg[F_BODY] == 1 and not static:
+        _body_rows(R, X, fn, Vn, Xo, fo, Vo, r_old, lp, Pm, prm, vec, bp, flex)
     for k in range(R.shape[0]):
         R[k] *= rsc[k]
     return R
@@ -598,7 +678,7 @@ def _free_end_balance(
 def fd_jacobian(
     ab: np.ndarray, row0: int, X: np.ndarray, R0: np.ndarray, xsc: np.ndarray, Xo: np.ndarray, fo: np.ndarray,
     Vo: np.ndarray, ds_n: np.ndarray, ds_o: np.ndarray, cmove: np.ndarray, r_old: np.ndarray, lp: LoadParams,
-    Pm: np.ndarray, prm: np.ndarray, vec: np.ndarray, flg: np.ndarray, rsc: np.ndarray,
+    Pm: np.ndarray, prm: np.ndarray, vec: np.ndarray, flg: np.ndarray, rsc: np.ndarray, bp: BodyParams,
 ) -> None:
     """Forward-difference Jacobian with two-colour grouping, into LAPACK banded storage, in place.
 
@@ -640,7 +720,7 @@ def fd_jacobian(
             for n in range(parity, nn, 2):
                 h[n] = 1e-7 * max(abs(X[n, c]), xsc[c])
                 Xp[n, c] = X[n, c] + h[n]
-            Rp = residual_core(Xp, Xo, fo, Vo, ds_n, ds_o, cmove, r_old, lp, Pm, prm, vec, flg, rsc)
+            Rp = residual_core(Xp, Xo, fo, Vo, ds_n, ds_o, cmove, r_old, lp, Pm, prm, vec, flg, rsc, bp)
             for n in range(parity, nn, 2):
                 Xp[n, c] = X[n, c]
                 col = n * nc + c
@@ -654,7 +734,7 @@ def fd_jacobian(
 def banded_jacobian(
     X: np.ndarray, R0: np.ndarray, xsc: np.ndarray, Xo: np.ndarray, ds_n: np.ndarray, ds_o: np.ndarray,
     cmove: np.ndarray, r_old: np.ndarray, lp: LoadParams, Pm: np.ndarray, prm: np.ndarray, vec: np.ndarray,
-    flg: np.ndarray, rsc: np.ndarray,
+    flg: np.ndarray, rsc: np.ndarray, bp: BodyParams,
 ) -> np.ndarray:
     """:func:`fd_jacobian` in ``scipy.linalg.solve_banded`` layout, shape (kl + ku + 1, nn·nc)."""
     flex = flg[F_FLEX] == 1
@@ -667,5 +747,5 @@ def banded_jacobian(
     else:
         fo = node_frames(Xo, flex)
         Vo = frame_velocities(Xo, fo, flex)
-    fd_jacobian(ab, 0, X, R0, xsc, Xo, fo, Vo, ds_n, ds_o, cmove, r_old, lp, Pm, prm, vec, flg, rsc)
+    fd_jacobian(ab, 0, X, R0, xsc, Xo, fo, Vo, ds_n, ds_o, cmove, r_old, lp, Pm, prm, vec, flg, rsc, bp)
     return ab.T.copy()

@@ -47,6 +47,14 @@ cell's frame and velocity to global components); outputs are turned back to the 
 through a constant offset at each end (exact for planar motion; for P ≠ I and
 out-of-plane motion the offset is frozen at the initial state).
 
+Rigid-body lower end (``[lower_end] kind = "body"``, docs/vehicle.md §M3; :mod:`._boxfd_body`):
+the body block of the Newton system is condensed onto node 0 (v_v = V(0), r_v = r(0), both
+advanced by the scheme's trapezoidal rule), and the three lower-end velocity rows become the
+body's equation θ_t G^i + (1−θ_t) G^{i−1} = 0 (G = ``vehicle.residual`` with a = Δv/Δt and
+F_teth = T t + S_n n + S_b b of node 0; :func:`._boxfd_kernels._body_rows`), differentiated by
+the same forward differences as the cable; the thrust is held within a step
+(``vehicle.controller_update`` at each sample instant, from the state there).
+
 Initial state: :func:`tetherlab.statics.static_state` interpolated to the nodes with
 u = v = w = 0 and a twist-free material frame (γ' = −θ' sin φ from the vehicle's imposed
 twist), then refined by one Newton solve of the *static* box equations, in which the
@@ -85,11 +93,11 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from tetherlab.frames import project_loads
 from tetherlab.loads import LoadParams, load_params
 from tetherlab.result import PROFILE_FIELDS, Result, ResultRecorder, RunStats
 from tetherlab.scenario import Scenario, ScenarioError
 from tetherlab.solvers import MethodSpec, Option, SolverError, validate_options
+from tetherlab.solvers import _boxfd_body as B
 from tetherlab.solvers import _boxfd_geometry as G
 from tetherlab.solvers import _boxfd_kernels as K
 from tetherlab.solvers._boxfd_geometry import parametrization_frame
@@ -183,6 +191,13 @@ class _Problem:
     lu: tuple[Any, FloatArray, NDArray[np.int64]] | None = None
     #: dynamic row scales by node count
     rsc_cache: dict[int, FloatArray] = field(default_factory=dict)
+    #: the rigid-body lower end and its controller (docs/vehicle.md), None for other lower ends
+    body: B.BodyRun | None = None
+
+    @property
+    def bp(self) -> Any:
+        """The body record for the kernels (a placeholder without a body)."""
+        return B.NO_BODY if self.body is None else self.body.params
 
     @property
     def nb0(self) -> int:
@@ -211,6 +226,8 @@ class _Problem:
             up = np.array([1.0 / ell if static else 1.0 / V] * 3 + [1.0 / M if self.flg[K.F_SWIVEL] == 1 else 1.0, 1.0 / M, 1.0 / M])
             if self.flg[K.F_UCLAMP] == 1:
                 up[4:6] = 1.0
+        if self.body is not None and not static:  # the body's equation of motion, N
+            low[:3] = 1.0 / F
         return np.concatenate([low, np.tile(cell, nn - 1), up])
 
     def static_xsc(self) -> FloatArray:
@@ -276,6 +293,7 @@ def _setup(scenario: Scenario, variant: str, opts: dict[str, Any], st: Any = Non
     flg[K.F_LCLAMP] = int((not flex) and scenario.lower_end.bending == "clamped")
     flg[K.F_UCLAMP] = int((not flex) and scenario.winch.bending == "clamped")
     flg[K.F_SWIVEL] = int(scenario.winch.torsion == "swivel")
+    flg[K.F_BODY] = int(scenario.lower_end_body)
     vec = np.zeros((K.N_VEC, 3))
     vec[K.V_EZ] = P.T @ np.array([0.0, 0.0, 1.0])
 
@@ -283,7 +301,7 @@ def _setup(scenario: Scenario, variant: str, opts: dict[str, Any], st: Any = Non
     l0 = ell0 / int(scenario.simulation.segments)
     xsc, vsc = _scales(scenario, st, l0, flex)
     pb = _Problem(sc=scenario, flex=flex, nc=6 if flex else 12, P=P, lp=load_params(cable, scenario.environment),
-                  prm=prm, flg=flg, vec=vec, xsc=xsc, l0=l0, vscale=vsc, opts=opts)
+                  prm=prm, flg=flg, vec=vec, xsc=xsc, l0=l0, vscale=vsc, opts=opts, body=B.start(scenario, st))
     return pb, st
 
 
@@ -370,7 +388,7 @@ def _refine_static(pb: _Problem, Xs: FloatArray, ds: FloatArray) -> tuple[FloatA
     if not sc.lower_end_free:
         vec[K.V_RV] = P.T @ np.asarray(sc.motion.vehicle_position(sc.t_start), dtype=float)
     rsc = pb.row_scales(nn, static=True)
-    args = (Xs.copy(), ds, ds, np.zeros(nn - 1), np.zeros((nn, 3)), pb.lp, P, prm, vec, flg, rsc)
+    args = (Xs.copy(), ds, ds, np.zeros(nn - 1), np.zeros((nn, 3)), pb.lp, P, prm, vec, flg, rsc, pb.bp)
     return newton(pb, Xs, args, static=True, step=0, time=sc.t_start)
 
 
@@ -414,39 +432,6 @@ def _initial_state(pb: _Problem, st: Any) -> tuple[FloatArray, FloatArray, Float
         "statics_method": st.info.get("method"),
     }
     return X, r, ds, info
-
-
-# ---------------------------------------------------------------------------------------
-# output
-# ---------------------------------------------------------------------------------------
-
-
-def _snapshot(pb: _Problem, X: FloatArray, r: FloatArray) -> tuple[FloatArray, dict[str, FloatArray], FloatArray | None]:
-    """Global positions, material-frame loads and twist of the nodes."""
-    P = pb.P
-    pos = r @ P.T
-    if pb.flex:
-        return pos, {"tension": X[:, 0].copy()}, None
-    t, n, b = G.frames(X[:, 6], X[:, 7], X[:, 8])
-    F = X[:, 0:1] * t + X[:, 1:2] * n + X[:, 2:3] * b
-    M = X[:, 3:4] * t + X[:, 4:5] * n + X[:, 5:6] * b
-    tg = t @ P.T
-    twist_raw = G.global_twist(P, t, n)
-    # continuous twist: γ_P plus the (wrapped) frame offset
-    gam = X[:, 8] + np.angle(np.exp(1j * (twist_raw - X[:, 8])))
-    loads = project_loads(F @ P.T, M @ P.T, tg, gam)
-    return pos, loads, gam
-
-
-def _closure(pb: _Problem, X: FloatArray, r: FloatArray, ds: FloatArray) -> tuple[float, float]:
-    """Shape closure |r_0 + Σ Δs (1+ε̄) t̄ − r_N| and the largest per-cell |Δr/Δs − (1+ε̄) t̄|."""
-    ith = 4 if pb.flex else 6
-    Yb = 0.5 * (X[1:] + X[:-1])
-    t, _, _ = G.frames(Yb[:, ith], Yb[:, ith + 1], np.zeros(Yb.shape[0]) if pb.flex else Yb[:, 8])
-    chord = (1.0 + Yb[:, 0:1] / pb.lp.axial_stiffness) * t * ds[:, None]
-    compat = float(np.max(np.linalg.norm((r[1:] - r[:-1]) - chord, axis=1) / ds))
-    closure = float(np.linalg.norm(r[0] + chord.sum(axis=0) - r[-1]))
-    return closure, compat
 
 
 def _time_grid(sc: Scenario) -> FloatArray:
@@ -512,14 +497,15 @@ class _March:
     def record(self, pb: _Problem, t: float) -> None:
         """Add the current level to the Result as output time t."""
         s_nodes = np.concatenate([[0.0], np.cumsum(self.ds)])
-        pos, loads, gam = _snapshot(pb, self.X1, self.r)
+        pos, loads, gam = G.snapshot(pb.P, pb.flex, self.X1, self.r)
         twist = gam if gam is not None else np.full(self.X1.shape[0], np.nan)
-        self.rec.record(t, float(s_nodes[-1]), s_nodes, pos, loads, twist=twist)
+        self.rec.record(t, float(s_nodes[-1]), s_nodes, pos, loads, twist=twist,
+                        vehicle=None if pb.body is None else B.series(pb, self.X1, self.r))
         self.drift = max(self.drift, float(np.linalg.norm(pos[-1] - np.asarray(pb.sc.winch.position))))
-        if not pb.sc.lower_end_free:
+        if not pb.sc.lower_end_free and pb.body is None:  # a body's r_v is r(0) itself
             rv = np.asarray(pb.sc.motion.vehicle_position(t), dtype=float)
             self.vehicle_drift = max(self.vehicle_drift, float(np.linalg.norm(pos[0] - rv)))
-        c, k = _closure(pb, self.X1, self.r, self.ds)
+        c, k = G.closure(pb.flex, pb.lp.axial_stiffness, self.X1, self.r, self.ds)
         self.closure = max(self.closure, c)
         self.compat = max(self.compat, k)
 
@@ -566,7 +552,9 @@ def _step(pb: _Problem, m: _March, drive: _Drive, k: int, t_old: float, t_new: f
     prm[K.P_LDOT_O] = float(drive.length_rate[k - 1])
     prm[K.P_GAM_V] = float(drive.roll[k]) - pb.twist_offset[0]
     prm[K.P_GAM_W] = -pb.twist_offset[1]
+    prm[K.P_T_NEW], prm[K.P_T_OLD] = t_new, t_old
     vec = pb.vec.copy()
+    vec[K.V_THR] = 0.0 if pb.body is None else pb.body.thrust  # held within the step
     if not free:
         vec[K.V_VV] = pb.P.T @ drive.vehicle_velocity[k]
     nn = m.X1.shape[0]
@@ -577,7 +565,7 @@ def _step(pb: _Problem, m: _March, drive: _Drive, k: int, t_old: float, t_new: f
         X0 = m.X1.copy()
     else:  # linear extrapolation, scaled for unequal steps
         X0 = m.X1 + (m.X1 - m.X2) * (dt / m.dt_prev)
-    args = (m.X1, ds_n, m.ds, cmove, m.r, pb.lp, pb.P, prm, vec, pb.flg, rsc)
+    args = (m.X1, ds_n, m.ds, cmove, m.r, pb.lp, pb.P, prm, vec, pb.flg, rsc, pb.bp)
     Xn, its, _res = newton(pb, X0, args, static=False, step=k, time=t_new)
     m.iters.append(its)
     r_new = K.advance_positions(Xn, m.X1, m.r, dt, prm[K.P_LDOT_N], prm[K.P_LDOT_O], pb.lp.axial_stiffness, pb.flex)
@@ -630,6 +618,7 @@ def _march(pb: _Problem, m: _March, times: FloatArray, *, progress: bool, label:
         t_old, t_new = float(times[k - 1]), float(times[k])
         cmove_top = _step(pb, m, drive, k, t_old, t_new)
         _remesh(pb, m, cmove_top, t_new - t_old)
+        B.sample(pb, m.X1, m.r, t_new)  # the thrust held from t_new (recorded at t_new)
         while out_idx < outs.size and abs(outs[out_idx] - t_new) < 1e-9 * max(1.0, abs(t_new)):
             m.record(pb, float(outs[out_idx]))
             out_idx += 1
@@ -687,6 +676,7 @@ def solve(
     t0 = _time.perf_counter()
     pb, st = _setup(scenario, variant, opts)
     X, r, ds, info = _initial_state(pb, st)
+    B.begin(pb, X, r)
     m = _March(X1=X, r=r, ds=ds, rec=ResultRecorder(scenario.sigma()))
     t1 = _time.perf_counter()
     times = _time_grid(scenario)
@@ -760,6 +750,7 @@ def _meta(pb: _Problem, m: _March, variant: str, opts: dict[str, Any], info: dic
         # RESIDUAL_FLOOR (converged to round-off; typical of a static case at rest)
         "residual_floor_accepts": int(pb.counts["floor"]),
         "twist_offsets_rad": list(pb.twist_offset),
+        **B.meta(pb),
         **info,
     }
     if pb.flex:
@@ -779,4 +770,5 @@ METHOD = MethodSpec(
                    "current and the tank cases (§6.5, §6.6)",
     models=models,
     solve=solve,
+    supports_body=False,  # published cannot yet run vehicle_drop (slack flexible cable)
 )
