@@ -6,7 +6,7 @@ clamped vehicle (:func:`._shooting_kernel.lower_state`), takes F_teth = F(0) fro
 solves the body's BDF-discretised equation of motion for its new position
 (:func:`tetherlab.vehicle.bdf_step`, with M1's own BDF weights and the body's history), which
 replaces r(0); the shooting residual at the winch is unchanged. All of this is one compiled
-call per shot (:func:`lower_state_body`). The cable's velocity at s = 0, V = c_v r + h_v(0),
+call per shot (:func:`._shooting_kernel.lower_state_body`). The cable's velocity at s = 0, V = c_v r + h_v(0),
 is then the body's velocity: the cable's stored history at s = 0 is the body's.
 
 :class:`BodyMarch` keeps the body's side of the time march: its two history levels, the
@@ -19,76 +19,14 @@ from __future__ import annotations
 
 from typing import Any
 
-import numba
 import numpy as np
 from numpy.typing import NDArray
 
 from tetherlab import vehicle as V
 from tetherlab.loads import LoadParams
 from tetherlab.scenario import Scenario
-from tetherlab.solvers import _shooting_kernel as K
 
 FloatArray = NDArray[np.float64]
-
-#: Newton tolerance of the body's BDF solve, relative to 1 + |r| (m): far below the FD
-#: Jacobian's perturbation of r(0) (fd_step·|F| · Δt²/(α₀² M) ≈ 1e-11 m on case A), and the
-#: solve converges quadratically, so the last iterate is exact to round-off
-BODY_TOL = 1e-13
-BODY_MAX_ITER = 40
-
-
-@numba.njit(cache=True)
-def lower_state_body(bc: np.ndarray, p: np.ndarray, b: V.BodyParams, lp: LoadParams, t: float, dt: float,
-                     alpha: np.ndarray, r_hist: np.ndarray, v_hist: np.ndarray, thrust: np.ndarray,
-                     out: np.ndarray, rv: np.ndarray) -> int:
-    """The state at s = 0 of a body lower end from the unknowns p (``out``, shape (ny,)).
-
-    As :func:`._shooting_kernel.lower_state` for a pinned or clamped vehicle, with r(0) the
-    body's new position given the tether force F(0) from p.
-
-    Parameters
-    ----------
-    bc : ndarray, shape (N_BC,)
-        Boundary record (:attr:`.NodeProblem.bc`; its r_lower is overwritten here in ``out``).
-    p : ndarray, shape (n_unknowns,)
-        Unknowns at s = 0; F(0) = p[0:3] (N, global) for the rod and the flexible state.
-    b : BodyParams
-    lp : LoadParams
-    t, dt : float
-        New time and step, s.
-    alpha : ndarray, shape (3,)
-        BDF weights (1, −1, 0) or (3/2, −2, 1/2).
-    r_hist, v_hist : ndarray, shape (2, 3)
-        Body position (m) and velocity (m/s) at t_n (row 0) and t_{n−1} (row 1).
-    thrust : ndarray, shape (3,)
-        Held thrust, N, world.
-    out : ndarray, shape (ny,)
-        The state at s = 0 (NaN-filled when the body solve fails).
-    rv : ndarray, shape (6,)
-        Output: the body's r (0:3), m, and v (3:6), m/s.
-
-    Returns
-    -------
-    int
-        Newton iterations of the body solve, or −1.
-    """
-    K.lower_state(bc, p, out)
-    j0 = 3 if bc[K.BC_FLEX] > 0.0 else 6
-    F = np.empty(3)
-    for j in range(3):
-        F[j] = out[j0 + j]
-    r = np.empty(3)
-    v = np.empty(3)
-    it = V.bdf_step(b, lp, t, dt, alpha, r_hist, v_hist, thrust, F, r, v, BODY_TOL, BODY_MAX_ITER)
-    if it < 0:
-        out[:] = np.nan
-        rv[:] = np.nan
-        return it
-    for j in range(3):
-        out[j] = r[j]
-        rv[j] = r[j]
-        rv[3 + j] = v[j]
-    return it
 
 
 class BodyMarch:
@@ -121,7 +59,7 @@ class BodyMarch:
         self.iterations = 0
 
     def shot_data(self, t: float, dt: float, bdf2: bool) -> tuple[Any, ...]:
-        """The arguments of :func:`lower_state_body` after (bc, p) for the step to t."""
+        """The arguments of :func:`._shooting_kernel.lower_state_body` after (bc, p) for the step to t."""
         alpha = np.array([1.5, -2.0, 0.5]) if bdf2 else np.array([1.0, -1.0, 0.0])
         return (self.b, self.lp, float(t), float(dt), alpha, self.r_hist.copy(), self.v_hist.copy(),
                 self.thrust.copy())

@@ -31,6 +31,7 @@ import numba
 import numpy as np
 
 from tetherlab.loads import LoadParams, current_at, point_load
+from tetherlab.vehicle import BodyParams, bdf_step
 
 # indices into the numerical parameter vector ``par`` (cable and medium travel in LoadParams)
 #: P_CV, P_BDF_A: BDF coefficients c_v, c_a of V = c_v r + h_v and a = c_a V + h_a, 1/s
@@ -537,11 +538,17 @@ def history_table(n_steps: int, h: float, par: np.ndarray, hk: np.ndarray, hc: n
 #: layout of the boundary record ``bc`` (float64): lower end kind (0 pinned, 1 clamped, 2 free),
 #: winch bending (0 clamped, 1 pinned), winch torsion (0 fixed, 1 swivel), flexible (0/1),
 #: r_lower (3), r_upper (3), t_lower_ref (3), the lower basis e1, e2 (3 + 3), the winch basis
-#: e1, e2 (3 + 3), γ_v, EI, GJ, ℓ, tol_position, tol_angle, number of unknowns at s = 0
+#: e1, e2 (3 + 3), γ_v, EI, GJ, ℓ, tol_position, tol_angle, number of unknowns at s = 0, and
+#: 1.0 when the lower material normal is the reference frame's turned onto t (a near-vertical
+#: reference tangent, see :func:`lower_state`)
 (BC_LOWER, BC_UPPER_BEND, BC_UPPER_TORS, BC_FLEX, BC_R_LOWER, BC_R_UPPER, BC_T_REF, BC_EL1, BC_EL2, BC_EU1,
  BC_EU2) = (0, 1, 2, 3, 4, 7, 10, 13, 16, 19, 22)
 BC_TWIST, BC_EI, BC_GJ, BC_LENGTH, BC_TOL_POS, BC_TOL_ANG, BC_NPAR = range(25, 32)
-N_BC = 32
+BC_D_PROJECT = 32
+N_BC = 33
+#: |t_ref × ẑ| below this: the lower material normal is projected from the reference frame
+#: (the geometric frame of a near-vertical tangent turns by up to π for a tiny tilt)
+VERTICAL_REF = 1e-6
 LOWER_CODES = {"pinned": 0, "clamped": 1, "free": 2}
 
 
@@ -588,7 +595,8 @@ def lower_state(bc: np.ndarray, p: np.ndarray, out: np.ndarray) -> None:
     """The state at s = 0 (``out``, shape (ny,)) from the unknowns p (see :class:`.NodeProblem`).
 
     Pinned: p = (F, M_t, a, b), t = unit(t_ref + a e1 + b e2), M = M_t t; clamped: p = (F, M),
-    t = t_ref; both with d = cos γ_v n0 + sin γ_v b0. Free rod: p = (r, a, b), F = M = 0 and d
+    t = t_ref; both with d = cos γ_v n0 + sin γ_v b0 of t, or, when t_ref is within
+    :data:`VERTICAL_REF` of vertical (``bc[BC_D_PROJECT]``), of t_ref made orthogonal to t. Free rod: p = (r, a, b), F = M = 0 and d
     the first perpendicular of t. Flexible: p = F (r = r_lower), or p = r with F = 0 (free).
     """
     lower = int(bc[BC_LOWER])
@@ -620,13 +628,23 @@ def lower_state(bc: np.ndarray, p: np.ndarray, out: np.ndarray) -> None:
     else:
         tx, ty, tz = bc[BC_T_REF], bc[BC_T_REF + 1], bc[BC_T_REF + 2]
         out[9], out[10], out[11] = p[3], p[4], p[5]
-    n0x, n0y, n0z, b0x, b0y, b0z = geometric_frame_1(tx, ty, tz)
     c = math.cos(bc[BC_TWIST])
     sn = math.sin(bc[BC_TWIST])
     for j in range(3):
         out[j] = bc[BC_R_LOWER + j]
         out[6 + j] = p[j]
     out[3], out[4], out[5] = tx, ty, tz
+    if bc[BC_D_PROJECT] > 0.0:
+        # near-vertical reference: d = the reference frame's normal at γ_v made orthogonal to t
+        # (continuous in t; the geometric frame flips with the sign of a 1e-12 tilt)
+        n0x, n0y, n0z, b0x, b0y, b0z = geometric_frame_1(bc[BC_T_REF], bc[BC_T_REF + 1], bc[BC_T_REF + 2])
+        dx, dy, dz = c * n0x + sn * b0x, c * n0y + sn * b0y, c * n0z + sn * b0z
+        dt = dx * tx + dy * ty + dz * tz
+        dx, dy, dz = dx - dt * tx, dy - dt * ty, dz - dt * tz
+        nd = _norm3(dx, dy, dz)
+        out[12], out[13], out[14] = dx / nd, dy / nd, dz / nd
+        return
+    n0x, n0y, n0z, b0x, b0y, b0z = geometric_frame_1(tx, ty, tz)
     out[12], out[13], out[14] = c * n0x + sn * b0x, c * n0y + sn * b0y, c * n0z + sn * b0z
 
 
@@ -663,3 +681,69 @@ def end_residual(bc: np.ndarray, y: np.ndarray, out: np.ndarray) -> None:
         else:
             tors = mt * ell / max(bc[BC_GJ], 1e-300)
         out[5] = tors / ta
+
+
+# ---------------------------------------------------------------------------------------
+# a rigid-body lower end (docs/vehicle.md §M1; here, not in _shooting_body, so that its numba
+# cache follows lower_state's source)
+# ---------------------------------------------------------------------------------------
+
+#: Newton tolerance of the body's BDF solve, relative to 1 + |r| (m): far below the FD
+#: Jacobian's perturbation of r(0) (fd_step·|F| · Δt²/(α₀² M) ≈ 1e-11 m on case A), and the
+#: solve converges quadratically, so the last iterate is exact to round-off
+BODY_TOL = 1e-13
+BODY_MAX_ITER = 40
+
+
+@numba.njit(cache=True)
+def lower_state_body(bc: np.ndarray, p: np.ndarray, b: BodyParams, lp: LoadParams, t: float, dt: float,
+                     alpha: np.ndarray, r_hist: np.ndarray, v_hist: np.ndarray, thrust: np.ndarray,
+                     out: np.ndarray, rv: np.ndarray) -> int:
+    """The state at s = 0 of a body lower end from the unknowns p (``out``, shape (ny,)).
+
+    As :func:`lower_state` for a pinned or clamped vehicle, with r(0) the
+    body's new position given the tether force F(0) from p.
+
+    Parameters
+    ----------
+    bc : ndarray, shape (N_BC,)
+        Boundary record (:attr:`.NodeProblem.bc`; its r_lower is overwritten here in ``out``).
+    p : ndarray, shape (n_unknowns,)
+        Unknowns at s = 0; F(0) = p[0:3] (N, global) for the rod and the flexible state.
+    b : BodyParams
+    lp : LoadParams
+    t, dt : float
+        New time and step, s.
+    alpha : ndarray, shape (3,)
+        BDF weights (1, −1, 0) or (3/2, −2, 1/2).
+    r_hist, v_hist : ndarray, shape (2, 3)
+        Body position (m) and velocity (m/s) at t_n (row 0) and t_{n−1} (row 1).
+    thrust : ndarray, shape (3,)
+        Held thrust, N, world.
+    out : ndarray, shape (ny,)
+        The state at s = 0 (NaN-filled when the body solve fails).
+    rv : ndarray, shape (6,)
+        Output: the body's r (0:3), m, and v (3:6), m/s.
+
+    Returns
+    -------
+    int
+        Newton iterations of the body solve, or −1.
+    """
+    lower_state(bc, p, out)
+    j0 = 3 if bc[BC_FLEX] > 0.0 else 6
+    F = np.empty(3)
+    for j in range(3):
+        F[j] = out[j0 + j]
+    r = np.empty(3)
+    v = np.empty(3)
+    it = bdf_step(b, lp, t, dt, alpha, r_hist, v_hist, thrust, F, r, v, BODY_TOL, BODY_MAX_ITER)
+    if it < 0:
+        out[:] = np.nan
+        rv[:] = np.nan
+        return it
+    for j in range(3):
+        out[j] = r[j]
+        rv[j] = r[j]
+        rv[3 + j] = v[j]
+    return it

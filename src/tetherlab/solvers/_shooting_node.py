@@ -17,7 +17,6 @@ from numpy.typing import NDArray
 from tetherlab.frames import geometric_frame, project_loads, unit
 from tetherlab.loads import LoadParams
 from tetherlab.solvers import _shooting_kernel as K
-from tetherlab.solvers._shooting_body import lower_state_body
 
 FloatArray = NDArray[np.float64]
 
@@ -114,7 +113,7 @@ class NodeProblem:
     tol_position: float
     tol_angle: float
     tol_continuity: float
-    #: a body lower end: the arguments of :func:`._shooting_body.lower_state_body` after (bc, p)
+    #: a body lower end: the arguments of :func:`._shooting_kernel.lower_state_body` after (bc, p)
     body: tuple[Any, ...] | None = None
     e_lower: tuple[FloatArray, FloatArray] = field(init=False)
     e_upper: tuple[FloatArray, FloatArray] = field(init=False)
@@ -185,8 +184,15 @@ class NodeProblem:
             bc[K.BC_EI], bc[K.BC_GJ], bc[K.BC_LENGTH] = self.EI, self.GJ, self.length
             bc[K.BC_TOL_POS], bc[K.BC_TOL_ANG] = self.tol_position, self.tol_angle
             bc[K.BC_NPAR] = self.n_unknowns
+            bc[K.BC_D_PROJECT] = 1.0 if self.vertical_reference else 0.0
             self._bc = bc
         return self._bc
+
+    @property
+    def vertical_reference(self) -> bool:
+        """True when t_lower_ref is within ``VERTICAL_REF`` of vertical (the lower normal is projected)."""
+        t = self.t_lower_ref
+        return math.hypot(float(t[0]), float(t[1])) < K.VERTICAL_REF * float(np.linalg.norm(t))
 
     # -- unknowns at s = 0 ----------------------------------------------------------------
     def p_scale(self) -> FloatArray:
@@ -209,7 +215,7 @@ class NodeProblem:
         """The state at s = 0 from the unknowns p; shape (ny,) (compiled: :func:`._shooting_kernel.lower_state`)."""
         out = np.empty(self.ny)
         if self.body is not None:
-            lower_state_body(self.bc, np.ascontiguousarray(p, dtype=float), *self.body, out, self._body_rv)
+            K.lower_state_body(self.bc, np.ascontiguousarray(p, dtype=float), *self.body, out, self._body_rv)
             return out
         K.lower_state(self.bc, np.ascontiguousarray(p, dtype=float), out)
         return out
@@ -231,8 +237,10 @@ class NodeProblem:
             t = self.tangent_lower(p[3], p[4])
             d = _perp_basis(t)[0]  # continuous through a vertical tangent
             return np.concatenate([p[0:3], t, np.zeros(3), np.zeros(3), d])
-        n0, b0 = geometric_frame(t)
+        n0, b0 = geometric_frame(self.t_lower_ref if self.vertical_reference else t)
         d = math.cos(gam) * n0 + math.sin(gam) * b0
+        if self.vertical_reference:
+            d = unit(d - (d @ t) * t)
         return np.concatenate([r, t, F, M, d])
 
     def p_of_state(self, y: FloatArray) -> FloatArray:
