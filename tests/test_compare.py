@@ -481,3 +481,149 @@ def test_compare_refuses_a_body_scenario_no_method_can_solve_before_solving(tmp_
     assert code == 2
     assert len(err) == 1 and "[lower_end] kind" in err[0] and "body" in err[0]
     assert not out.exists()
+
+
+# ---------------------------------------------------------------------------------------
+# the vehicle (issue #12): metrics, table, figures, on fabricated body-like Results
+# ---------------------------------------------------------------------------------------
+
+#: a body-like Result's rise rate, m/s, and thrust law (world, N): F(t) = THRUST0 + THRUST_RATE · t
+RISE_RATE = 0.01
+THRUST0 = np.array([30.0, -10.0, 5.0])
+THRUST_RATE = np.array([0.5, 0.0, -1.0])
+
+
+def body_like_result(scenario, label="bodystand", variant=None, *, dz=0.0, pull_factor=1.0, thrust_offset=0.0):
+    """The scenario's static state held over its output times, with vehicle series as a body
+    method records them: the body rising at RISE_RATE (+ dz · t/t_end), the static end force ×
+    pull_factor as the tether's pull, the thrust THRUST0 + THRUST_RATE·t (+ thrust_offset ẑ)."""
+    from tetherlab.statics import static_state
+
+    st = static_state(scenario)
+    loads = st.loads()
+    rec = ResultRecorder(scenario.sigma())
+    times = scenario.output_times()
+    for t in times:
+        rise = RISE_RATE * t + dz * t / times[-1]
+        veh = {"vehicle_position": st.position[0] + [0.0, 0.0, rise], "vehicle_velocity": [0.0, 0.0, RISE_RATE],
+               "thrust": THRUST0 + THRUST_RATE * t + [0.0, 0.0, thrust_offset], "tether_force_on_vehicle": st.force[0] * pull_factor}
+        rec.record(float(t), st.length, st.s, st.position, {"tension": loads["tension"]}, vehicle=veh)
+    stats = RunStats(dt=scenario.simulation.dt, dt_rule="stand-in", time_steps=len(times))
+    return rec.build({"method": label, "variant": variant, "scenario": scenario.name}, stats=stats)
+
+
+#: known differences of the ``offset`` body stand-in: depth (m, at the end), pull (relative), vertical thrust (N)
+DZ, DPULL, DTHRUST = 0.05, 0.02, 4.0
+
+
+@pytest.fixture
+def bodystand(monkeypatch):
+    """An in-process method with a body model: variants ``exact`` and ``offset`` (DZ, DPULL, DTHRUST)."""
+    mod = types.ModuleType("tetherlab_test_bodystand")
+
+    def solve(scenario, *, variant=None, options=None, progress=False):
+        if variant == "offset":
+            return body_like_result(scenario, variant=variant, dz=DZ, pull_factor=1 + DPULL, thrust_offset=DTHRUST)
+        return body_like_result(scenario, variant=variant)
+
+    mod.METHOD = solvers.MethodSpec(
+        name="bodystand", title="a held static state with fabricated body series", variants=("exact", "offset"), options=(),
+        time_step=lambda sc, v, o: (sc.simulation.dt, "stand-in"), tolerance=1.0, tolerance_note="none",
+        models=lambda sc, v: frozenset({"tension", "twist"}), solve=solve, supports_body=True)
+    monkeypatch.setitem(sys.modules, "tetherlab_test_bodystand", mod)
+    monkeypatch.setitem(solvers.METHODS, "bodystand", "tetherlab_test_bodystand")
+    return mod
+
+
+def test_resample_keeps_the_vehicle_series():
+    sc = _scenario("vehicle_drop")
+    res = body_like_result(sc)
+    t = res.time
+    mid = 0.5 * (t[:-1] + t[1:])
+    r = evaluate.resample(res, mid, res.sigma)
+    assert r.has_vehicle_series()
+    assert np.allclose(r.vehicle_position[:, 2], res.vehicle_position[0, 2] + RISE_RATE * mid, rtol=0, atol=EXACT)
+    assert np.allclose(r.thrust, THRUST0 + np.outer(mid, THRUST_RATE), rtol=0, atol=EXACT)
+    assert np.allclose(r.tether_force_on_vehicle, res.tether_force_on_vehicle[0], rtol=0, atol=EXACT)
+    # a Result without thrust keeps it absent (all NaN), not zeros
+    res.thrust[:] = np.nan
+    assert np.all(np.isnan(evaluate.resample(res, mid, res.sigma).thrust))
+
+
+def test_vehicle_scores_recover_known_offsets():
+    sc = _scenario("vehicle_drop")
+    a = body_like_result(sc)
+    b = body_like_result(sc, dz=DZ, pull_factor=1 + DPULL, thrust_offset=DTHRUST)
+    ref = evaluate.result_reference(a, sc.output_times(), sc.sigma())
+    assert set(ref.vehicle) == {"vehicle_position", "vehicle_velocity", "thrust", "tether_force_on_vehicle"}
+    s = evaluate.score(b, ref)
+    assert s.vehicle_position_error == pytest.approx(DZ, abs=EXACT)
+    assert s.vehicle_depth_error == pytest.approx(DZ, abs=EXACT)
+    assert s.tether_force_error == pytest.approx(DPULL, rel=EXACT)
+    assert s.tether_force_max == pytest.approx(DPULL * np.linalg.norm(a.tether_force_on_vehicle[0]), rel=EXACT)
+    assert s.thrust_max == pytest.approx(DTHRUST, rel=EXACT)
+    assert s.thrust_error == pytest.approx(DTHRUST / np.max(np.linalg.norm(a.thrust, axis=1)), rel=EXACT)
+    same = evaluate.score(a, ref)
+    assert all(getattr(same, m) == 0.0 for m in evaluate.VEHICLE_METRICS)
+    # no thrust on one side: no thrust error (NaN), the rest still scored
+    b.thrust[:] = np.nan
+    b.meta["not_modelled"] = sorted(set(b.not_modelled) | {"thrust"})
+    s = evaluate.score(b, ref)
+    assert np.isnan(s.thrust_error) and np.isnan(s.thrust_max) and s.vehicle_depth_error == pytest.approx(DZ, abs=EXACT)
+
+
+def test_compare_vehicle_table_figures_and_recording(bodystand, tmp_path):
+    """The vehicle table's numbers are the series' values and the known offsets; the vehicle
+    figures and the recording's vehicle entities are written."""
+    from matplotlib.image import imread
+    from rerun.chunk import RrdReader
+
+    sc = _scenario("vehicle_drop")
+    cmp = compare.compare(sc, methods=["bodystand"], reference="bodystand[exact]", out_dir=tmp_path, parallel=False)
+    assert [r.label for r in cmp.runs if r.ok] == ["bodystand[exact]", "bodystand[offset]"]
+    rows = {r["method"]: r for r in csv.DictReader((tmp_path / "vehicle.csv").open())}
+    assert set(rows) == {"bodystand[exact]", "bodystand[offset]"}  # a method reference is one of the rows already
+    off = cmp.run("bodystand[offset]").result
+    row = rows["bodystand[offset]"]
+    z, F, thr = off.vehicle_position[:, 2], off.tether_force_on_vehicle, off.thrust
+    assert float(row["z_start_m"]) == pytest.approx(z[0], abs=EXACT) and float(row["z_end_m"]) == pytest.approx(z[-1], abs=EXACT)
+    assert float(row["rise_m"]) == pytest.approx(RISE_RATE * off.time[-1] + DZ, abs=EXACT)
+    assert float(row["pull_max_N"]) == pytest.approx(np.max(np.linalg.norm(F, axis=1)), rel=EXACT)
+    assert float(row["pull_vertical_end_N"]) == pytest.approx(F[-1, 2], rel=EXACT)
+    assert float(row["thrust_vertical_end_N"]) == pytest.approx(thr[-1, 2], rel=EXACT)
+    assert float(row["thrust_vertical_max_N"]) == pytest.approx(thr[np.argmax(np.abs(thr[:, 2])), 2], rel=EXACT)
+    assert float(row["thrust_horizontal_max_N"]) == pytest.approx(np.max(np.hypot(thr[:, 0], thr[:, 1])), rel=EXACT)
+    assert float(row["vehicle_depth_error"]) == pytest.approx(DZ, abs=EXACT)
+    assert float(row["tether_force_error"]) == pytest.approx(DPULL, rel=1e-9)
+    assert float(row["thrust_max"]) == pytest.approx(DTHRUST, rel=1e-9)
+    assert float(rows["bodystand[exact]"]["vehicle_position_error"]) == 0.0
+    md = (tmp_path / "comparison.md").read_text()
+    assert "| method | z(0) (m) | z(end) (m) | rise z(end) − z(0) (m) |" in md
+    assert f"| bodystand[offset] | {evaluate.fmt(z[0])} | {evaluate.fmt(z[-1])} |" in md
+    for name in ("vehicle_depth", "vehicle_pull", "vehicle_thrust"):
+        img = imread(cmp.files[name])
+        assert cmp.files[name].name == f"{name}.png" and img.ndim == 3 and float(np.std(img[..., :3])) > 0.01
+    nt = sc.output_times().size
+    chunks: dict[str, list] = {}
+    for ch in RrdReader(str(cmp.files["rrd"])).store().stream().to_chunks():
+        chunks.setdefault(ch.entity_path, []).append(ch)
+    for lab in ("bodystand_exact", "bodystand_offset"):
+        for part in ("body", "tether_pull", "thrust"):
+            assert sum(c.num_rows for c in chunks[f"/vehicle/{lab}/{part}"] if not c.is_static) == nt, (lab, part)
+
+
+def test_prescribed_vehicle_table_has_no_thrust(standin):
+    sc = _scenario("catenary_two_media")
+    from tetherlab.vehicle_report import vehicle_markdown, vehicle_rows
+
+    cmp = compare.compare(sc, methods=["standin"], variants=["exact"], parallel=False, write=False)
+    res = cmp.run("standin[exact]").result
+    (row, ref_row) = vehicle_rows(cmp)
+    assert row["method"] == "standin[exact]" and ref_row["method"] == "reference"  # the closed form's lower end
+    assert row["z_end_m"] == pytest.approx(sc.motion.vehicle_position(res.time[-1:])[..., 2].item(), abs=EXACT)
+    assert row["thrust_vertical_end_N"] is None and row["thrust_error"] is None
+    assert "| standin[exact] |" in vehicle_markdown([row]) and " — | — |" in vehicle_markdown([row])
+    assert row["vehicle_position_error"] < 1e-6
+    # the closed form's pull T(0) t(0) against the Result's end load (tangent by differences on its σ grid)
+    assert row["tether_force_error"] < 1e-3
+    assert ref_row["pull_max_N"] == pytest.approx(row["pull_max_N"], rel=1e-3)

@@ -95,3 +95,49 @@ def test_bench_plots_written(tmp_path):
     assert [p.name for p in paths] == ["pareto_s1.png", "convergence_s1.png", "scaling.png"]
     for p in paths:
         _assert_png(p)
+
+
+def _vehicle_results(scenario):
+    """Two Results with vehicle series: ``prescribed`` (no thrust) and ``body`` (thrust, rising)."""
+    from tetherlab.result import lower_end_force
+
+    out = []
+    for label, k in (("prescribed", 0.0), ("body", 1.0)):
+        res = _static_result(scenario, label)
+        t = res.time
+        res.vehicle_position = np.atleast_2d(scenario.motion.vehicle_position(t)).reshape(-1, 3) + np.outer(k * 0.02 * t, [0, 0, 1])
+        res.vehicle_velocity = np.zeros((t.size, 3))
+        res.tether_force_on_vehicle = lower_end_force(res) * (1 + 0.01 * k)
+        if k:
+            res.thrust = np.stack([20 + t, 0 * t, 5 - 0.5 * t], axis=1)
+        else:
+            res.meta["not_modelled"] = sorted(set(res.not_modelled) | {"thrust"})
+        out.append(res)
+    return out
+
+
+def _pixels_of(img, k: int) -> int:
+    """Pixels of the k-th method colour (tab10, as the figures draw it)."""
+    from matplotlib import colormaps
+
+    c = np.array(colormaps["tab10"](k)[:3])
+    return int(np.sum(np.all(np.abs(img[..., :3] - c) < 0.02, axis=-1)))
+
+
+def test_vehicle_figures_written_with_one_curve_per_method(tmp_path):
+    sc = load_scenario(SCENARIOS / "paper_acceleration.toml")
+    results = _vehicle_results(sc)
+    paths = figures.vehicle_figures(results, tmp_path, title="t")
+    assert list(paths) == ["vehicle_depth", "vehicle_pull", "vehicle_thrust"]
+    for name, path in paths.items():
+        assert path == tmp_path / f"{name}.png"
+        _assert_png(path)
+    for name in ("vehicle_depth", "vehicle_pull"):  # both methods drawn
+        img = imread(paths[name])
+        assert _pixels_of(img, 0) > 200 and _pixels_of(img, 1) > 200, name
+    img = imread(paths["vehicle_thrust"])  # the prescribed vehicle has no thrust: only the body's curves
+    assert _pixels_of(img, 0) == 0 and _pixels_of(img, 1) > 200
+    # nobody models thrust: the panels say so instead of drawing zeros
+    ax_text = figures.vehicle_figure(results[:1], "vehicle_thrust", tmp_path / "none.png")
+    _assert_png(ax_text)
+    assert _pixels_of(imread(ax_text), 0) == 0

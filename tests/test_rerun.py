@@ -284,3 +284,89 @@ def test_legend_goes_to_the_corner_without_data():
     # three curves along the top, one along the bottom: every box holds data, the fewest points win
     split = [(t, np.ones_like(t) - 0.001 * k) for k in range(3)] + [(t, np.zeros_like(t))]
     assert _legend_corner(split) == rrb.Corner2D.LeftBottom
+
+
+# ---------------------------------------------------------------------------------------
+# the vehicle (issue #12)
+# ---------------------------------------------------------------------------------------
+
+
+def _with_vehicle(scenario, res: Result, thrust: bool, rise: float = 0.0) -> Result:
+    """Fill a stand-in's vehicle series as a run does: the motion law (+ a rise, m/s), the end
+    load as the pull, and a thrust balancing it (body-like) or none (prescribed)."""
+    from tetherlab.result import lower_end_force
+
+    t = res.time
+    res.vehicle_position = np.atleast_2d(scenario.motion.vehicle_position(t)).reshape(-1, 3) + np.outer(rise * t, [0, 0, 1])
+    res.vehicle_velocity = np.atleast_2d(scenario.motion.vehicle_velocity(t)).reshape(-1, 3)
+    res.tether_force_on_vehicle = lower_end_force(res)
+    if thrust:
+        res.thrust = -res.tether_force_on_vehicle + np.outer(t, [0.0, 0.0, 2.0])
+    else:
+        res.meta["not_modelled"] = sorted(set(res.not_modelled) | {"thrust"})
+    return res
+
+
+def test_rrd_vehicle_bodies_arrows_and_scalars(tmp_path):
+    """/vehicle/<method>/{body,tether_pull,thrust} with one row per output time at the Result's
+    values, the /vehicle_series scalars, the vehicle tab; `rerun rrd verify` accepts the file."""
+    from tetherlab import _rerun_vehicle as rv
+    from tetherlab.rerun_log import _scene
+
+    sc = load_scenario(SCENARIOS / "catenary_two_media.toml")
+    a = _with_vehicle(sc, _standin_result(sc, "shooting", 1.0), thrust=False)
+    b = _with_vehicle(sc, _standin_result(sc, "lumped", 1.02, 0.3, variant="published"), thrust=True, rise=0.05)
+    path = write_recording([a, b], sc, tmp_path / "veh.rrd")
+    chunks = _read(path)
+    nt = a.time.size
+    for lab, res in (("shooting", a), ("lumped_published", b)):
+        t, centres = _values(chunks, f"/vehicle/{lab}/body", "Boxes3D:centers")
+        assert t.size == nt and np.allclose(np.array(centres)[:, 0], res.vehicle_position, rtol=0, atol=1e-5)  # float32 stored
+        (st,) = [c for c in chunks[f"/vehicle/{lab}/body"] if c.is_static]
+        half = np.array(st.to_record_batch().column("Boxes3D:half_sizes").to_pylist()[0][0])
+        assert np.allclose(half, 0.5 * np.array(rv.DEFAULT_SIZE))  # no [lower_end] size in a prescribed scenario
+        _, z = _values(chunks, f"/vehicle_series/z/{lab}")
+        assert np.allclose([v[0] for v in z], res.vehicle_position[:, 2], rtol=0, atol=VALUE_TOL)
+        _, pull = _values(chunks, f"/vehicle_series/pull/{lab}")
+        assert np.allclose([v[0] for v in pull], np.linalg.norm(res.tether_force_on_vehicle, axis=1), rtol=1e-12)
+    assert "/vehicle/shooting/thrust" not in chunks and "/vehicle_series/thrust_z/shooting" not in chunks  # not modelled
+    _, thr = _values(chunks, "/vehicle_series/thrust_z/lumped_published")
+    assert np.allclose([v[0] for v in thr], b.thrust[:, 2], rtol=0, atol=VALUE_TOL)
+    # arrows from the body centre, one scale (m/N) for both arrows of every method: the largest force is arrow_length long
+    scene = _scene(sc, [a, b])
+    scale = rv.force_scale(sc, [a, b], scene.size)
+    big = max(np.max(np.linalg.norm(b.thrust, axis=1)), np.max(np.linalg.norm(b.tether_force_on_vehicle, axis=1)))
+    assert scale * big == pytest.approx(rv.arrow_length(sc, scene.size))
+    for part, series in (("thrust", b.thrust), ("tether_pull", b.tether_force_on_vehicle)):
+        _, vec = _values(chunks, f"/vehicle/lumped_published/{part}", "Arrows3D:vectors")
+        _, org = _values(chunks, f"/vehicle/lumped_published/{part}", "Arrows3D:origins")
+        assert len(vec) == nt and np.allclose(np.array(vec)[:, 0], scale * series, rtol=1e-6, atol=1e-6)
+        assert np.allclose(np.array(org)[:, 0], b.vehicle_position, atol=1e-5)
+    views = read_blueprint(path).values()
+    series_views = {v["origin"] for v in views if v.get("class") == "TimeSeries"}
+    assert {"/vehicle_series/z", "/vehicle_series/pull", "/vehicle_series/thrust_z"} <= series_views
+    assert any("/vehicle/lumped_published/**" in " ".join(v.get("query", [])) for v in views if v.get("class") == "3D")
+    exe = shutil.which("rerun") or str(Path(sys.executable).with_name("rerun"))
+    proc = subprocess.run([exe, "rrd", "verify", str(path)], check=False, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+
+
+def test_vehicle_attitude_and_size_follow_the_body():
+    """The box's quaternion is R_z(ψ) R_x(γ(t)) of tetherlab.vehicle.attitude; the size is [lower_end] size."""
+    from scipy.spatial.transform import Rotation
+
+    from tetherlab import _rerun_vehicle as rv
+    from tetherlab.motion import Roll
+    from tetherlab.vehicle import attitude, body_params
+
+    sc = load_scenario(SCENARIOS / "vehicle_drop.toml")
+    assert np.allclose(rv.body_size(sc), sc.lower_end.body.size)
+    b = body_params(sc)._replace(heading=0.7, roll_rate=0.2, roll_max=0.5, roll_start=1.0)
+    fake = types.SimpleNamespace(lower_end=types.SimpleNamespace(body=types.SimpleNamespace(heading=0.7, size=None)),
+                                 motion=types.SimpleNamespace(roll=Roll(rate=0.2, max_angle=0.5, start=1.0)))
+    t = np.array([0.0, 1.5, 2.0, 5.0])
+    q = rv.attitude_quaternions(fake, t)  # type: ignore[arg-type]
+    R = np.zeros((3, 3))
+    for k, tk in enumerate(t):
+        attitude(b, float(tk), R)
+        assert np.allclose(Rotation.from_quat(q[k]).as_matrix(), R, atol=1e-12), tk

@@ -127,7 +127,8 @@ class Reference:
         Named scalars (H, sag, … for a closed form; ``dt``, ``wall_time_s`` for a converged one).
     vehicle : dict of ndarray, each shape (nt, 3)
         The reference's vehicle series where it has them (:data:`tetherlab.result.VEHICLE_FIELDS`;
-        a Result's: those not all NaN; a closed form's: ``vehicle_position`` = its shape at s = 0).
+        a Result's: those not all NaN; a closed form's: its shape at s = 0 and, where it defines
+        the tension, the pull T(0) t(0)).
     """
 
     name: str
@@ -194,10 +195,32 @@ def closed_form_reference(scenario: Scenario, time: FloatArray | None = None, si
     lo, hi = ref.window
     eps = 1e-9 * max(1.0, float(np.max(np.abs(time)))) if time.size else 0.0
     valid = (time >= lo - eps) & (time <= hi + eps)
-    vehicle = {"vehicle_position": position[:, 0].copy()} if position is not None else {}
+    vehicle = _closed_form_vehicle(ref, scenario.motion.length(time), position)
     return Reference(name=f"closed form: {ref.description}", kind="closed_form", time=time, sigma=sigma, fields=fields,
                      position=position, valid=valid, average=True, scalars={k: float(v) for k, v in ref.scalars.items()},
                      vehicle=vehicle)
+
+
+#: step of the one-sided tangent of a closed form's shape at s = 0, share of ℓ
+_TANGENT_STEP: float = 1e-4
+
+
+def _closed_form_vehicle(ref: Any, length: FloatArray, position: FloatArray | None) -> dict[str, FloatArray]:
+    """A closed form's vehicle series: ``vehicle_position`` = its shape at s = 0 and, for a
+    flexible closed form (tension and shape defined), ``tether_force_on_vehicle`` = T(0) t(0), the
+    tangent by the one-sided second-order difference over :data:`_TANGENT_STEP` ℓ (error ~1e-8)."""
+    if position is None:
+        return {}
+    out = {"vehicle_position": position[:, 0].copy()}
+    if "tension" in ref.fields and "position" in ref.fields:
+        force = np.empty((length.size, 3))
+        for i, ell in enumerate(np.asarray(length, dtype=float)):
+            h = _TANGENT_STEP * ell
+            p = np.asarray(ref.fields["position"](np.array([0.0, h, 2.0 * h])), dtype=float)
+            d = -3.0 * p[0] + 4.0 * p[1] - p[2]
+            force[i] = float(np.asarray(ref.fields["tension"](np.array([0.0])), dtype=float)[0]) * d / np.linalg.norm(d)
+        out["tether_force_on_vehicle"] = force
+    return out
 
 
 def result_reference(result: Result, time: FloatArray | None = None, sigma: FloatArray | None = None, *,
