@@ -52,6 +52,8 @@ from tetherlab.scenario import Scenario, ScenarioError
 from tetherlab.solvers import MethodSpec, Option, SolverError, validate_options
 from tetherlab.solvers import _lumped_kernels as K
 from tetherlab.solvers import _lumped_relax as relaxation
+from tetherlab.solvers._lumped_relax import COMPRESSION_TOL, initial_static_state  # noqa: F401 (public names)
+from tetherlab.solvers._lumped_body import LumpedBody
 from tetherlab.statics import StaticsError, static_state
 
 FloatArray = NDArray[np.float64]
@@ -66,9 +68,6 @@ DEFAULT_SAFETY = 0.8
 DEFAULT_DAMPING_RATIO = 0.5
 #: documented relative tolerance against the closed forms (see METHOD.tolerance_note)
 TOLERANCE = 1e-2
-#: a static state whose smallest tension is below −COMPRESSION_TOL × (largest |T| or weight × ℓ)
-#: carries compression, which the no-compression chain cannot represent
-COMPRESSION_TOL = 1e-6
 
 OPTIONS: tuple[Option, ...] = (
     Option("dt", float, None, "s", "RK4 step (default: safety × the stability limit); above the limit is refused",
@@ -273,42 +272,6 @@ def fixed_boundary(lower: FloatArray, length: float, current: FloatArray | None 
     return tables
 
 
-def initial_static_state(scenario: Scenario, settings: LumpedSettings) -> Any:
-    """The shared static state the nodes start on, checked for what the chain can represent.
-
-    The flexible variant starts on the flexible static state (EI = GJ = 0): the bent one of a
-    stiff cable is metres away from the flexible equilibrium, too far for the Newton solve.
-
-    Raises
-    ------
-    SolverError
-        No static state, or one that carries compression while ``no_compression`` is on (the
-        message says what to use instead).
-    """
-    sc = scenario
-    if not settings.bending and scenario.cable.EI > 0:
-        sc = scenario.override({"cable": {"bending_stiffness": 0.0, "torsional_stiffness": 0.0}})
-    try:
-        st = static_state(sc)
-    except StaticsError as exc:
-        raise SolverError(NAME, f"no initial static state: {exc}", time=scenario.t_start + 0.0, step=0) from None
-    tension = np.asarray(st.tension, dtype=float)
-    lp = load_params(scenario)
-    weight = lp.mass_per_length * max(lp.gravity, 1e-3) * st.length
-    floor = COMPRESSION_TOL * max(float(np.max(np.abs(tension))), weight)
-    if settings.no_compression and float(np.min(tension)) < -floor:
-        k = int(np.argmin(tension))
-        raise SolverError(
-            NAME,
-            f"the static state carries compression (T_min = {tension[k]:.6g} N at s = {st.s[k]:.4g} m): the "
-            "lumped chain's segments carry no compression ([methods.lumped] no_compression = true), so it cannot "
-            "represent this state; use shooting or boxfd (rod models), or no_compression = false",
-            time=scenario.t_start + 0.0,  # no "-0"
-            step=0,
-        )
-    return st
-
-
 class LumpedModel:
     """State and parameters of one lumped-mass cable; advances with the compiled RK4 loop.
 
@@ -366,6 +329,9 @@ class LumpedModel:
         self.boundary: Boundary = scenario_boundary(scenario)
         self.variable_length = True
         self._work = K.make_work(capacity)
+        #: the static state the nodes started on (set by from_scenario), and what was done to it
+        self.static: Any = None
+        self.static_notes: list[str] = []
 
     # -- construction ------------------------------------------------------------------
     @classmethod
@@ -395,11 +361,15 @@ class LumpedModel:
             model.set_state(r, np.zeros((n, 3)), np.full(n - 1, settings.l0))
             model.t_top = model.t_bot = (b - a) / np.linalg.norm(b - a)
             return model
-        st = initial_static_state(scenario, settings)
+        st, used = initial_static_state(scenario, settings, model.static_notes)
+        if used != settings:
+            model.settings = used
+            model.ipar[K.I_NO_COMPRESSION] = int(used.no_compression)
         s = np.linspace(0.0, st.length, n)
         model.set_state(st.interpolate(s)["position"], np.zeros((n, 3)), np.full(n - 1, settings.l0))
         model.t_top = st.upper_tangent
         model.t_bot = st.lower_tangent
+        model.static = st
         return model
 
     def set_state(self, r: FloatArray, v: FloatArray, seg_len: FloatArray) -> None:
@@ -432,6 +402,16 @@ class LumpedModel:
             self.r, self.v, self.seg_len, self.n, nsteps, dt, rb, vb, ell, rate, uc,
             self.lp, self.par, self.ipar, self.t_top, self.t_bot, self.variable_length, kinetic_damping, self.counters,
         )
+        self.finish_advance(int(n), int(status), int(bad), nsteps, dt, t_end)
+
+    def finish_advance(self, n: int, status: int, bad: int, nsteps: int, dt: float, t_end: float) -> None:
+        """Book a compiled call's outcome: raise on a failure status, else count the steps.
+
+        Raises
+        ------
+        SolverError
+            For a status other than OK (time and step of the failure named).
+        """
         if status != K.OK:
             step = self.steps + bad + 1
             t_fail = self.t + (bad + 1) * dt
@@ -567,8 +547,9 @@ class LumpedModel:
             M[0] = joint(self.t_bot[None], seg_dir[0][None], np.array([lc]))[0]
         return M
 
-    def loads(self, t: float) -> dict[str, Any]:
-        """Internal loads at [0, segment midpoints, ℓ] in the material frame.
+    def loads(self, t: float, end_force: FloatArray | None = None) -> dict[str, Any]:
+        """Internal loads at [0, segment midpoints, ℓ] in the material frame; ``end_force`` (3,) N
+        replaces the lower end's reaction (a body: the force on the body proper).
 
         Returns
         -------
@@ -587,7 +568,9 @@ class LumpedModel:
         ell = s_nodes[-1]
         s_load = np.concatenate([[0.0], 0.5 * (s_nodes[1:] + s_nodes[:-1]), [ell]])
         # end reactions of the discrete model
-        if self.ipar[K.I_FREE_BOTTOM]:
+        if end_force is not None:
+            f0 = np.asarray(end_force, dtype=float)
+        elif self.ipar[K.I_FREE_BOTTOM]:
             f0 = np.zeros(3)
         else:
             a0 = np.atleast_2d(sc.motion.vehicle_acceleration(np.array([t])))[0] if not sc.lower_end_free else np.zeros(3)
@@ -660,6 +643,8 @@ def solve(
     model = LumpedModel.from_scenario(scenario, variant, options)
     st = model.settings
     relax_info = model.relax() if st.relax else {"relax_time_s": 0.0, "relax_converged": False}
+    body = LumpedBody(model, model.static.force[0]) if scenario.lower_end_body else None
+    advance = body.advance if body is not None else model.advance
     t1 = _time.perf_counter()
     times = scenario.output_times()
     interval = scenario.simulation.output_interval
@@ -667,7 +652,7 @@ def solve(
     t = scenario.t_start
     while t < -1e-12:
         t = min(t + interval, 0.0)
-        model.advance(t)
+        advance(t)
     rec = ResultRecorder(scenario.sigma())
     nodes_hist: list[int] = []
     slack = {"output_times": 0, "segments_max": 0, "min_strain": 0.0, "first_time_s": None}
@@ -677,14 +662,15 @@ def solve(
 
         iterator = tqdm(times, desc=f"lumped[{st.variant}]", unit="out", disable=None)
     for tk in iterator:
-        model.advance(float(tk))
-        ld = model.loads(float(tk))
+        advance(float(tk))
+        vehicle = body.series(float(tk)) if body is not None else None
+        ld = model.loads(float(tk), None if vehicle is None else vehicle["tether_force_on_vehicle"])
         s_nodes = model.arc_length()
         loads = {k: ld[k] for k in ("tension", "shear_normal", "shear_binormal", "moment_normal", "moment_binormal") if k in ld}
         if st.bending:
             loads["moment_torsion"] = ld["moment_torsion"]
         rec.record(float(tk), float(s_nodes[-1]), s_nodes, model.r[: model.n].copy(), loads,
-                   twist=ld["twist_nodes"], load_s=ld["s_load"])
+                   twist=ld["twist_nodes"], load_s=ld["s_load"], vehicle=vehicle)
         nodes_hist.append(model.n)
         if st.no_compression and ld["slack_segments"]:
             slack["output_times"] += 1
@@ -693,7 +679,7 @@ def solve(
             if slack["first_time_s"] is None:
                 slack["first_time_s"] = float(tk)
     t2 = _time.perf_counter()
-    warnings = _run_warnings(st, relax_info, slack, len(times))
+    warnings = model.static_notes + _run_warnings(st, relax_info, slack, len(times))
     dt_used, rule = time_step(scenario, st.variant, options)
     stats = RunStats(
         dt=model.dt_min if math.isfinite(model.dt_min) else dt_used,
@@ -769,4 +755,5 @@ METHOD = MethodSpec(
                    "the tank cases (terminal angle within 0.5°), the cantilever elastica and the first string frequency",
     models=models,
     solve=solve,
+    supports_body=True,
 )
