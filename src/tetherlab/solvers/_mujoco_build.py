@@ -16,7 +16,13 @@ Ends (mujoco.md §1):
 * vehicle pinned: vertex 0 is in the ROV body; clamped: vertices 0 and 1 (a stub along
   the static lower tangent, torsion transmitted); the ROV is a free body welded to a mocap
   target that carries the prescribed path and roll;
-* free lower end: vertex 0 is an ordinary free vertex and there is no ROV.
+* free lower end: vertex 0 is an ordinary free vertex and there is no ROV;
+* a rigid-body vehicle (``[lower_end] kind = "body"``, :class:`BodyBuild`): the ROV has three
+  world-axis slide joints (``rov_x``, ``rov_y``, ``rov_z``; mass m, armature the diagonal of
+  the added mass) instead of a free joint and a weld, plus a ball joint ``rov_ball`` with a
+  large armature when its end is clamped (its orientation is prescribed, see
+  :mod:`tetherlab.solvers._mujoco_body`), and a connect equality ``rov_hold`` to the world
+  that holds it while the scene settles.
 """
 
 from __future__ import annotations
@@ -162,6 +168,36 @@ def _rotation_between(a: FloatArray, b: FloatArray) -> FloatArray:
 
 
 @dataclass
+class BodyBuild:
+    """The ROV as a free body with a prescribed attitude (docs/vehicle.md §M4).
+
+    Attributes
+    ----------
+    mass : float
+        Body mass m plus the mass of the cable vertices it holds, kg.
+    armature : ndarray, shape (3,)
+        Added mass on the x, y, z slides, kg (the diagonal of (ρ(F)/ρ_w) R diag(m_a) Rᵀ).
+    start : ndarray, shape (3,)
+        The body's position at t_start (world), m: the anchor of ``rov_hold``.
+    ball : bool
+        Add the orientation joint (a clamped end: its stub turns with the prescribed roll).
+    hold_solref : float
+        Time constant of ``rov_hold``, s.
+    """
+
+    mass: float
+    armature: FloatArray
+    start: FloatArray
+    ball: bool
+    hold_solref: float
+
+
+#: armature of the ROV's orientation joint, kg m² (a clamped body's attitude is prescribed:
+#: reset every step, so the cable's moment turns it by τ h² / 1e9 ≈ 1e-11 rad per step)
+BALL_ARMATURE = 1e9
+
+
+@dataclass
 class SceneSpec:
     """Numbers the builder needs (taken from the scenario by the caller).
 
@@ -184,6 +220,7 @@ class SceneSpec:
     vertex_damping: float             # N s/m on every vertex (applied in the load callback)
     extent: FloatArray = field(default_factory=lambda: np.array([40.0, 40.0]))  # pool half sizes, m
     with_target: bool = True          # weld the ROV to a mocap target (prescribed motion)
+    body: BodyBuild | None = None     # the ROV as a free body (then with_target is False)
 
     @property
     def radius(self) -> float:
@@ -245,7 +282,10 @@ def build_model(sp: SceneSpec, layout: RodLayout) -> tuple[mujoco.MjSpec, mujoco
         rov_quat0 = _rotation_between(tv, u)
         rframe = world.add_frame(pos=list(line[0]), quat=list(rov_quat0))
         rov = rframe.attach_body(rov_child.body("hull"), "rov_", "")
-        rov.add_freejoint(name="rov_free")
+        if sp.body is None:
+            rov.add_freejoint(name="rov_free")
+        else:
+            _body_joints(rov, sp.body, rov_quat0)
         if sp.with_target:
             tgt = world.add_body(name="rov_target", mocap=True, pos=list(line[0]), quat=list(rov_quat0))
             tgt.add_site(name="rov_target_site", size=[0.02, 0.02, 0.02], rgba=[0, 1, 0, 0.5])
@@ -279,6 +319,11 @@ def build_model(sp: SceneSpec, layout: RodLayout) -> tuple[mujoco.MjSpec, mujoco
                   contype=0, conaffinity=0, selfcollide=mujoco.mjtFlexSelf.mjFLEXSELF_NONE,
                   rgba=[0.9, 0.3, 0.1, 1.0])
     spec.add_equality(type=mujoco.mjtEq.mjEQ_FLEX, name="tether_edges", name1=CABLE, solref=[sp.edge_solref, sp.edge_dampratio])
+    if layout.has_rov and sp.body is not None:
+        # holds the body while the scene settles (deactivated at t_start; anchor set after compiling)
+        spec.add_equality(type=mujoco.mjtEq.mjEQ_CONNECT, name="rov_hold", name1="rov_hull", name2="world",
+                          objtype=mujoco.mjtObj.mjOBJ_BODY, solref=[sp.body.hold_solref, 1.0],
+                          data=[0.0] * 12)
     if layout.has_rov and sp.with_target:
         # identity relative pose: the ROV frame follows the target frame
         spec.add_equality(type=mujoco.mjtEq.mjEQ_WELD, name="rov_weld", name1="rov_hull", name2="rov_target",
@@ -302,4 +347,31 @@ def build_model(sp: SceneSpec, layout: RodLayout) -> tuple[mujoco.MjSpec, mujoco
     ws = spec.geom("pool_water_surface")
     ws.size = [hx, hy, 0.001]
     model = spec.compile()
+    if layout.has_rov and sp.body is not None:
+        hold = model.equality("rov_hold").id
+        model.eq_data[hold, 0:3] = 0.0                # the attachment point (body origin) ...
+        model.eq_data[hold, 3:6] = sp.body.start      # ... at the start position (world)
     return spec, model, {"line": line, "rov_quat0": rov_quat0, "line_dir": u}
+
+
+def _body_joints(rov: mujoco.MjsBody, body: BodyBuild, quat0: FloatArray) -> None:
+    """Mass, slides (world axes) and the optional orientation joint of a free-body ROV.
+
+    The body's centre is its frame origin, the tether's attachment point (so the slide dofs
+    carry no rotational coupling); the slide axes are given in the body's qpos0 frame
+    (orientation ``quat0``) so that they are the world axes.
+    """
+    rov.mass = float(body.mass)
+    rov.ipos = [0.0, 0.0, 0.0]
+    rov.iquat = [1.0, 0.0, 0.0, 0.0]
+    rov.inertia = [1.0, 1.0, 1.0]
+    rov.explicitinertial = True
+    rov.gravcomp = 1.0   # its weight and buoyancy come from tetherlab.vehicle.external_load
+    R0 = np.empty(9)
+    mujoco.mju_quat2Mat(R0, np.asarray(quat0, float))
+    R0 = R0.reshape(3, 3)
+    for k, c in enumerate("xyz"):
+        rov.add_joint(name=f"rov_{c}", type=mujoco.mjtJoint.mjJNT_SLIDE, axis=list(R0[k, :]),
+                      armature=float(body.armature[k]))
+    if body.ball:
+        rov.add_joint(name="rov_ball", type=mujoco.mjtJoint.mjJNT_BALL, armature=BALL_ARMATURE)

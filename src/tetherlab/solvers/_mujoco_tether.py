@@ -24,6 +24,7 @@ from tetherlab.frames import unit
 from tetherlab.loads import LoadParams, load_params
 from tetherlab.scenario import Scenario
 from tetherlab.solvers import SolverError, validate_options
+from tetherlab.solvers._mujoco_body import BodyCoupling, BodySceneMixin, body_loads
 from tetherlab.solvers._mujoco_build import CABLE, SceneSpec, build_model, initial_layout
 from tetherlab.solvers._mujoco_loads import passive_loads, vertex_state
 from tetherlab.solvers._mujoco_options import NAME, substeps
@@ -72,7 +73,7 @@ class _Carry:
     rov_qvel: FloatArray | None
 
 
-class TetherScene:
+class TetherScene(BodySceneMixin):
     """The MuJoCo model of one scenario with its state, loads and pay-out bookkeeping.
 
     Parameters
@@ -83,7 +84,9 @@ class TetherScene:
         :func:`tetherlab.solvers.validate_options`; missing ones take their defaults.
     with_target : bool
         Weld the ROV to the prescribed-motion target (False: a free ROV, for the dm_control
-        environment).
+        environment). A ``[lower_end] kind = "body"`` scenario with ``with_target`` makes the
+        ROV the scenario's rigid body instead (:mod:`tetherlab.solvers._mujoco_body`;
+        :attr:`coupling`).
     static : StaticState, optional
         Initial shape (default: the shared :func:`tetherlab.statics.static_state`); tests use
         it for set-ups the pinned–pinned statics does not cover (a horizontal cantilever).
@@ -115,6 +118,11 @@ class TetherScene:
         # ≥ 2 edges: the option's range starts at 3 vertices, the scenario's segments at 2
         seg = int(opts["vertices"]) - 1 if opts["vertices"] else scenario.simulation.segments
         has_rov = not scenario.lower_end_free
+        #: the rigid-body vehicle's records and controller (None: a prescribed or free ROV)
+        self.coupling: BodyCoupling | None = (BodyCoupling(scenario, self.static)
+                                              if scenario.lower_end_body and with_target else None)
+        if self.coupling is not None:
+            with_target = False
         self.layout = initial_layout(
             float(scenario.motion.length(scenario.t_start)),
             seg,
@@ -143,6 +151,7 @@ class TetherScene:
             vertex_damping=float(opts["vertex_damping"]),
             extent=extent,
             with_target=with_target and has_rov,
+            body=self._body_build(),
         )
         self.with_target = with_target and has_rov
         self.tension_edges = np.zeros(self.layout.rest.size)
@@ -233,10 +242,26 @@ class TetherScene:
                                and lay.rest.size > 2)
         self.plastic_adr = int(m.flex_plasticadr[self.flex_id]) if hasattr(m, "flex_plasticadr") else -1
         self.rov_id = m.body("rov_hull").id if lay.has_rov else -1
-        if lay.has_rov:
+        #: the ROV's qpos/qvel block: a free joint (7, 6), or the body's slides (3, 3) [+ ball (4, 3)]
+        self._rov_nq, self._rov_nv = 7, 6
+        self._ball_qadr = self._ball_dadr = -1
+        if lay.has_rov and self.coupling is None:
             fj = m.joint("rov_free").id
             self.rov_qadr = int(m.jnt_qposadr[fj])
             self.rov_dadr = int(m.jnt_dofadr[fj])
+        elif lay.has_rov:
+            sj = [m.joint(f"rov_{c}").id for c in "xyz"]
+            self.rov_qadr = int(m.jnt_qposadr[sj[0]])
+            self.rov_dadr = int(m.jnt_dofadr[sj[0]])
+            self.rov_dof = np.array(m.jnt_dofadr[sj], dtype=np.int64)
+            self._rov_nq = self._rov_nv = 3
+            self._rov_origin0 = geo["line"][0].copy()   # the body's qpos0 position (its slides' zero)
+            self._rov_quat0 = geo["rov_quat0"]
+            if lay.rov_clamped:
+                bj = m.joint("rov_ball").id
+                self._ball_qadr, self._ball_dadr = int(m.jnt_qposadr[bj]), int(m.jnt_dofadr[bj])
+                self._rov_nq, self._rov_nv = 7, 6
+            self.hold_id = m.equality("rov_hold").id
         self.rov_vertices = np.array([i for i, b in enumerate(vb) if b == "rov_hull"], dtype=np.int64)
         n = lay.n_vertices
         # vertex bodies and body-frame coordinates for the compiled state gather (_mujoco_loads.vertex_state)
@@ -274,12 +299,21 @@ class TetherScene:
             d.qpos[self.tw_qadr] = c.theta[self.tw_edges]
             d.qvel[self.tw_dof] = c.omega[self.tw_edges]
         if self.layout.has_rov:
-            if c.rov_qpos is None:
+            nq, nv = self._rov_nq, self._rov_nv
+            if c.rov_qpos is None and self.coupling is not None:
+                d.qpos[self.rov_qadr:self.rov_qadr + 3] = self.static.position[0] - self._rov_origin0
+                if self._ball_qadr >= 0:
+                    self.orient_body(self.time, self.time)
+            elif c.rov_qpos is None:
                 d.qpos[self.rov_qadr:self.rov_qadr + 3] = self.static.position[0]
                 d.qpos[self.rov_qadr + 3:self.rov_qadr + 7] = [1.0, 0.0, 0.0, 0.0]
             else:
-                d.qpos[self.rov_qadr:self.rov_qadr + 7] = c.rov_qpos
-                d.qvel[self.rov_dadr:self.rov_dadr + 6] = c.rov_qvel
+                d.qpos[self.rov_qadr:self.rov_qadr + nq] = c.rov_qpos
+                d.qvel[self.rov_dadr:self.rov_dadr + nv] = c.rov_qvel
+                if self.coupling is not None:
+                    d.qpos[self.rov_qadr:self.rov_qadr + 3] -= self._rov_origin0
+            if self.coupling is not None and self.coupling.released:
+                d.eq_active[self.hold_id] = 0
             if self.with_target:
                 d.mocap_pos[self.mocap_id] = d.qpos[self.rov_qadr:self.rov_qadr + 3]
                 d.mocap_quat[self.mocap_id] = d.qpos[self.rov_qadr + 3:self.rov_qadr + 7]
@@ -309,8 +343,10 @@ class TetherScene:
         omega[self.tw_edges] = d.qvel[self.tw_dof]
         rq = rv = None
         if self.layout.has_rov:
-            rq = d.qpos[self.rov_qadr:self.rov_qadr + 7].copy()
-            rv = d.qvel[self.rov_dadr:self.rov_dadr + 6].copy()
+            rq = d.qpos[self.rov_qadr:self.rov_qadr + self._rov_nq].copy()
+            rv = d.qvel[self.rov_dadr:self.rov_dadr + self._rov_nv].copy()
+            if self.coupling is not None:
+                rq[:3] += self._rov_origin0   # world position: the slides' zero moves with a rebuild
         return _Carry(X, V, theta, omega, rq, rv)
 
     # -- state access --------------------------------------------------------------------
@@ -365,6 +401,14 @@ class TetherScene:
             # settling towards the shared static state only: the hanging cable's slow swing is
             # nearly undamped in still fluid, and a residual swing at t = 0 shows in every output
             c += float(self.opts["settle_damping"]) * self.params.mass_per_length * float(np.mean(self.layout.rest))
+        if self.coupling is not None:
+            # the body scenario's one compiled call: cable loads, the body's loads and thrust
+            args = self._body_args()
+            body_loads(self.params, self.time, *args[0], c, *args[1], out, *args[2],
+                       self.coupling.settle_damping if self.settling else 0.0)
+            self.cb_time += _time.perf_counter() - t0
+            self.cb_calls += 1
+            return
         state, outputs, held = self._load_args()
         if held:
             mujoco.mj_objectVelocity(self.model, self.data, mujoco.mjtObj.mjOBJ_BODY, self.rov_id,
@@ -524,6 +568,8 @@ class TetherScene:
                 pos, q = self.target_pose(t_next + self._weld_lead)
                 self.data.mocap_pos[self.mocap_id] = pos
                 self.data.mocap_quat[self.mocap_id] = q
+        if self._ball_qadr >= 0:
+            self.orient_body(self.time, t_next)
         self._update_masses()
 
     def finish_step(self, t_next: float, *, hold: bool = False) -> None:
@@ -612,6 +658,8 @@ class TetherScene:
             d.mocap_quat[self.mocap_id] = q
         if code != 0:
             self._update_masses()
+        if self._ball_qadr >= 0:
+            self.orient_body(self.time, t_next)
         _, after = self._kernel_args()
         mujoco.mj_step(self.model, d)
         self.mj_steps += 1
@@ -718,7 +766,7 @@ class TetherScene:
 
     def path_error(self) -> float:
         """Distance of the ROV attachment point from the prescribed position, m (0 without ROV)."""
-        if not self.layout.has_rov:
+        if not self.layout.has_rov or self.coupling is not None:
             return 0.0
         pos, _ = self.target_pose(self.time)
         return float(np.linalg.norm(self.data.xpos[self.rov_id] - pos))

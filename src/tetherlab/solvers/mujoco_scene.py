@@ -105,8 +105,11 @@ def models(scenario: Scenario, variant: str) -> frozenset[str]:
 # ---------------------------------------------------------------------------------------
 
 
-def record_scene(rec: ResultRecorder, scene: TetherScene, t: float) -> dict[str, FloatArray]:
+def record_scene(rec: ResultRecorder, scene: TetherScene, t: float,
+                 vehicle: dict[str, FloatArray] | None = None) -> dict[str, FloatArray]:
     """Measure the scene (after :meth:`TetherScene.forward`) and add one row to ``rec``.
+
+    ``vehicle``: a body's four series at t (:meth:`ResultRecorder.record`).
 
     Returns
     -------
@@ -123,7 +126,7 @@ def record_scene(rec: ResultRecorder, scene: TetherScene, t: float) -> dict[str,
         s_load, ext[k] = extrapolated(L["s_edge"], v, ell)
     _, gam = extrapolated(L["s_edge"], L["twist"], ell)
     twist_v = np.interp(L["s_vertex"], s_load, gam)
-    rec.record(t, ell, L["s_vertex"], L["position"], ext, twist=twist_v, load_s=s_load)
+    rec.record(t, ell, L["s_vertex"], L["position"], ext, twist=twist_v, load_s=s_load, vehicle=vehicle)
     return ext
 
 
@@ -144,6 +147,33 @@ def _settle(scene: TetherScene, t0: float) -> int:
         scene.step(t0, hold=True)
         if not np.all(np.isfinite(scene.data.qpos)):
             raise SolverError(NAME, "non-finite state while settling", time=t0, step=-n_settle + k)
+    return n_settle
+
+
+#: the last part of the settling phase in which a body is free (s, at most half the settling):
+#: the rod's residual end force (a length mismatch of 1e-7 m in its stiff edge rows is newtons)
+#: relaxes against the body instead of the hold
+BODY_FREE_SETTLE = 0.5
+
+
+def _settle_body(scene: TetherScene, t0: float) -> int:
+    """:func:`_settle` for a body: held by ``rov_hold``, then free and damped (rate
+    ``settle_damping`` × its mass) for the last :data:`BODY_FREE_SETTLE` s, then stopped; the steps."""
+    cp = scene.coupling
+    assert cp is not None
+    total = float(scene.opts["settle"])
+    free = min(BODY_FREE_SETTLE, 0.5 * total)
+    n_free = round(free / scene.dt)
+    n_settle = round(total / scene.dt)
+    cp.settle_damping = float(scene.opts["settle_damping"]) * (cp.b.mass + cp.b.added_mass_z)
+    for k in range(n_settle):
+        if k == n_settle - n_free:
+            scene.release()
+        scene.step(t0, hold=True)
+        if not np.all(np.isfinite(scene.data.qpos)):
+            raise SolverError(NAME, "non-finite state while settling", time=t0, step=-n_settle + k)
+    scene.release()
+    scene.stop_body()
     return n_settle
 
 
@@ -203,6 +233,85 @@ def _march(scene: TetherScene, rec: ResultRecorder, out_times: FloatArray, t0: f
     return max_strain, max_path
 
 
+def _record_body(rec: ResultRecorder, scene: TetherScene, t: float, a_before: FloatArray | None,
+                 t_next: float, ell: float, rate: float, final: bool = False) -> None:
+    """Measure and record a body scenario at t (the state after the step that ends at t).
+
+    The tether force on the body is M ā − F_ext − F_thr with ā the mean of the acceleration of
+    the step that ends at t (``a_before``; None at t_start, where the body was held) and of the
+    step that starts there (the measuring forward with the next step's parameters). At the end
+    of the run (``final``) there is no next step: ā = ``a_before``, and the loads are measured
+    with the pay-out continued at the last step's rate (a pay-out law that ends there does not
+    kick the measurement).
+    Summed over the steps, M ā is then exactly the body's momentum change (the trapezoid
+    rule on every step's outputs gives Σ M (v⁺ − v) up to ¼ h² of the end jerk).
+    """
+    cp = scene.coupling
+    assert cp is not None
+    scene.forward(t_next, length=ell, length_rate=rate)
+    a_after = scene.body_acceleration()
+    if final and a_before is not None:
+        acc = a_before
+    else:
+        acc = a_after if a_before is None else 0.5 * (a_before + a_after)
+    pos, vel = scene.body_state()
+    teth = cp.tether_force(t, pos, vel, acc)
+    record_scene(rec, scene, t, vehicle={"vehicle_position": pos, "vehicle_velocity": vel,
+                                         "thrust": cp.thrust.copy(), "tether_force_on_vehicle": teth})
+
+
+def _march_body(scene: TetherScene, rec: ResultRecorder, out_times: FloatArray, t0: float, n_steps: int,
+                bar: Any) -> float:
+    """:func:`_march` for a body scenario: the controller at its sample instants, the vehicle series.
+
+    Returns
+    -------
+    float
+        Largest numerical edge strain.
+    """
+    from tetherlab.vehicle import reference_track
+
+    cp = scene.coupling
+    assert cp is not None
+    dt = scene.dt
+    max_strain = 0.0
+    k_out = 0
+    motion = scene.sc.motion
+    t_step = np.array([t0 + k * dt for k in range(n_steps + 1)])
+    t_meas = np.array([t + dt for t in t_step])
+    # the pay-out rate of each step at its midpoint (a step's mean rate; at the end of a
+    # tabulated pay-out the rate at the step's end, 0, would offset the growing edge's
+    # rest-length lead by h ℓ̇ and trip the strain guard)
+    ell, rate = motion.length(t_step), motion.length_rate(t_step - 0.5 * dt)
+    ell_m, rate_m = motion.length(t_meas), motion.length_rate(t_meas - 0.5 * dt)
+    ref_pos, ref_vel = reference_track(scene.sc, t_step)
+    sample = cp.sample_flags(t_step)
+    scene.release()
+    if out_times.size and abs(out_times[0] - t0) < 0.5 * dt:
+        _record_body(rec, scene, float(out_times[0]), None, float(t_meas[0]), float(ell_m[0]), float(rate_m[0]))
+        k_out = 1
+    else:
+        scene.forward(float(t_meas[0]), length=float(ell_m[0]), length_rate=float(rate_m[0]))
+    for k in range(1, n_steps + 1):
+        t = float(t_step[k])
+        scene.step(t, length=float(ell[k]), length_rate=float(rate[k]))
+        if bar is not None:
+            bar.update(1)
+        max_strain = max(max_strain, _check_step(scene, t, k))
+        if sample[k]:
+            pos, vel = scene.body_state()
+            cp.update_controller(t, pos, vel, ref_pos[k], ref_vel[k])
+        while k_out < out_times.size and out_times[k_out] <= t + 0.5 * dt:
+            if k == n_steps:
+                _record_body(rec, scene, float(out_times[k_out]), scene.body_acceleration(), t + dt,
+                             float(ell[k]) + dt * float(rate[k]), float(rate[k]), final=True)
+            else:
+                _record_body(rec, scene, float(out_times[k_out]), scene.body_acceleration(), float(t_meas[k]),
+                             float(ell_m[k]), float(rate_m[k]))
+            k_out += 1
+    return max_strain
+
+
 def _warnings(scene: TetherScene) -> list[str]:
     """What the user should see in the Result: the shared static state's own warnings (e.g. a
     relaxation fallback; it is the initial shape) and M4's modelling substitutions."""
@@ -255,12 +364,15 @@ def solve(scenario: Scenario, *, variant: str | None = None, options: dict[str, 
     n_steps = math.ceil((scenario.simulation.duration - t0) / dt - 1e-9)
     bar = _progress_bar(progress, n_steps)
     with passive_callback(scene.callback):
-        n_settle = _settle(scene, t0)
+        n_settle = _settle(scene, t0) if scene.coupling is None else _settle_body(scene, t0)
         scene.cb_time = 0.0
         scene.cb_calls = 0
         settle_iterations = scene.newton_iterations
         step_wall0 = _time.perf_counter()
-        max_strain, max_path = _march(scene, rec, out_times, t0, n_steps, bar)
+        if scene.coupling is None:
+            max_strain, max_path = _march(scene, rec, out_times, t0, n_steps, bar)
+        else:
+            max_strain, max_path = _march_body(scene, rec, out_times, t0, n_steps, bar), 0.0
         step_wall = _time.perf_counter() - step_wall0
     if bar is not None:
         bar.close()
@@ -311,4 +423,5 @@ METHOD = MethodSpec(
                    "vertices, 1 % across the waterline where the medium switches inside an edge; static cases",
     models=models,
     solve=solve,
+    supports_body=True,
 )
