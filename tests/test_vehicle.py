@@ -74,8 +74,9 @@ def test_body_params_from_the_scenario(free_depth):
     assert b.mass == 100.0 and abs((p.water_density * b.volume - b.mass) * p.gravity - 24.684) < 1e-9
     assert (b.cda_x, b.cda_y, b.cda_z) == pytest.approx((0.48, 0.66, 0.96), rel=1e-12)
     assert b.heading == pytest.approx(-math.pi / 2) and b.half_height == 0.3
-    m_h = 100.0 + 0.5 * (50.0 + 80.0)
-    assert b.speed_kp == pytest.approx(2 * 0.5 * m_h) and b.speed_ki == pytest.approx(0.25 * m_h)
+    m_h, w = 100.0 + 0.5 * (50.0 + 80.0), 2.0  # bandwidth 2 rad/s
+    assert b.speed_kp == pytest.approx(3 * w * m_h) and b.speed_ki == pytest.approx(3 * w**2 * m_h)
+    assert b.position_ki == pytest.approx(w**3 * m_h)
     assert body.net_buoyancy(p.water_density, p.gravity) == pytest.approx(24.684)
 
 
@@ -259,9 +260,11 @@ def test_balanced_integrator_holds_the_static_body(free_depth):
 
 
 def _speed_step(v_step: float, direction: np.ndarray, t_step: float = 1.0):
+    """The reference track: at rest at (0, 0, −5) until t_step, then at v_step along direction."""
     def ref(t):
+        tau = max(t - t_step, 0.0)
         v = v_step if t >= t_step else 0.0
-        return np.array([0.0, 0.0, -5.0]), v * direction
+        return np.array([0.0, 0.0, -5.0]) + v_step * tau * direction, v * direction
     return ref
 
 
@@ -278,6 +281,8 @@ def test_pi_tracks_a_speed_step_within_max_thrust(free_depth, max_thrust):
     drag = 0.5 * p.water_density * b.cda_x * 0.09
     assert abs(vel @ forward / 0.3 - 1.0) < 0.01 and abs(vel[0]) < 1e-9
     assert abs(thrusts[-1] @ forward - drag) < 0.02 * drag  # the integrator carries the drag
+    lag = float((_speed_step(0.3, forward)(40.0)[0] - pos) @ forward)
+    assert abs(lag) < 0.01  # and the position integral leaves no lag behind the track
     if max_thrust < drag * 3:
         assert np.any(np.isclose(np.abs(thrusts @ forward), max_thrust))  # it did saturate
 

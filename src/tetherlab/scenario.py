@@ -252,7 +252,7 @@ _BODY_KEYS = {
 }
 _LOWER_KEYS = {"kind", "position", "motion", "roll_rate", "roll_max", "roll_start", "bending"} | _BODY_KEYS
 _CONTROLLER_KEYS = {
-    "kind", "depth", "bandwidth", "speed_kp", "speed_ki", "depth_kp", "depth_ki", "depth_kd", "sample_time",
+    "kind", "depth", "bandwidth", "speed_kp", "speed_ki", "position_ki", "depth_kp", "depth_ki", "depth_kd", "sample_time",
     "thrust",
 }
 #: a taut start may stretch the cable this much (the winch–vehicle distance may exceed ℓ by it)
@@ -563,7 +563,7 @@ def _build_body(
         if cr.has("thrust"):
             raise cr.err("thrust", cr.table["thrust"], 'nothing: thrust is for controller kind = "constant" only')
         gains = {k: cr.optional_number(k, nonnegative=True, unit=u) for k, u in (
-            ("speed_kp", "N·s/m"), ("speed_ki", "N/m"), ("depth_kp", "N/m"), ("depth_ki", "N/(m·s)"), ("depth_kd", "N·s/m"))}
+            ("speed_kp", "N·s/m"), ("speed_ki", "N/m"), ("position_ki", "N/(m·s)"), ("depth_kp", "N/m"), ("depth_ki", "N/(m·s)"), ("depth_kd", "N·s/m"))}
         ts = cr.number("sample_time", sim.dt, positive=True, unit="s")
         if not _whole_multiple(ts, sim.dt) or ts < sim.dt * (1 - 1e-9):
             raise cr.err("sample_time", ts, f"a whole multiple of dt = {sim.dt} s (the thrust changes on the time steps)")

@@ -64,16 +64,19 @@ class ControllerSpec:
     ----------
     kind : {"track", "constant", "none"}
         ``track``: follow the lower end's motion law (``[lower_end.motion]``) with a PI speed
-        controller on the horizontal velocity and, with ``depth = "hold"``, a PID on depth;
+        controller on the horizontal velocity (its integral is the position error) plus an
+        integral of the position error, so a steady pull does not leave the body behind its
+        track, and, with ``depth = "hold"``, a PID on depth;
         ``constant``: a fixed thrust ``thrust`` (world frame, N; e.g. a bollard pull that holds
         the body off against its tether); ``none``: no thrust (the body hangs or drifts).
     depth : {"hold", "free"}
         ``free``: no vertical thrust (the world-vertical thrust component is removed).
     bandwidth : float
-        ω, rad/s; default gains: speed k_p = 2ωM, k_i = ω²M; depth k_p = 3ω²M, k_i = ω³M,
-        k_d = 3ωM, with M the mass plus the added mass of the axis.
-    speed_kp, speed_ki, depth_kp, depth_ki, depth_kd : float or None
-        Explicit gains (N·s/m, N/m; N/m, N/(m·s), N·s/m); None = from ``bandwidth``.
+        ω, rad/s; default gains (a triple pole at −ω on each axis): speed k_p = 3ωM,
+        k_i = 3ω²M, position k_ii = ω³M; depth k_p = 3ω²M, k_i = ω³M, k_d = 3ωM, with M the
+        mass plus the added mass of the axis.
+    speed_kp, speed_ki, position_ki, depth_kp, depth_ki, depth_kd : float or None
+        Explicit gains (N·s/m, N/m, N/(m·s); N/m, N/(m·s), N·s/m); None = from ``bandwidth``.
     sample_time : float
         Controller period, s (a whole multiple of ``[simulation] dt``); the thrust is held
         between samples.
@@ -86,6 +89,7 @@ class ControllerSpec:
     bandwidth: float = 0.5
     speed_kp: float | None = None
     speed_ki: float | None = None
+    position_ki: float | None = None
     depth_kp: float | None = None
     depth_ki: float | None = None
     depth_kd: float | None = None
@@ -159,6 +163,7 @@ class BodyParams(typing.NamedTuple):
     depth_hold: float  #: 1.0 = PID on depth, 0.0 = free depth
     speed_kp: float  #: N·s/m
     speed_ki: float  #: N/m
+    position_ki: float  #: N/(m·s), on ∫ (r_ref − r) dt horizontally
     depth_kp: float  #: N/m
     depth_ki: float  #: N/(m·s)
     depth_kd: float  #: N·s/m
@@ -200,7 +205,8 @@ def body_params(scenario: "Scenario") -> BodyParams:
         heading=float(body.heading), roll_rate=float(roll.rate), roll_max=float(roll.max_angle),
         roll_start=float(roll.start),
         controller={"none": 0.0, "track": 1.0, "constant": 2.0}[c.kind], depth_hold=1.0 if c.depth == "hold" else 0.0,
-        speed_kp=gain(c.speed_kp, 2.0 * w * m_h), speed_ki=gain(c.speed_ki, w * w * m_h),
+        speed_kp=gain(c.speed_kp, 3.0 * w * m_h), speed_ki=gain(c.speed_ki, 3.0 * w * w * m_h),
+        position_ki=gain(c.position_ki, w**3 * m_h),
         depth_kp=gain(c.depth_kp, 3.0 * w * w * m_z), depth_ki=gain(c.depth_ki, w**3 * m_z),
         depth_kd=gain(c.depth_kd, 3.0 * w * m_z), sample_time=float(c.sample_time),
         thrust_x=float(c.thrust[0]), thrust_y=float(c.thrust[1]), thrust_z=float(c.thrust[2]),
@@ -444,13 +450,18 @@ def controller_update(b: BodyParams, t: float, pos: FloatArray, vel: FloatArray,
     """Thrust for the coming sample period and the next integrator state (state in → thrust out).
 
     Call at each sample instant t_k = t_start + k·``sample_time`` and hold the thrust until
-    t_{k+1}. With e_v = v_ref − v (horizontal), e_z = z_ref − z, ė_z = ż_ref − ż::
+    t_{k+1}. With e = r_ref − r, e_v = v_ref − v (horizontal x, y), e_z = z_ref − z,
+    ė_z = ż_ref − ż::
 
-        F = (k_p e_vx + k_i I_x,  k_p e_vy + k_i I_y,  [hold] k_pz e_z + k_iz I_z + k_dz ė_z)
+        F = (k_p e_vx + k_i e_x + k_ii I_x,  k_p e_vy + k_i e_y + k_ii I_y,
+             [hold] k_pz e_z + k_iz I_z + k_dz ė_z)
 
-    is turned into body axes, clipped to ±max_thrust per axis and turned back; with free depth
-    its world-vertical part is removed. I_{k+1} = I_k + T_s (e_vx, e_vy, e_z), frozen on an
-    axis whose body thrust is saturated (anti-windup). Controller ``none``: zero thrust;
+    (k_p, k_i: the PI speed controller, whose integral of the speed error is the position
+    error; k_ii: the integral of the position error, which removes the lag F/k_i a steady
+    tether pull would leave) is turned into body axes, clipped to ±max_thrust per axis and
+    turned back; with free depth its world-vertical part is removed.
+    I_{k+1} = I_k + T_s (e_x, e_y, e_z), frozen on an axis whose body thrust is saturated
+    (anti-windup). Controller ``none``: zero thrust;
     ``constant``: the record's (thrust_x, thrust_y, thrust_z), the integrators unchanged.
 
     Parameters
@@ -460,7 +471,7 @@ def controller_update(b: BodyParams, t: float, pos: FloatArray, vel: FloatArray,
     ref_pos, ref_vel : ndarray, shape (3,)
         The reference track at t_k (:func:`reference_track`).
     integ : ndarray, shape (3,)
-        I_k: ∫ e_vx dt, ∫ e_vy dt (m), ∫ e_z dt (m·s).
+        I_k: ∫ e_x dt, ∫ e_y dt, ∫ e_z dt (m·s).
     thrust_out : ndarray, shape (3,)
         F_thr, N, world.
     integ_out : ndarray, shape (3,)
@@ -476,11 +487,11 @@ def controller_update(b: BodyParams, t: float, pos: FloatArray, vel: FloatArray,
         return
     R = np.empty((3, 3))
     attitude(b, t, R)
-    ex = ref_vel[0] - vel[0]
-    ey = ref_vel[1] - vel[1]
+    ex = ref_pos[0] - pos[0]
+    ey = ref_pos[1] - pos[1]
     ez = ref_pos[2] - pos[2]
-    fw0 = b.speed_kp * ex + b.speed_ki * integ[0]
-    fw1 = b.speed_kp * ey + b.speed_ki * integ[1]
+    fw0 = b.speed_kp * (ref_vel[0] - vel[0]) + b.speed_ki * ex + b.position_ki * integ[0]
+    fw1 = b.speed_kp * (ref_vel[1] - vel[1]) + b.speed_ki * ey + b.position_ki * integ[1]
     fw2 = 0.0
     if b.depth_hold != 0.0:
         fw2 = b.depth_kp * ez + b.depth_ki * integ[2] + b.depth_kd * (ref_vel[2] - vel[2])
@@ -512,8 +523,9 @@ def controller_update(b: BodyParams, t: float, pos: FloatArray, vel: FloatArray,
 def balanced_integrator(b: BodyParams, p: LoadParams, t: float, pos: FloatArray, tether_force: FloatArray) -> FloatArray:
     """Initial integrator state whose thrust holds the body at rest against F_ext + F_teth.
 
-    For a body that starts in the static state (at rest, on its track): k_i I = −(F_ext + F_teth)
-    horizontally and, with depth hold, k_iz I_z = −(F_ext + F_teth)_z. Zero where a gain is 0.
+    For a body that starts in the static state (at rest, on its track): k_ii I = −(F_ext + F_teth)
+    horizontally and, with depth hold, k_iz I_z = −(F_ext + F_teth)_z. Zero where a gain is 0
+    (then the body starts to move until its position error carries the pull).
 
     Parameters
     ----------
@@ -534,8 +546,8 @@ def balanced_integrator(b: BodyParams, p: LoadParams, t: float, pos: FloatArray,
     out = np.zeros(3)
     if b.controller != 1.0:
         return out
-    if b.speed_ki > 0.0:
-        out[:2] = need[:2] / b.speed_ki
+    if b.position_ki > 0.0:
+        out[:2] = need[:2] / b.position_ki
     if b.depth_hold != 0.0 and b.depth_ki > 0.0:
         out[2] = need[2] / b.depth_ki
     return out
