@@ -93,6 +93,16 @@ def series(pb: "_Problem", X: FloatArray, r: FloatArray) -> dict[str, FloatArray
             "tether_force_on_vehicle": s[2]}
 
 
+def start_steps(pb: "_Problem") -> int:
+    """Backward-Euler steps (θ_t = 1) at the start: ``restart_steps`` for a body, 0 otherwise.
+
+    A body released out of equilibrium (a held body off its equilibrium, a sinking body) gives
+    the cable a step load at t_start; the centred scheme (θ_t = ½) would carry its unresolved
+    stiff part on as an undamped two-step oscillation of the tension, as after a remesh.
+    """
+    return 0 if pb.body is None else int(pb.opts["restart_steps"])
+
+
 def begin(pb: "_Problem", X: FloatArray, r: FloatArray) -> None:
     """Note F_teth of the initial level (M3's refined static state; it enters the first step)."""
     if pb.body is not None:

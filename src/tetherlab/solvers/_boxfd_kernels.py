@@ -43,10 +43,12 @@ from tetherlab.vehicle import residual as body_residual
 #: P_LDOT_N, P_LDOT_O pay-out rate ℓ̇ at the new and the old level, m/s;
 #: P_GAM_V, P_GAM_W imposed twist γ at the vehicle and the winch (in P), rad;
 #: P_TH_V, P_PH_V, P_TH_W, P_PH_W clamp angles θ, φ at the vehicle and the winch, rad;
-#: P_T_NEW, P_T_OLD the times of the new and the old level, s (the body's equation)
+#: P_T_NEW, P_T_OLD the times of the new and the old level, s, and P_THETA_BODY the time weight of
+#: the body's equation (θ_t, or 1 on the backward-Euler steps of its release; not 1 on those after a
+#: remesh, so that the body's momentum balance stays the trapezoidal rule of its forces)
 P_DT, P_THETA, P_T_LOAD, P_LDOT_N, P_LDOT_O, P_GAM_V, P_GAM_W, P_TH_V, P_PH_V, P_TH_W, P_PH_W = range(11)
-P_T_NEW, P_T_OLD = 11, 12
-N_PRM = 13
+P_T_NEW, P_T_OLD, P_THETA_BODY = 11, 12, 13
+N_PRM = 14
 # indices of the integer flag vector ``flg`` (F_BODY: the lower end is a rigid body, docs/vehicle.md)
 F_FLEX, F_STATIC, F_FREE, F_LCLAMP, F_UCLAMP, F_SWIVEL, F_BODY = 0, 1, 2, 3, 4, 5, 6
 N_FLG = 7
@@ -508,17 +510,17 @@ def _body_rows(
     The body block (r_v, v_v with its kinematic rows and the coupling r(0) = r_v, V(0) = v_v) is
     condensed onto node 0: v_v is node 0's velocity V(0) = u t + v n + w b and r_v its position,
     advanced by the scheme's trapezoidal rule r^i = r^{i−1} + Δt/2 (V^i + V^{i−1}) (the same
-    arithmetic as :func:`advance_positions`). The dynamic rows are the θ_t-weighted body residual
-    (:func:`tetherlab.vehicle.residual`) with a = (v^i − v^{i−1})/Δt:
+    arithmetic as :func:`advance_positions`). The dynamic rows are the θ-weighted body residual
+    (:func:`tetherlab.vehicle.residual`) with a = (v^i − v^{i−1})/Δt, θ = ``prm[P_THETA_BODY]``:
 
-        θ_t G(t^i, r^i, v^i, a, F_thr, F_teth^i) + (1 − θ_t) G(t^{i−1}, r^{i−1}, v^{i−1}, a, F_thr, F_teth^{i−1}) = 0
+        θ G(t^i, r^i, v^i, a, F_thr, F_teth^i) + (1 − θ) G(t^{i−1}, r^{i−1}, v^{i−1}, a, F_thr, F_teth^{i−1}) = 0
 
-    (the trapezoidal rule for θ_t = ½: M Δv = Δt (F^i + F^{i−1})/2 with constant M), the thrust
+    (the trapezoidal rule for θ = ½: M Δv = Δt (F^i + F^{i−1})/2 with constant M), the thrust
     F_thr (``vec[V_THR]``, global) constant within the step; F_teth from node 0 (:func:`body_state`).
     Rows in global components, N.
     """
     dt = prm[P_DT]
-    th = prm[P_THETA]
+    th = prm[P_THETA_BODY]
     r_new = np.empty(3)
     for k in range(3):
         r_new[k] = r_old[0, k] + 0.5 * dt * (Vn[0, k] + Vo[0, k])

@@ -146,6 +146,8 @@ _COLLAPSE_FACTOR = 0.05
 _MIN_SPEED_SCALE = 0.1
 #: two step times closer than this fraction of dt are merged (output times off the dt grid)
 _MERGE_TIMES = 1e-6
+#: a pay-out rate that jumps by more than this across a step time (m/s) is a kink of the law
+_KINK_RATE = 1e-3
 #: an end that drifts from its support (or a shape that does not close) by more than this
 #: fraction of ℓ is a warning in ``result.stats``; beyond TOLERANCE·ℓ the run is an error
 _BOUNDARY_WARN = 1e-3
@@ -486,6 +488,7 @@ class _March:
     X2: FloatArray | None = None  # the level before (for the predictor)
     dt_prev: float | None = None
     restart: int = 0  # backward-Euler steps still to take after a remesh
+    release: int = 0  # backward-Euler steps still to take at a body's release (the body's equation too)
     iters: list[int] = field(default_factory=list)
     inserted: int = 0
     removed: int = 0
@@ -515,9 +518,10 @@ class _Drive:
     """The imposed motion on the step times, evaluated once (vectorised) for the whole run."""
 
     length: FloatArray  # ℓ(t_k), m
-    length_rate: FloatArray  # ℓ̇(t_k), m/s (0 for a free lower end)
+    length_rate: FloatArray  # ℓ̇(t_k), m/s (0 for a free lower end): the step ending at t_k
     roll: FloatArray  # γ_v(t_k), rad (0 for a free lower end)
     vehicle_velocity: FloatArray  # (nt, 3), global, m/s (zeros for a free lower end)
+    rate_after: FloatArray | None = None  # ℓ̇(t_k⁺) for the step starting at t_k (None: = length_rate)
 
     @classmethod
     def on(cls, sc: Scenario, times: FloatArray) -> "_Drive":
@@ -525,9 +529,17 @@ class _Drive:
         zero = np.zeros(times.size)
         if sc.lower_end_free:
             return cls(np.asarray(motion.length(times), dtype=float), zero, zero, np.zeros((times.size, 3)))
-        return cls(np.asarray(motion.length(times), dtype=float), np.asarray(motion.length_rate(times), dtype=float),
+        rate = np.asarray(motion.length_rate(times), dtype=float)
+        # a kink of a tabulated pay-out on a step time (its central difference is the mean of the two
+        # sides): each step takes the rate of its own side, so that Δt (ℓ̇⁺_{k−1} + ℓ̇⁻_k)/2 = Δℓ
+        h = 1e-4
+        left = (motion.length(times) - motion.length(times - h)) / h
+        right = (motion.length(times + h) - motion.length(times)) / h
+        kink = np.abs(right - left) > _KINK_RATE
+        return cls(np.asarray(motion.length(times), dtype=float), np.where(kink, left, rate),
                    np.asarray(motion.roll_angle(times), dtype=float) * np.ones(times.size),
-                   np.asarray(motion.vehicle_velocity(times), dtype=float).reshape(times.size, 3))
+                   np.asarray(motion.vehicle_velocity(times), dtype=float).reshape(times.size, 3),
+                   np.where(kink, right, rate))
 
 
 def _step(pb: _Problem, m: _March, drive: _Drive, k: int, t_old: float, t_new: float) -> float:
@@ -544,12 +556,13 @@ def _step(pb: _Problem, m: _March, drive: _Drive, k: int, t_old: float, t_new: f
     cmove[-1] = (ds_n[-1] - m.ds[-1]) / (2.0 * dt)
     prm = pb.prm.copy()
     prm[K.P_DT] = dt
-    if m.restart > 0:  # damp the disturbance of the interpolated node (backward-Euler box step)
+    prm[K.P_THETA_BODY] = 1.0 if m.release > 0 else prm[K.P_THETA]  # a body: θ_t, but 1 on its release
+    if m.restart > 0 or m.release > 0:  # damp the disturbance of the interpolated node (backward-Euler box step)
         prm[K.P_THETA] = 1.0
-        m.restart -= 1
+        m.restart, m.release = max(m.restart - 1, 0), max(m.release - 1, 0)
     prm[K.P_T_LOAD] = prm[K.P_THETA] * t_new + (1.0 - prm[K.P_THETA]) * t_old
     prm[K.P_LDOT_N] = float(drive.length_rate[k])
-    prm[K.P_LDOT_O] = float(drive.length_rate[k - 1])
+    prm[K.P_LDOT_O] = float((drive.length_rate if drive.rate_after is None else drive.rate_after)[k - 1])
     prm[K.P_GAM_V] = float(drive.roll[k]) - pb.twist_offset[0]
     prm[K.P_GAM_W] = -pb.twist_offset[1]
     prm[K.P_T_NEW], prm[K.P_T_OLD] = t_new, t_old
@@ -678,6 +691,7 @@ def solve(
     X, r, ds, info = _initial_state(pb, st)
     B.begin(pb, X, r)
     m = _March(X1=X, r=r, ds=ds, rec=ResultRecorder(scenario.sigma()))
+    m.release = B.start_steps(pb)  # a released body: its step response, damped like a remesh
     t1 = _time.perf_counter()
     times = _time_grid(scenario)
     _march(pb, m, times, progress=progress, label=f"{NAME}[{variant}]")
@@ -770,5 +784,5 @@ METHOD = MethodSpec(
                    "current and the tank cases (§6.5, §6.6)",
     models=models,
     solve=solve,
-    supports_body=False,  # published cannot yet run vehicle_drop (slack flexible cable)
+    supports_body=False,  # the published variant cannot run vehicle_drop yet (slack flexible cable)
 )
