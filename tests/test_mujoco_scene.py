@@ -394,3 +394,80 @@ def test_rov_follows_its_path_and_strain_stays_small_on_paper_acceleration(paper
     _, m4 = paper_runs
     assert m4.meta["max_path_error_m"] < PATH_TOL
     assert m4.meta["max_edge_strain"] < STRAIN_TOL
+
+
+# ---------------------------------------------------------------------------------------
+# the ROV as a rigid body (#12, docs/vehicle.md §M4)
+# ---------------------------------------------------------------------------------------
+
+BODY_MOMENTUM_TOL = 1e-4     # M Δv vs the trapezoid of the recorded forces, outputs at every MuJoCo step
+BODY_END_FORCE_TOL = 0.02    # tether_force_on_vehicle vs the end segment's extrapolated force, × |F|
+BODY_START_TOL = 1e-3        # body position at t_start vs [lower_end] position, m
+ROLL_TOL = 0.05              # material twist at s = 0 (extrapolated from the edges) vs the roll, × roll_max
+
+
+def _derived(tmp_path: Path, base: str, name: str, extra: str) -> Scenario:
+    """A scenario file with ``base`` = a shipped one and the TOML text ``extra`` over it."""
+    path = tmp_path / f"{name}.toml"
+    path.write_text(f'base = "{SCENARIOS / base}"\nname = "{name}"\n{extra}', encoding="utf-8")
+    return load_scenario(path)
+
+
+def test_body_momentum_balance_and_the_end_segment_force(tmp_path: Path) -> None:
+    """vehicle_drop over 1 s with an output at every MuJoCo step: M Δv = ∫ ΣF dt (trapezoid) to
+    1e-4 (by construction: the recorded tether force closes the body's own equation with MuJoCo's
+    qacc), and that force is the end segment's force (the other methods' F(0)) within 2 %."""
+    from tetherlab import vehicle
+    from tetherlab.loads import load_params
+    from tetherlab.result import lower_end_force
+
+    sc = _derived(tmp_path, "vehicle_drop.toml", "drop_fine",
+                  "[simulation]\nduration = 1.0\ndt = 0.005\noutput_interval = 0.005\n")
+    r = run(sc, "mujoco")
+    b, p = vehicle.body_params(sc), load_params(sc)
+    R, M, f = np.empty((3, 3)), np.empty((3, 3)), np.empty(3)
+    total = np.empty_like(r.vehicle_position)
+    for k, t in enumerate(r.time):
+        vehicle.attitude(b, float(t), R)
+        vehicle.external_load(b, p, float(t), r.vehicle_position[k], r.vehicle_velocity[k], R, f)
+        total[k] = f + r.thrust[k] + r.tether_force_on_vehicle[k]
+    vehicle.mass_matrix(b, p, float(r.vehicle_position[0, 2]), R, M)
+    change = M @ (r.vehicle_velocity[-1] - r.vehicle_velocity[0])
+    impulse = np.trapezoid(total, r.time, axis=0)
+    assert np.linalg.norm(change - impulse) < BODY_MOMENTUM_TOL * np.linalg.norm(change)
+    assert np.linalg.norm(r.vehicle_position[0] - np.asarray(sc.lower_end.position)) < BODY_START_TOL
+    assert np.all(r.vehicle_velocity[0] == 0.0) and np.all(r.thrust == 0.0)
+    late = r.time > 0.2   # after the pay-out's start (a step response of the stiff rod)
+    gap = np.linalg.norm(r.tether_force_on_vehicle[late] - lower_end_force(r)[late], axis=1)
+    assert np.max(gap / np.linalg.norm(r.tether_force_on_vehicle[late], axis=1)) < BODY_END_FORCE_TOL
+
+
+def test_body_thrust_is_held_between_the_controller_samples(tmp_path: Path) -> None:
+    """paper_acceleration_depth_hold, 21 vertices, 1 s, outputs every 0.005 s: the thrust starts at
+    body_start's, changes only at t_start + k·sample_time, and the body stays on its track."""
+    from tetherlab import vehicle
+    from tetherlab.statics import static_state
+
+    sc = _derived(tmp_path, "paper_acceleration_depth_hold.toml", "hold_short",
+                  "[simulation]\nduration = 1.0\ndt = 0.005\noutput_interval = 0.005\n")
+    r = run(sc, "mujoco", options={"vertices": 21})
+    start = vehicle.body_start(sc, static_state(sc).force[0])
+    np.testing.assert_array_equal(r.thrust[0], start.thrust)
+    changed = np.flatnonzero(np.any(np.diff(r.thrust, axis=0) != 0.0, axis=1)) + 1
+    period = start.params.sample_time
+    assert changed.size > 0
+    np.testing.assert_allclose(r.time[changed] / period, np.round(r.time[changed] / period), atol=1e-6)
+    ref_pos, _ = vehicle.reference_track(sc, r.time)
+    assert np.max(np.linalg.norm(r.vehicle_position - ref_pos, axis=1)) < 0.01
+
+
+def test_clamped_body_turns_with_its_prescribed_roll(tmp_path: Path) -> None:
+    """A clamped body end (vehicle_drop, clamped, rolled at 20°/s): the cable's end twist is the roll."""
+    sc = _derived(tmp_path, "vehicle_drop.toml", "drop_clamped",
+                  '[lower_end]\nbending = "clamped"\nroll_rate = 20.0\nroll_max = 30.0\n'
+                  "[simulation]\nduration = 2.0\n")
+    r = run(sc, "mujoco")
+    roll = np.array([float(sc.motion.roll_angle(t)) for t in r.time])
+    assert np.max(np.abs(r.twist[:, 0] - roll)) < ROLL_TOL * math.radians(30.0)
+    assert np.linalg.norm(r.vehicle_position[0] - np.asarray(sc.lower_end.position)) < BODY_START_TOL
+    assert r.vehicle_position[-1, 2] < r.vehicle_position[0, 2] - 0.1   # it sinks

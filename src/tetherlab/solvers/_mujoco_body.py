@@ -185,6 +185,12 @@ class BodyCoupling:
         vehicle.controller_update(self.b, t, pos, vel, ref_pos, ref_vel, self.integrator, self.thrust,
                                   self.integrator)
 
+    def static_imbalance(self, t: float, tether_force: FloatArray) -> FloatArray:
+        """F_ext + F_thr + F_teth of the body at rest at its start, N (world); shape (3,)."""
+        vehicle.attitude(self.b, t, self._R)
+        vehicle.external_load(self.b, self.p, t, self.start, np.zeros(3), self._R, self._f)
+        return self._f + self.thrust + np.asarray(tether_force, float)
+
     def tether_force(self, t: float, pos: FloatArray, vel: FloatArray, acc: FloatArray) -> FloatArray:
         """F_teth = M a − F_ext(t, r, v) − F_thr, N (world); shape (3,)."""
         vehicle.attitude(self.b, t, self._R)

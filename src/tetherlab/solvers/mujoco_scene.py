@@ -151,28 +151,35 @@ def _settle(scene: TetherScene, t0: float) -> int:
 
 
 #: the last part of the settling phase in which a body is free (s, at most half the settling):
-#: the rod's residual end force (a length mismatch of 1e-7 m in its stiff edge rows is newtons)
-#: relaxes against the body instead of the hold
+#: the rod's residual end force relaxes against the body instead of the hold (the edge rows'
+#: compliance adds ~1e-6 m to a straight hanging line, which a held end answers with newtons)
 BODY_FREE_SETTLE = 0.5
 
 
 def _settle_body(scene: TetherScene, t0: float) -> int:
-    """:func:`_settle` for a body: held by ``rov_hold``, then free and damped (rate
-    ``settle_damping`` × its mass) for the last :data:`BODY_FREE_SETTLE` s, then stopped; the steps."""
+    """:func:`_settle` for a body; the steps.
+
+    Held by ``rov_hold``, then free for the last :data:`BODY_FREE_SETTLE` s, damped (rate
+    ``settle_damping`` × its mass) and with the static imbalance −(F_ext + F_thr + F(0)) of the
+    shared static state added (so an unbalanced body stays where it is and only the rod's own
+    discrepancy moves it), then stopped at t_start with that force removed.
+    """
     cp = scene.coupling
     assert cp is not None
     total = float(scene.opts["settle"])
-    free = min(BODY_FREE_SETTLE, 0.5 * total)
-    n_free = round(free / scene.dt)
+    n_free = round(min(BODY_FREE_SETTLE, 0.5 * total) / scene.dt)
     n_settle = round(total / scene.dt)
     cp.settle_damping = float(scene.opts["settle_damping"]) * (cp.b.mass + cp.b.added_mass_z)
+    thrust = cp.thrust.copy()
     for k in range(n_settle):
         if k == n_settle - n_free:
             scene.release()
+            cp.thrust[:] = thrust - cp.static_imbalance(t0, scene.static.force[0])
         scene.step(t0, hold=True)
         if not np.all(np.isfinite(scene.data.qpos)):
             raise SolverError(NAME, "non-finite state while settling", time=t0, step=-n_settle + k)
     scene.release()
+    cp.thrust[:] = thrust
     scene.stop_body()
     return n_settle
 
