@@ -507,3 +507,124 @@ def test_shared_static_state_warnings_reach_the_run_statistics(load_named, monke
     sc = load_named("catenary_two_media").override({"simulation": {"duration": 0.2, "output_interval": 0.1}})
     res = run(sc, "shooting")
     assert "statics: a test warning" in res.stats.warnings
+
+
+# ---------------------------------------------------------------------------------------
+# issue 12: a rigid-body lower end (M1's own coupling; the cross-method checks are test_body.py)
+# ---------------------------------------------------------------------------------------
+
+BODY_EQUATION_TOL = 1e-9  # the body's equation at every step, relative to the largest force in it
+
+
+def _body_problem(flexible: bool):
+    from tetherlab import vehicle as V
+    from tetherlab.loads import load_params
+    from tetherlab.scenario import load_scenario
+    from tetherlab.solvers._shooting_history import _NO_HISTORY
+    from tetherlab.solvers._shooting_node import NodeProblem
+
+    sc = load_scenario(Path(__file__).resolve().parents[1] / "comparisons" / "scenarios"
+                       / "paper_acceleration_free_depth.toml")
+    t_ref = np.array([0.0, 0.9, -0.3]) / np.linalg.norm([0.0, 0.9, -0.3])
+    pb = NodeProblem(length=30.0, n_steps=40, lower="pinned", upper_bending="clamped", upper_torsion="fixed",
+                     flexible=flexible, r_lower=np.array([0.0, -27.0, -9.0]), r_upper=np.array([0.0, 0.0, 2.0]),
+                     t_lower_ref=t_ref, t_upper=np.array([0.0, 0.3, 0.95]) / np.linalg.norm([0.0, 0.3, 0.95]),
+                     twist_lower=0.2, lp=load_params(sc), par=np.zeros(7), hist=_NO_HISTORY, breaks=np.zeros(0),
+                     EI=0.0 if flexible else 1.6e4, GJ=0.0 if flexible else 1.2e4, force_scale=100.0,
+                     tol_position=1e-8, tol_angle=1e-9, tol_continuity=1e-10)
+    return sc, pb, V.body_params(sc), load_params(sc)
+
+
+@pytest.mark.parametrize("flexible", [False, True])
+@pytest.mark.parametrize("bdf2", [False, True])
+def test_body_lower_state_puts_r0_where_the_body_equation_holds(flexible, bdf2):
+    """Per shot: the state at s = 0 is the vehicle's, except r(0), which solves the body's BDF step for F(0)."""
+    from tetherlab import vehicle as V
+
+    _, pb, b, lp = _body_problem(flexible)
+    dt = 0.1
+    alpha = np.array([1.5, -2.0, 0.5]) if bdf2 else np.array([1.0, -1.0, 0.0])
+    r_hist = np.array([[0.0, -27.0, -9.0], [0.0, -26.97, -9.01]])
+    v_hist = np.array([[0.0, -0.3, 0.05], [0.0, -0.28, 0.04]])
+    thrust = np.array([0.0, -120.0, 0.0])
+    rng = np.random.default_rng(12)
+    p = rng.normal(size=pb.n_unknowns) * np.where(np.arange(pb.n_unknowns) < 3, 60.0, 0.1)
+    pinned = pb.lower_state(p)
+    pb.body = (b, lp, 5.0, dt, alpha, r_hist, v_hist, thrust)
+    y0 = pb.lower_state(p)
+    assert np.array_equal(y0[3:], pinned[3:])  # tangent, force, moment, frame: as a pinned vehicle
+    F = y0[3:6] if flexible else y0[6:9]
+    assert np.array_equal(F, p[0:3])
+    r = y0[0:3]
+    v = (alpha[0] * r + alpha[1] * r_hist[0] + alpha[2] * r_hist[1]) / dt
+    a = (alpha[0] * v + alpha[1] * v_hist[0] + alpha[2] * v_hist[1]) / dt
+    g = np.empty(3)
+    V.residual(b, lp, 5.0, r, v, a, thrust, F, g)
+    assert np.max(np.abs(g)) < BODY_EQUATION_TOL * max(np.max(np.abs(F)), np.max(np.abs(thrust)))
+    assert np.allclose(pb._body_rv, np.concatenate([r, v]), rtol=0, atol=1e-12)
+
+
+def test_body_run_records_the_forces_of_the_body_equation_and_the_held_thrust(load_named):
+    """The recorded thrust and tether force are those in the body's BDF equation at each step,
+    and the thrust is the controller's output from the state at the last sample instant (ZOH).
+
+    sample_time = 2 dt, so the thrust changes every second step; outputs at every step.
+    """
+    from tetherlab import vehicle as V
+    from tetherlab.loads import load_params
+
+    sc = load_named("paper_acceleration_free_depth").override({
+        "simulation": {"duration": 3.0, "dt": 0.05, "output_interval": 0.05}})
+    res = run(sc, "shooting")
+    b, lp = V.body_params(sc), load_params(sc)
+    t, r, v = res.time, res.vehicle_position, res.vehicle_velocity
+    thrust, F = res.thrust, res.tether_force_on_vehicle
+    assert float(np.max(np.abs(r[-1] - r[0]))) > 1e-3  # it moved
+    dt = 0.05
+    g = np.empty(3)
+    for n in range(1, t.size):
+        al = (1.5, -2.0, 0.5) if n >= 2 else (1.0, -1.0, 0.0)
+        vn = (al[0] * r[n] + al[1] * r[n - 1] + (al[2] * r[n - 2] if n >= 2 else 0.0)) / dt
+        assert np.allclose(vn, v[n], rtol=0, atol=1e-9)
+        a = (al[0] * v[n] + al[1] * v[n - 1] + (al[2] * v[n - 2] if n >= 2 else 0.0)) / dt
+        V.residual(b, lp, float(t[n]), r[n], v[n], a, thrust[n], F[n], g)
+        assert np.max(np.abs(g)) < 1e-7 * np.max(np.abs(F[n])), (t[n], g)
+    # replay the controller along the recorded states: the thrust in step n comes from the
+    # last sample instant at or before t_{n-1}
+    st = V.body_start(sc, static_state(sc).force[0])
+    integ, held = st.integrator.copy(), st.thrust.copy()
+    ref_pos, ref_vel = V.reference_track(sc, t)
+    assert np.array_equal(thrust[0], held)
+    for n in range(1, t.size):
+        assert np.allclose(thrust[n], held, rtol=1e-12, atol=1e-9), t[n]
+        if V.is_sample_instant(b, sc.t_start, float(t[n])):
+            V.controller_update(b, float(t[n]), r[n], v[n], ref_pos[n], ref_vel[n], integ, held, integ)
+    assert len({tuple(np.round(x, 9)) for x in thrust[1:]}) > 3  # the controller did act
+
+
+def test_vertical_lower_reference_has_a_continuous_material_normal():
+    """A tangent within 1e-12 of vertical: the geometric frame flips with the tilt's sign; M1's
+    lower normal (projected from the reference frame) does not (the neutral body of #12 failed so)."""
+    from tetherlab.loads import load_params
+    from tetherlab.scenario import load_scenario
+    from tetherlab.solvers._shooting_history import _NO_HISTORY
+    from tetherlab.solvers._shooting_node import NodeProblem
+
+    sc = load_scenario(Path(__file__).resolve().parents[1] / "comparisons" / "scenarios" / "paper_acceleration.toml")
+    pb = NodeProblem(length=10.0, n_steps=40, lower="pinned", upper_bending="pinned", upper_torsion="swivel",
+                     flexible=False, r_lower=np.array([0.0, 0.0, -11.0]), r_upper=np.array([0.0, 0.0, -1.0]),
+                     t_lower_ref=np.array([0.0, 0.0, 1.0]), t_upper=np.array([0.0, 0.0, 1.0]), twist_lower=0.4,
+                     lp=load_params(sc), par=np.zeros(7), hist=_NO_HISTORY, breaks=np.zeros(0), EI=1.0, GJ=1.0,
+                     force_scale=1.0, tol_position=1e-8, tol_angle=1e-9, tol_continuity=1e-10)
+    from tetherlab.solvers._shooting_kernel import geometric_frame_1
+
+    assert pb.vertical_reference
+    e2 = pb.e_lower[1]
+    y = {sgn: pb.lower_state(np.array([0.0, 0.0, 1e-6, 0.0, 0.0, sgn * 5e-12])) for sgn in (-1.0, 1.0)}
+    assert np.linalg.norm(y[1.0][12:15] - y[-1.0][12:15]) < 1e-10
+    n0 = {sgn: np.array(geometric_frame_1(*y[sgn][3:6])[0:3]) for sgn in (-1.0, 1.0)}
+    assert np.linalg.norm(n0[1.0] - n0[-1.0]) > 1.0  # the geometric frame would have flipped
+    for sgn in (-1.0, 1.0):
+        p = np.array([0.0, 0.0, 1e-6, 0.0, 0.01 * sgn, 0.02])
+        assert np.allclose(pb.lower_state(p), pb.lower_state_reference(p), rtol=1e-12, atol=1e-14)
+    assert abs(e2 @ np.array([0.0, 1.0, 0.0])) > 0.5  # the tilt above is really about the y direction

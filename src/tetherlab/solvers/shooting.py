@@ -32,7 +32,11 @@ history r^j(s) = r_w + (s − ℓ^j) t_w, V^j(s) = V^j(ℓ^j) (physics.md §3).
 Boundary conditions (physics.md §2.5): vehicle pinned (M⊥ = 0, tangent unknown) or clamped
 (tangent fixed at the static one, moments unknown), twist γ(0) = γ_v(t); or a free lower
 end (F = M = 0, position and tangent unknown; M_t ≡ 0, so the twist is a rigid turn, set by
-γ(ℓ) = 0 after the solve). Winch clamped at the static tangent or pinned; torsion
+γ(ℓ) = 0 after the solve); or a rigid body (``[lower_end] kind = "body"``, docs/vehicle.md §M1,
+:mod:`._shooting_body`): pinned or clamped as a vehicle, but each shot solves the body's
+BDF-discretised equation of motion for r(0) given the unknown F(0), with M1's BDF weights and
+the body's history; the controller updates its held thrust at the sample instants after a step
+is accepted. Winch clamped at the static tangent or pinned; torsion
 fixed (γ = 0) or swivel (M_t = 0). Flexible limit (EI = GJ = 0): state (r, F), t = F/|F|;
 with a free lower end F(0) = 0 and the tip tangent comes from the series F(s) = s g(t₀),
 t₀ = g(t₀)/|g(t₀)| (:func:`._shooting_kernel.free_tip_tangent`), the unknowns being the tip
@@ -324,6 +328,7 @@ def solve(scenario: Scenario, *, variant: str | None = None, options: dict[str, 
         "kappa_l_max": max(st["kappa_l"]) if st["kappa_l"] else None,
         "flexible": march.flexible,
         "not_modelled": ["twist"] if march.flexible else [],
+        "body": march.body is not None,
     }
     return march.recorder.build(meta, stats)
 
