@@ -15,6 +15,7 @@ import pytest
 from tetherlab.reference import reference_for, string_frequencies, uniform_torsion
 from tetherlab.result import PROFILE_FIELDS, Result, ResultRecorder
 from tetherlab.scenario import Scenario, ScenarioError
+from tetherlab.scenario import load_scenario as load_scenario_file
 from tetherlab.solvers import SolverError, method_spec, run, validate_options
 from tetherlab.solvers import _boxfd_geometry as G
 from tetherlab.solvers import boxfd
@@ -502,3 +503,58 @@ def test_compiled_banded_lu_solves_like_lapack() -> None:
     NW.band_solve(lu, kl, ku, piv, x)
     ref = solve_banded((kl, ku), ab, b)
     assert np.max(np.abs(x - ref)) < TOL_BAND_SOLVE * np.max(np.abs(ref))
+
+
+# ---------------------------------------------------------------------------------------
+# the vehicle as a body (issue #12; docs/vehicle.md §M3)
+# ---------------------------------------------------------------------------------------
+
+#: the body's momentum balance is the trapezoidal rule of the recorded forces (θ_t = ½; after
+#: the backward-Euler release step), so it closes to round-off, not to the issue's 1e-3
+TOL_BODY_MOMENTUM = 1e-9
+#: |F_teth| against √(T² + S_n² + S_b²) of the recorded profile at s = 0 (the same node values)
+TOL_BODY_PULL = 1e-12
+
+
+@pytest.mark.parametrize("variant", boxfd.VARIANTS)
+def test_body_records_the_pull_that_moved_it(load_named: Callable[[str], Scenario], variant: str) -> None:
+    """Case A with a free-depth body, 3 s, both variants: the four vehicle series at every output;
+    the body is node 0 (same position), its pull is node 0's internal force, and the thrust the
+    held controller output (the first sample period's is body_start's)."""
+    from tetherlab import vehicle
+    from tetherlab.statics import static_state
+
+    sc = load_named("paper_acceleration_free_depth").override({"simulation": {"duration": 3.0}})
+    res = run(sc, "boxfd", variant=variant)
+    for name in ("vehicle_position", "vehicle_velocity", "thrust", "tether_force_on_vehicle"):
+        series = getattr(res, name)
+        assert series.shape == (res.time.size, 3) and np.all(np.isfinite(series)), name
+    assert np.allclose(res.vehicle_position, res.position[:, 0], rtol=0.0, atol=1e-12)
+    shear = np.zeros(res.time.size) if variant == "published" else np.hypot(res.shear_normal[:, 0],
+                                                                            res.shear_binormal[:, 0])
+    pull = np.linalg.norm(res.tether_force_on_vehicle, axis=1)
+    assert np.allclose(pull, np.hypot(res.tension[:, 0], shear), rtol=TOL_BODY_PULL, atol=0.0)
+    st = static_state(sc if variant == "like-for-like" else
+                      sc.override({"cable": {"bending_stiffness": 0.0, "torsional_stiffness": 0.0}}))
+    assert np.array_equal(res.thrust[0], vehicle.body_start(sc, st.force[0]).thrust)
+    assert res.vehicle_position[-1, 1] < res.vehicle_position[0, 1] - 0.02  # it follows the track (−y)
+
+
+def test_body_momentum_balance_is_the_trapezoidal_rule(tmp_path) -> None:
+    """vehicle_drop with dt = 0.01 s and an output at every step (pay-out, so nodes are inserted and
+    the cable takes its backward-Euler restart steps): M Δv = trapezoid ∫ (F_ext + F_thr + F_teth) dt
+    from the recorded series to round-off after the release step."""
+    import body_cases as bc
+
+    sc = load_scenario_file(bc.drop_scenario(tmp_path, duration=1.0))
+    res = run(sc, "boxfd")
+    assert res.stats.nodes_inserted > 0
+    assert bc.momentum_balance_error(res, sc, after=0.01) < TOL_BODY_MOMENTUM
+
+
+def test_published_variant_refuses_a_slack_flexible_tether(load_named: Callable[[str], Scenario]) -> None:
+    """vehicle_drop pays out 0.5 m/s from rest: the flexible equations would need compression (the
+    same with a prescribed vehicle); the error says so instead of returning a wrong state."""
+    sc = load_named("vehicle_drop").override({"simulation": {"duration": 0.2}})
+    with pytest.raises(SolverError, match="carry no compression"):
+        run(sc, "boxfd", variant="published")

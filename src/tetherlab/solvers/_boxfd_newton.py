@@ -343,4 +343,9 @@ def newton(
         NO_CONVERGENCE: f"Newton iteration on the {what} did not converge in {max_it} iterations "
                         f"(last scaled step {dnorm:.3e}, tolerance {float(pb.opts['newton_tol']):.1e})",
     }[code]
+    t_min = float(np.min(X[:, 0]))
+    if nc == 6 and t_min < 0.0:  # the flexible equations: no solution in compression
+        msg += (f"; the last iterate has tension down to {t_min:.3g} N: the flexible equations carry no "
+                "compression (a slack cable, e.g. paid out faster than its end recedes); the bending "
+                "equations (like-for-like with EI, GJ > 0) can")
     raise SolverError(_NAME, msg, time=time, step=step, residual=None if code == BAD_PREDICTOR else float(rnorm))

@@ -530,16 +530,18 @@ class _Drive:
         if sc.lower_end_free:
             return cls(np.asarray(motion.length(times), dtype=float), zero, zero, np.zeros((times.size, 3)))
         rate = np.asarray(motion.length_rate(times), dtype=float)
-        # a kink of a tabulated pay-out on a step time (its central difference is the mean of the two
-        # sides): each step takes the rate of its own side, so that Δt (ℓ̇⁺_{k−1} + ℓ̇⁻_k)/2 = Δℓ
-        h = 1e-4
-        left = (motion.length(times) - motion.length(times - h)) / h
-        right = (motion.length(times + h) - motion.length(times)) / h
-        kink = np.abs(right - left) > _KINK_RATE
-        return cls(np.asarray(motion.length(times), dtype=float), np.where(kink, left, rate),
+        after = rate
+        if sc.lower_end_body:  # (prescribed runs keep the central difference at a kink too)
+            # a kink of a tabulated pay-out on a step time (its central difference is the mean of the
+            # two sides): each step takes its own side's rate, so that Δt (ℓ̇⁺_{k−1} + ℓ̇⁻_k)/2 = Δℓ
+            h = 1e-4
+            left = (motion.length(times) - motion.length(times - h)) / h
+            right = (motion.length(times + h) - motion.length(times)) / h
+            kink = np.abs(right - left) > _KINK_RATE
+            rate, after = np.where(kink, left, rate), np.where(kink, right, rate)
+        return cls(np.asarray(motion.length(times), dtype=float), rate,
                    np.asarray(motion.roll_angle(times), dtype=float) * np.ones(times.size),
-                   np.asarray(motion.vehicle_velocity(times), dtype=float).reshape(times.size, 3),
-                   np.where(kink, right, rate))
+                   np.asarray(motion.vehicle_velocity(times), dtype=float).reshape(times.size, 3), after)
 
 
 def _step(pb: _Problem, m: _March, drive: _Drive, k: int, t_old: float, t_new: float) -> float:
@@ -784,5 +786,5 @@ METHOD = MethodSpec(
                    "current and the tank cases (§6.5, §6.6)",
     models=models,
     solve=solve,
-    supports_body=False,  # the published variant cannot run vehicle_drop yet (slack flexible cable)
+    supports_body=True,
 )
