@@ -141,3 +141,13 @@ def test_vehicle_figures_written_with_one_curve_per_method(tmp_path):
     ax_text = figures.vehicle_figure(results[:1], "vehicle_thrust", tmp_path / "none.png")
     _assert_png(ax_text)
     assert _pixels_of(imread(ax_text), 0) == 0
+
+
+def test_vehicle_depth_figure_shows_the_difference_to_the_reference(tmp_path):
+    sc = load_scenario(SCENARIOS / "paper_acceleration.toml")
+    results = _vehicle_results(sc)
+    ref = (results[0].time, {"vehicle_position": results[0].vehicle_position})
+    plain = imread(figures.vehicle_figure(results, "vehicle_depth", tmp_path / "plain.png"))
+    with_ref = imread(figures.vehicle_figure(results, "vehicle_depth", tmp_path / "ref.png", reference=ref))
+    assert with_ref.shape[0] > 1.3 * plain.shape[0]  # a second panel: z − z_ref
+    _assert_png(tmp_path / "ref.png")

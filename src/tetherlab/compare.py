@@ -596,7 +596,7 @@ def _write_figures(cmp: Comparison, out_dir: Path, files: dict[str, Path]) -> No
     if with_vehicle and not cmp.scenario.lower_end_free:
         ref = cmp.reference
         ref_vehicle = None
-        if ref is not None and ref.vehicle and ref.kind != "method":  # a method reference is already a curve
+        if ref is not None and ref.vehicle:
             ok = np.asarray(ref.valid, dtype=bool)
             ref_vehicle = (ref.time[ok], {k: v[ok] for k, v in ref.vehicle.items()})
         files.update(figures.vehicle_figures(with_vehicle, out_dir, reference=ref_vehicle, title=name))

@@ -360,6 +360,9 @@ def vehicle_figure(
 ) -> Path:
     """One vehicle figure (:data:`VEHICLE_FIGURES` ``kind``) against time, one curve per method.
 
+    The depth figure gets a second panel with z − z_ref of every method when a reference with a
+    vehicle position is given (the curves of z alone lie within millimetres of each other).
+
     Parameters
     ----------
     results : sequence of Result
@@ -373,17 +376,29 @@ def vehicle_figure(
         Prefix of the figure title (e.g. the scenario name).
     """
     name, panels = VEHICLE_FIGURES[kind]
-    fig = Figure(figsize=(9, 2.2 + 2.3 * len(panels)), layout="constrained")
-    axes = np.atleast_1d(fig.subplots(len(panels), 1, sharex=True))
+    ref_t, ref_v = (reference[0], reference[1].get(name)) if reference is not None else (None, None)
+    if ref_v is not None and np.all(np.isnan(ref_v)):
+        ref_v = None
+    diff = kind == "vehicle_depth" and ref_v is not None
+    fig = Figure(figsize=(9, 2.2 + 2.3 * (len(panels) + diff)), layout="constrained")
+    axes = np.atleast_1d(fig.subplots(len(panels) + diff, 1, sharex=True))
+    colors = _colors(len(results))
     for ax, (label, fn) in zip(axes, panels):
-        for res, c in zip(results, _colors(len(results))):
+        for res, c in zip(results, colors):
             if _modelled(res, name):
                 ax.plot(res.time, fn(getattr(res, name)), color=c, label=res.method, lw=1.2)
-        if reference is not None and name in reference[1] and not np.all(np.isnan(reference[1][name])):
-            ax.plot(reference[0], fn(np.asarray(reference[1][name])), "k--", lw=1.0, label="reference")
+        if ref_v is not None:
+            ax.plot(ref_t, fn(np.asarray(ref_v)), "k--", lw=1.0, label="reference")
         if not ax.lines:
             _not_modelled(ax, name)
         ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+    if diff:
+        ax = axes[-1]
+        for res, c in zip(results, colors):
+            ax.plot(res.time, res.vehicle_position[:, 2] - np.interp(res.time, ref_t, np.asarray(ref_v)[:, 2]), color=c, lw=1.2)
+        ax.axhline(0.0, color="k", lw=0.6)
+        ax.set_ylabel("z − z of the reference (m)")
         ax.grid(alpha=0.3)
     axes[-1].set_xlabel("t (s)")
     if axes[0].lines:

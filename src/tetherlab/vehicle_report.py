@@ -97,8 +97,8 @@ def vehicle_summary(res: Result) -> dict[str, float | None]:
 
 def vehicle_rows(cmp: Any) -> list[dict[str, Any]]:
     """One row per successful run with vehicle series (and ``reference`` when the reference has
-    them and is not one of the runs): :func:`vehicle_summary` and the errors against the reference (:data:`ERROR_COLUMNS`
-    and ``tether_force_max``, ``thrust_max`` in N; None without them).
+    them and is not one of the runs): :func:`vehicle_summary` and the errors against the
+    reference (:data:`ERROR_COLUMNS` and ``tether_force_max``, ``thrust_max`` in N; None without).
 
     Parameters
     ----------
@@ -117,7 +117,7 @@ def vehicle_rows(cmp: Any) -> list[dict[str, Any]]:
             row[key] = None if val is None or not np.isfinite(val) else float(val)
         rows.append(row)
     ref = cmp.reference
-    if rows and ref is not None and ref.kind != "method" and "vehicle_position" in ref.vehicle and "tether_force_on_vehicle" in ref.vehicle:
+    if rows and ref is not None and ref.kind != "method" and {"vehicle_position", "tether_force_on_vehicle"} <= set(ref.vehicle):
         rows.append({"method": "reference", **summary_of(ref.vehicle["vehicle_position"], ref.vehicle["tether_force_on_vehicle"],
                                                          ref.vehicle.get("thrust"))} | {k: None for k in errors})
     return rows
