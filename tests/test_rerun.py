@@ -346,9 +346,17 @@ def test_rrd_vehicle_bodies_arrows_and_scalars(tmp_path):
     series_views = {v["origin"] for v in views if v.get("class") == "TimeSeries"}
     assert {"/vehicle_series/z", "/vehicle_series/pull", "/vehicle_series/thrust_z"} <= series_views
     assert any("/vehicle/lumped_published/**" in " ".join(v.get("query", [])) for v in views if v.get("class") == "3D")
+    assert "/vehicle_series/dz" not in series_views  # the difference reference is a closed form here: no Result to subtract
     exe = shutil.which("rerun") or str(Path(sys.executable).with_name("rerun"))
     proc = subprocess.run([exe, "rrd", "verify", str(path)], check=False, capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
+    # against a Result (M1): z − z_ref of the others, none for the reference itself
+    path = write_recording([a, b], sc, tmp_path / "veh_ref.rrd", reference=a)
+    chunks = _read(path)
+    _, dz = _values(chunks, "/vehicle_series/dz/lumped_published")
+    assert np.allclose([v[0] for v in dz], 0.05 * b.time, rtol=0, atol=1e-12)
+    assert "/vehicle_series/dz/shooting" not in chunks
+    assert any(v.get("origin") == "/vehicle_series/dz" for v in read_blueprint(path).values())
 
 
 def test_vehicle_attitude_and_size_follow_the_body():

@@ -16,6 +16,8 @@ every Result with the vehicle series (docs/results.md) and a lower end that is n
 * ``/vehicle_series/<quantity>/<method>`` — Scalars against ``sim_time``: ``z`` (the vehicle's
   z, m, negative under water), ``pull`` (|F|, N), ``pull_z`` (F_z, N), ``thrust_h`` (horizontal
   |F_h| of the thrust, N) and ``thrust_z`` (vertical thrust, N; both only where modelled);
+  ``dz`` — z − z_ref against the difference reference's Result (M1, when one is in the
+  recording; linear interpolation in time), m;
 * ``/vehicle_series/note`` — a Markdown note with the arrow scale;
 * ``/rov`` (a transform along the scenario's motion law) with ``/rov/body``: the prescribed
   path, or for a body the controller's reference track (labelled so).
@@ -126,8 +128,10 @@ def _log_scalar(rec: Any, entity: str, time: FloatArray, values: FloatArray, col
 
 
 def log_vehicles(rec: Any, scenario: Scenario, results: Sequence[Result], labels: Sequence[str],
-                 titles: Sequence[str], colors: Sequence[Sequence[int]], scene_size: float) -> None:
-    """Log the body, the arrows and the scalars of every Result with a vehicle (module docstring)."""
+                 titles: Sequence[str], colors: Sequence[Sequence[int]], scene_size: float,
+                 reference: Result | None = None) -> None:
+    """Log the body, the arrows and the scalars of every Result with a vehicle (module docstring);
+    ``reference`` (a Result with the vehicle series) adds the ``dz`` series of the others."""
     import rerun as rr
 
     drawn = with_vehicle(scenario, results)
@@ -152,6 +156,9 @@ def log_vehicles(rec: Any, scenario: Scenario, results: Sequence[Result], labels
         for q, (_view, name, fn) in SCALARS.items():
             if _modelled(res, name):
                 _log_scalar(rec, f"/vehicle_series/{q}/{lab}", res.time, fn(getattr(res, name)), color, title)
+        if reference is not None and reference is not res and reference.has_vehicle_series():
+            z_ref = np.interp(res.time, reference.time, reference.vehicle_position[:, 2], left=np.nan, right=np.nan)
+            _log_scalar(rec, f"/vehicle_series/dz/{lab}", res.time, res.vehicle_position[:, 2] - z_ref, color, title)
     note = ("## The vehicle\n\nPer method: the body as a box (its size, at its position and attitude) in the method's "
             "colour; the tether's pull on it (`tether_force_on_vehicle`) as an arrow from its centre in that colour, the "
             f"thrust as an arrow in the lightened colour. Arrow scale: **1 m = {1.0 / scale:.4g} N** (the largest force "
@@ -160,9 +167,10 @@ def log_vehicles(rec: Any, scenario: Scenario, results: Sequence[Result], labels
     rec.log("/vehicle_series/note", rr.TextDocument(note, media_type=rr.MediaType.MARKDOWN), static=True)
 
 
-def vehicle_tab(scenario: Scenario, results: Sequence[Result]) -> Any | None:
+def vehicle_tab(scenario: Scenario, results: Sequence[Result], reference: Result | None = None,
+                reference_name: str = "") -> Any | None:
     """The blueprint tab of the vehicle scalars (one time-series view per quantity modelled by
-    some Result, and the note), or None without a vehicle."""
+    some Result, ``dz`` against ``reference`` when given, and the note), or None without a vehicle."""
     import rerun.blueprint as rrb
 
     drawn = [results[k] for k in with_vehicle(scenario, results)]
@@ -170,5 +178,7 @@ def vehicle_tab(scenario: Scenario, results: Sequence[Result]) -> Any | None:
         return None
     views = [rrb.TimeSeriesView(origin=f"/vehicle_series/{q}", name=view)
              for q, (view, name, _fn) in SCALARS.items() if any(_modelled(r, name) for r in drawn)]
+    if reference is not None and reference.has_vehicle_series() and any(r is not reference for r in drawn):
+        views.insert(1, rrb.TimeSeriesView(origin="/vehicle_series/dz", name=f"vehicle z − z of {reference_name} [m]"))
     views.append(rrb.TextDocumentView(origin="/vehicle_series/note", name="vehicle: arrows"))
     return rrb.Vertical(*views, name="vehicle")

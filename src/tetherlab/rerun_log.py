@@ -267,7 +267,7 @@ def write_recording(
                 axes.log_profile(rec, res, label, method_color(k))
             _vehicle.log_track(rec, scenario, results[0].time)
             _vehicle.log_vehicles(rec, scenario, results, labels, [method_title(r) for r in results],
-                                  [method_color(k) for k in range(len(results))], scene.size)
+                                  [method_color(k) for k in range(len(results))], scene.size, ref.result if ref else None)
             rec.flush()
         finally:
             rec.disconnect()
@@ -393,7 +393,8 @@ def blueprint(results: Sequence[Result], labels: Sequence[str], scenario: Scenar
     lower.append(rrb.Spatial2DView(origin="/profile", name="T [N] along s [m] from the lower end, now",
                                    visual_bounds=rrb.VisualBounds2D(x_range=axes.x_bounds, y_range=axes.y_bounds)))
     lower.append(rrb.TextDocumentView(origin="/legend/note", name="note"))
-    tabs = _quantity_tabs(results, points) + [t for t in [_vehicle.vehicle_tab(scenario, results)] if t is not None]
+    vtab = _vehicle.vehicle_tab(scenario, results, ref.result if ref else None, ref.name if ref else "")
+    tabs = _quantity_tabs(results, points) + ([vtab] if vtab is not None else [])
     right = rrb.Vertical(rrb.Tabs(*tabs, name="loads"),
                          rrb.Tabs(*lower, name="comparison"), row_shares=[1, 1])
     return rrb.Blueprint(rrb.Horizontal(left, right, column_shares=[3, 2]),
