@@ -13,6 +13,8 @@ import numpy as np
 import pytest
 
 from tetherlab import reference as R
+from tetherlab import vehicle as V
+from tetherlab.loads import load_params
 from tetherlab.solvers import SolverError, run
 from tetherlab.solvers.lumped import LumpedModel, fixed_boundary, resolve_settings
 
@@ -531,3 +533,76 @@ def test_insertion_smoothing_matches_dense_least_squares(load_named):
     moved = np.max(np.abs(r_ref[:n] - model.r[:n]))
     assert moved > 1e-6 * l0  # a real correction
     assert np.max(np.abs(r[:n] - r_ref[:n])) < 1e-9 * moved
+
+
+# ---------------------------------------------------------------------------------------
+# the vehicle as a body at node 0 (issue #12, docs/vehicle.md §M2)
+# ---------------------------------------------------------------------------------------
+
+BODY_MOMENTUM_TOL = 1e-4  # relative, M Δv against the trapezoid of the recorded forces at 5-ms outputs
+BODY_BALANCE_TOL = 1e-6  # |thrust + pull + F_ext| at t_start over |pull|: balanced against the discrete static pull
+#: a short, soft paper case A: 10 segments, EA_numerical 1e7 N (RK4 step 1 ms), outputs every 50 ms
+SHORT_PAPER = {"simulation": {"duration": 2.0, "dt": 0.05, "output_interval": 0.05}}
+SHORT_PAPER_OPTIONS = {"segments": 10, "EA_numerical": 1.0e7}
+
+
+def test_body_momentum_balance_is_exact_at_fine_outputs(tmp_path):
+    """The recorded force on the body proper (F_node0 − m_half a) closes the body's momentum
+    balance: the misfit is the trapezoid's alone (0.015 at 0.1-s outputs, 6e-5 at 5 ms: the
+    held body rings at ~4 Hz after its release 0.42 m off equilibrium)."""
+    import body_cases as bc
+    from tetherlab.scenario import load_scenario
+
+    sc = load_scenario(bc.held_body_scenario(tmp_path, dt=0.005, duration=1.0))  # EI = 0: one variant
+    res = run(sc, "lumped")
+    assert float(np.linalg.norm(res.vehicle_velocity[-1])) > 0.01  # the body moved
+    assert bc.momentum_balance_error(res, sc, after=0.0) < BODY_MOMENTUM_TOL
+
+
+def test_body_thrust_is_held_between_sample_instants(load_named):
+    """The thrust changes only at the controller's sample instants (0.1 s), seen at 0.05-s outputs,
+    and the depth-holding body starts balanced: thrust + pull ≈ 0 horizontally and vertically
+    (both variants: published against the flexible static state's pull)."""
+    sc = load_named("paper_acceleration_depth_hold").override(SHORT_PAPER)
+    for variant in ("like-for-like", "published"):
+        res = run(sc, "lumped", variant=variant, options=SHORT_PAPER_OPTIONS)
+        thr = res.thrust
+        odd = np.arange(1, res.time.size, 2)  # outputs half-way between two sample instants
+        assert np.array_equal(thr[odd], thr[odd - 1])
+        assert np.any(thr[2::2] != thr[:-2:2])  # it does change at the sample instants
+        pull = res.tether_force_on_vehicle[0]
+        body, p = V.body_params(sc), load_params(sc)
+        R = np.empty((3, 3))
+        f = np.empty(3)
+        V.attitude(body, 0.0, R)
+        V.external_load(body, p, 0.0, res.vehicle_position[0], res.vehicle_velocity[0], R, f)
+        imbalance = np.linalg.norm(thr[0] + pull + f)
+        assert imbalance < BODY_BALANCE_TOL * np.linalg.norm(pull), (variant, thr[0], pull, f)
+
+
+def test_body_static_state_in_compression_runs_with_compression(load_named):
+    """vehicle_drop's bent static state is a buckled rod (T < 0): like-for-like is not refused but
+    carries compression (a warning says so); published starts on the flexible state (in tension)."""
+    sc = load_named("vehicle_drop").override({"simulation": {"duration": 0.2}})
+    res = run(sc, "lumped", variant="like-for-like", options={"segments": 20})
+    assert res.meta["no_compression"] is False
+    assert any("carries compression" in w for w in res.stats.warnings)
+    assert float(res.tension[0, 0]) < 0.0  # the rod pushes the body at t_start, as in the shared state
+    res = run(sc, "lumped", variant="published", options={"segments": 20})
+    assert res.meta["no_compression"] is True
+    assert not any("carries compression" in w for w in res.stats.warnings)
+
+
+def test_immovable_body_is_a_pinned_lower_end(tmp_path):
+    """A body of 1e12 kg does not move: node 0 stays at its start and the cable sees a pinned end."""
+    import body_cases as bc
+    from tetherlab.scenario import load_scenario
+
+    path = bc.neutral_body_scenario(tmp_path, duration=1.0)
+    text = path.read_text(encoding="utf-8").replace("mass = 100.0", "mass = 1.0e12")
+    text = text.replace("net_buoyancy = 0.0", "net_buoyancy = 50.0")
+    path.write_text(text, encoding="utf-8")
+    sc = load_scenario(path)
+    res = run(sc, "lumped", variant="published")
+    assert float(np.max(np.abs(res.vehicle_position - res.vehicle_position[0]))) < 1e-9
+    assert float(np.max(np.abs(res.vehicle_velocity))) < 1e-9

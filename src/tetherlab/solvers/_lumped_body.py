@@ -22,8 +22,14 @@ compiled call (:func:`integrate_body`), as for a prescribed lower end.
 The static start: the nodes start on the static state the variant starts from (the shared one
 for like-for-like, the flexible one for published), relaxed with node 0 held at
 ``[lower_end] position`` (the body is at rest there at t_start, as in the shared static
-state); the controller starts from :func:`tetherlab.vehicle.body_start` with that static
-state's F(0).
+state). The controller starts from :func:`tetherlab.vehicle.body_start` with the relaxed
+discrete cable's pull on node 0 rather than the continuum F(0), so that the body starts at
+rest *in equilibrium with this cable* (thrust + F_ext + pull = 0 where the controller acts):
+at 10 segments the two pulls differ by 10 % on paper case A (7 N), at 60 by 0.3 %, and
+balancing the continuum value would start the body with that imbalance. With free depth the
+vertical imbalance (net buoyancy against the pull) is the scenario's and the variant's: the
+published (flexible) chain pulls the case-A body up by 43.7 N where the bent rod pulls it down
+by 24.7 N, so that body starts to rise at t_start (docs/vehicle.md: use a pre-run to settle).
 """
 
 from __future__ import annotations
@@ -172,9 +178,9 @@ class LumpedBody:
     Parameters
     ----------
     model : LumpedModel
-        Built (and relaxed) on the static state, node 0 at ``[lower_end] position``.
-    static_force : ndarray, shape (3,)
-        F(0) of that static state, N (:func:`tetherlab.vehicle.body_start`).
+        Built (and relaxed) on the static state, node 0 at ``[lower_end] position``; the
+        controller starts balanced against the relaxed cable's pull on node 0
+        (:func:`tetherlab.vehicle.body_start`).
 
     Attributes
     ----------
@@ -182,8 +188,13 @@ class LumpedBody:
         The held thrust (N, world) and the controller's integrator state.
     """
 
-    def __init__(self, model: LumpedModel, static_force: FloatArray) -> None:
-        start = V.body_start(model.scenario, np.asarray(static_force, dtype=float))
+    def __init__(self, model: LumpedModel) -> None:
+        _, _, _, rate, uc = model.boundary(np.array([model.t]))
+        #: the discrete static pull on the body at rest, N: the relaxed cable's force on node 0
+        self.static_pull = model.evaluate(uc[0], float(rate[0]))["force"][0].copy()
+        #: F(0) of the (continuum) static state the nodes started on, N
+        self.static_force = np.asarray(model.static.force[0], dtype=float).copy()
+        start = V.body_start(model.scenario, self.static_pull)
         self.model = model
         self.params: BodyParams = start.params
         self.thrust = np.ascontiguousarray(start.thrust, dtype=float).copy()
@@ -194,6 +205,13 @@ class LumpedBody:
         dt_sim = float(model.scenario.simulation.dt)
         #: the RK4 step, s: the largest ≤ the method's step that fits [simulation] dt a whole number of times
         self.dt = dt_sim / max(1, math.ceil(dt_sim / model.settings.dt - 1e-9))
+
+    def meta(self) -> dict[str, Any]:
+        """What the Result's ``meta`` says about the body's start (N, world)."""
+        return {"body_static_pull_N": self.static_pull.tolist(), "body_static_force_N": self.static_force.tolist(),
+                "body_start": "at rest at [lower_end] position, the cable relaxed with node 0 held there; the "
+                              "controller balanced against the relaxed cable's pull (body_static_pull_N; "
+                              "body_static_force_N is the continuum static state's F(0))"}
 
     def advance(self, t_end: float) -> None:
         """Integrate the cable and the body from ``model.t`` to ``t_end`` (one compiled call).

@@ -643,7 +643,7 @@ def solve(
     model = LumpedModel.from_scenario(scenario, variant, options)
     st = model.settings
     relax_info = model.relax() if st.relax else {"relax_time_s": 0.0, "relax_converged": False}
-    body = LumpedBody(model, model.static.force[0]) if scenario.lower_end_body else None
+    body = LumpedBody(model) if scenario.lower_end_body else None
     advance = body.advance if body is not None else model.advance
     t1 = _time.perf_counter()
     times = scenario.output_times()
@@ -716,6 +716,7 @@ def solve(
         "nodes_final": model.n,
         "nodes_max": max(nodes_hist),
         **relax_info,
+        **(body.meta() if body is not None else {}),
     }
     if not st.bending:
         meta["not_modelled"] = ["shear_normal", "shear_binormal", "moment_torsion", "moment_normal", "moment_binormal"]
