@@ -558,3 +558,26 @@ def test_published_variant_refuses_a_slack_flexible_tether(load_named: Callable[
     sc = load_named("vehicle_drop").override({"simulation": {"duration": 0.2}})
     with pytest.raises(SolverError, match="carry no compression"):
         run(sc, "boxfd", variant="published")
+
+
+def test_body_thrust_is_the_held_controller_output(load_named: Callable[[str], Scenario]) -> None:
+    """Free-depth case A, 3 s, sample_time = 2 dt, output at every step: replaying
+    vehicle.controller_update on the recorded states at the sample instants gives the recorded
+    thrust exactly, held over each sample period (the first one is body_start's)."""
+    from tetherlab import vehicle
+    from tetherlab.statics import static_state
+
+    sc = load_named("paper_acceleration_free_depth").override({
+        "lower_end": {"controller": {"kind": "track", "depth": "free", "bandwidth": 2.0, "sample_time": 0.2}},
+        "simulation": {"duration": 3.0, "output_interval": 0.1},
+    })
+    res = run(sc, "boxfd")
+    start = vehicle.body_start(sc, static_state(sc).force[0])
+    b, thrust, integ = start.params, start.thrust.copy(), start.integrator.copy()
+    for k, t in enumerate(res.time):
+        if k > 0 and vehicle.is_sample_instant(b, sc.t_start, float(t)):
+            ref_pos, ref_vel = vehicle.reference_track(sc, np.array([t]))
+            vehicle.controller_update(b, float(t), res.vehicle_position[k], res.vehicle_velocity[k], ref_pos[0],
+                                      ref_vel[0], integ, thrust, integ)
+        assert np.array_equal(res.thrust[k], thrust), f"t = {t}"
+    assert np.ptp(res.thrust[:, 1]) > 0.1  # the controller acted
