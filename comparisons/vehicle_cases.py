@@ -1,7 +1,7 @@
 """The three body scenarios of issue #12 through ``tetherlab compare``, with every method that
 supports a body: the vehicle's depth, the tether's pull and the thrust, per case.
 
-    python comparisons/vehicle_cases.py OUT_DIR [--cases NAME,...] [--reference MODE] [--serial]
+    python comparisons/vehicle_cases.py OUT_DIR [--cases NAME,...] [--methods NAME,...] [--reference MODE] [--serial]
 
 For each case (``paper_acceleration_free_depth``, ``paper_acceleration_depth_hold``,
 ``vehicle_drop`` in ``comparisons/scenarios/``) it runs :func:`tetherlab.compare.compare` with the
@@ -68,6 +68,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("out", type=Path, help="output folder (one sub-folder per case)")
     ap.add_argument("--cases", default=",".join(CASES), help=f"comma-separated, default {','.join(CASES)}")
+    ap.add_argument("--methods", default=None, help="comma-separated, among the methods with a body model (default: all of them)")
     ap.add_argument("--reference", default=None, help="as tetherlab compare --reference (default: shooting if it supports a body, else none)")
     ap.add_argument("--serial", action="store_true", help="run the methods in this process, one after the other")
     args = ap.parse_args(argv)
@@ -76,6 +77,15 @@ def main(argv: list[str] | None = None) -> int:
     if unknown:
         ap.error(f"unknown case(s) {unknown}; the cases are {list(CASES)}")
     methods = body_methods()
+    if args.methods:
+        asked = [m.strip() for m in args.methods.split(",") if m.strip()]
+        left_out = [m for m in asked if m not in methods]
+        if left_out:
+            print(f"left out (no body model, or not available): {', '.join(left_out)}", flush=True)
+        methods = [m for m in asked if m in methods]
+    if not methods and args.methods:
+        print("none of the methods asked for has a body model: nothing to compare, nothing written", flush=True)
+        return 0
     if not methods:
         print("no method supports a body yet (MethodSpec.supports_body is False for "
               f"{', '.join(solvers.available_methods()) or 'every method'}): nothing to compare, nothing written", flush=True)

@@ -627,3 +627,22 @@ def test_prescribed_vehicle_table_has_no_thrust(standin):
     # the closed form's pull T(0) t(0) against the Result's end load (tangent by differences on its σ grid)
     assert row["tether_force_error"] < 1e-3
     assert ref_row["pull_max_N"] == pytest.approx(row["pull_max_N"], rel=1e-3)
+
+
+def test_vehicle_cases_script(bodystand, tmp_path, monkeypatch, capsys):
+    """comparisons/vehicle_cases.py: the body-capable methods through compare, the three figures
+    per case and the summary; with no body-capable method one clear line and nothing written."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("vehicle_cases", SCENARIOS.parent / "vehicle_cases.py")
+    vc = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(vc)
+    assert vc.main([str(tmp_path / "out"), "--cases", "vehicle_drop", "--methods", "bodystand", "--serial"]) == 0
+    for fig in vc.FIGURES:
+        assert (tmp_path / "out" / "vehicle_drop" / f"{fig}.png").stat().st_size > 10_000
+    summary = (tmp_path / "out" / "vehicle_cases.md").read_text()
+    assert "## vehicle_drop" in summary and "| bodystand[offset] |" in summary
+    monkeypatch.setattr(vc, "body_methods", lambda: [])
+    capsys.readouterr()
+    assert vc.main([str(tmp_path / "none")]) == 0
+    assert "no method supports a body yet" in capsys.readouterr().out and not (tmp_path / "none").exists()
