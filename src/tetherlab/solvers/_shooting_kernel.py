@@ -596,8 +596,8 @@ def lower_state(bc: np.ndarray, p: np.ndarray, out: np.ndarray) -> None:
 
     Pinned: p = (F, M_t, a, b), t = unit(t_ref + a e1 + b e2), M = M_t t; clamped: p = (F, M),
     t = t_ref; both with d = cos γ_v n0 + sin γ_v b0 of t, or, when t_ref is within
-    :data:`VERTICAL_REF` of vertical (``bc[BC_D_PROJECT]``), of t_ref made orthogonal to t. Free rod: p = (r, a, b), F = M = 0 and d
-    the first perpendicular of t. Flexible: p = F (r = r_lower), or p = r with F = 0 (free).
+    :data:`VERTICAL_REF` of vertical (``bc[BC_D_PROJECT]``), of t_ref made orthogonal to t.
+    Free rod: p = (r, a, b), F = M = 0 and d the first perpendicular of t. Flexible: p = F (r = r_lower), or p = r with F = 0 (free).
     """
     lower = int(bc[BC_LOWER])
     if bc[BC_FLEX] > 0.0:

@@ -170,7 +170,8 @@ class _TimeMarch:
         self.shooter = _Shooter(opts)
         self.Fs = max(float(np.max(np.linalg.norm(sol0.force, axis=1))), 1e-6)
         #: a rigid-body lower end (docs/vehicle.md §M1), started from the shared static state's F(0)
-        self.body = BodyMarch(scenario, grid.times, static_state(scenario).force[0]) if scenario.lower_end_body else None
+        self.body = (BodyMarch(scenario, grid.times, static_state(scenario).force[0])
+                     if scenario.lower_end_body else None)
         self.record(0, sol0)
 
     def record(self, i: int, sol: NodeSolution) -> None:
