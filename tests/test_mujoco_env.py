@@ -46,3 +46,20 @@ def test_env_steps_with_random_actions_and_matches_its_specs() -> None:
     assert abs(float(ts.observation["deployed_length"][0]) - (ell0 + PAYOUT_RATE * N_STEPS * dt)) < LENGTH_TOL
     assert abs(np.linalg.norm(ts.observation["rov_quaternion"]) - 1.0) < 1e-9
     assert task.scene.rebuilds >= 1                            # the winch added a vertex
+
+
+def test_env_takes_a_body_scenarios_vehicle_and_keeps_it_through_rebuilds() -> None:
+    """A ``[lower_end] kind = "body"`` scenario: the ROV gets the body's mass, volume and C·A, also
+    in the models rebuilt by pay-out."""
+    sc = load_scenario(SCENARIOS / "vehicle_drop.toml")
+    body = sc.lower_end.body
+    env = make_env(sc, payout_rate=PAYOUT_RATE, options={"vertices": 21}, random=SEED)
+    ts = env.reset()
+    for _ in range(N_STEPS):
+        ts = env.step(np.zeros(6))
+        assert all(np.all(np.isfinite(v)) for v in ts.observation.values())
+    task = env.task
+    assert task.scene.rebuilds >= 1
+    assert task.scene.model.body_mass[task.scene.rov_id] == body.mass
+    np.testing.assert_allclose(task._rov_numbers["drag_area"], np.asarray(body.drag_coefficients) * body.drag_areas)
+    assert float(task._rov_numbers["volume"][0]) == body.displaced_volume

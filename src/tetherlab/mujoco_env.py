@@ -11,7 +11,10 @@ pays out on its own law ℓ(t) = clip(ℓ0 + rate·t, ℓ_min, ℓ_max).
   at the vehicle end, ``deployed_length`` (1,).
 
 The ROV's own buoyancy and drag come from :func:`tetherlab.loads.rigid_body_hydro` with the
-numbers in ``models/rov.xml`` (documented assumptions there). Loads are applied through
+numbers in ``models/rov.xml`` (documented assumptions there), or, for a ``[lower_end] kind =
+"body"`` scenario, with the body's mass, displaced volume, C_i A_i and height (its added mass,
+heading and controller are not used here: the agent is the controller, and the free 6-DOF ROV
+keeps the model's inertia). Loads are applied through
 ``qfrc_applied`` in ``before_step`` (dm_control keeps the state current between steps), so no
 process-global callback is involved.
 
@@ -89,6 +92,7 @@ class TetheredROVTask(base.Task):
         self._physics: TetherPhysics | None = None
         self._t0 = float(scenario.t_start)
         self._rov_numbers: dict[str, FloatArray] = {}
+        self._rov_half_height = ROV_HALF_HEIGHT
 
     # -- scene <-> physics -----------------------------------------------------------------
     def new_scene(self) -> TetherScene:
@@ -100,10 +104,24 @@ class TetheredROVTask(base.Task):
             for i, name in ((mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_NUMERIC, f"rov_{n}"), n)
                             for n in ("volume", "drag_area", "drag_coefficient", "buoyancy_offset"))
         }
+        body = self.scenario.lower_end.body if self.scenario.lower_end_body else None
+        if body is not None:
+            self._rov_numbers.update(
+                volume=np.array([body.displaced_volume]), drag_coefficient=np.array([1.0]),
+                drag_area=np.asarray(body.drag_coefficients, float) * np.asarray(body.drag_areas, float))
+            if body.size is not None:
+                self._rov_half_height = 0.5 * float(body.size[2])
+        self._apply_body(scene)
         return scene
+
+    def _apply_body(self, scene: TetherScene) -> None:
+        """A body scenario's mass on the ROV (again after every rebuild: a rebuild compiles rov.xml's)."""
+        if self.scenario.lower_end_body:
+            scene.model.body_mass[scene.rov_id] = float(self.scenario.lower_end.body.mass)
 
     def bind(self, physics: TetherPhysics, scene: TetherScene) -> None:
         """Make the Physics run the scene's model and the scene use the Physics' data."""
+        self._apply_body(scene)
         physics._reload_from_model(dm_wrapper.MjModel(scene.model))
         scene.adopt_data(physics.data.ptr)
         self.scene = scene
@@ -143,7 +161,7 @@ class TetheredROVTask(base.Task):
         vel = np.zeros(6)
         mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_BODY, scene.rov_id, vel, 1)  # local frame
         centre = d.xipos[scene.rov_id]
-        wet = float(point_wet_fraction(np.array([centre[2]]), ROV_HALF_HEIGHT)[0])
+        wet = float(point_wet_fraction(np.array([centre[2]]), self._rov_half_height)[0])
         u_c = np.array(current_at(scene.params, scene.time)) * wet   # the one current rule (loads.py)
         rel_body = vel[3:] - R.T @ u_c
         n = self._rov_numbers
