@@ -33,6 +33,16 @@ follows the common ground:
   the state carried over), below 0.5 l merged (physics.md §3 rule, mujoco.md §4 approach 3).
 * **Motion**: the ROV is a free body welded to a mocap target that follows
   ``scenario.motion`` (path and roll about the static lower tangent).
+* **Rigid-body vehicle** (``[lower_end] kind = "body"``, docs/vehicle.md §M4,
+  :mod:`tetherlab.solvers._mujoco_body`): the ROV has three world-axis slides (mass m plus the
+  held half segment, armature = the added-mass diagonal) and a prescribed attitude; its
+  ``external_load`` and held thrust enter in the load callback's one compiled call; the
+  controller runs at its sample instants on the MuJoCo clock; it is held while the scene
+  settles, then free for the last 0.5 s (with the static imbalance compensated) and stopped
+  at t_start. ``tether_force_on_vehicle`` closes the body's own equation with MuJoCo's qacc
+  (M ā − F_ext − F_thr), which is the end segment's force on the body proper; the pay-out
+  rate of each step is taken at its midpoint (a tabulated pay-out that ends at the run's end
+  does not trip the strain guard).
 * **Internal loads**: tension = −efc_force of the edge-equality rows; bending moment, shear
   and torsion from the rod state (mujoco.md §2); projected with :func:`frames.project_loads`.
 
