@@ -116,6 +116,12 @@ def _vehicle_results(scenario):
     return out
 
 
+@pytest.fixture(scope="module")
+def vehicle_results():
+    """:func:`_vehicle_results` on paper_acceleration, built once (the figures do not change them)."""
+    return _vehicle_results(load_scenario(SCENARIOS / "paper_acceleration.toml"))
+
+
 def _pixels_of(img, k: int) -> int:
     """Pixels of the k-th method colour (tab10, as the figures draw it)."""
     from matplotlib import colormaps
@@ -124,9 +130,8 @@ def _pixels_of(img, k: int) -> int:
     return int(np.sum(np.all(np.abs(img[..., :3] - c) < 0.02, axis=-1)))
 
 
-def test_vehicle_figures_written_with_one_curve_per_method(tmp_path):
-    sc = load_scenario(SCENARIOS / "paper_acceleration.toml")
-    results = _vehicle_results(sc)
+def test_vehicle_figures_written_with_one_curve_per_method(tmp_path, vehicle_results):
+    results = vehicle_results
     paths = figures.vehicle_figures(results, tmp_path, title="t")
     assert list(paths) == ["vehicle_depth", "vehicle_pull", "vehicle_thrust"]
     for name, path in paths.items():
@@ -143,11 +148,19 @@ def test_vehicle_figures_written_with_one_curve_per_method(tmp_path):
     assert _pixels_of(imread(ax_text), 0) == 0
 
 
-def test_vehicle_depth_figure_shows_the_difference_to_the_reference(tmp_path):
-    sc = load_scenario(SCENARIOS / "paper_acceleration.toml")
-    results = _vehicle_results(sc)
+def test_vehicle_depth_figure_shows_the_difference_to_the_reference(tmp_path, vehicle_results):
+    results = vehicle_results
     ref = (results[0].time, {"vehicle_position": results[0].vehicle_position})
     plain = imread(figures.vehicle_figure(results, "vehicle_depth", tmp_path / "plain.png"))
     with_ref = imread(figures.vehicle_figure(results, "vehicle_depth", tmp_path / "ref.png", reference=ref))
     assert with_ref.shape[0] > 1.3 * plain.shape[0]  # a second panel: z − z_ref
     _assert_png(tmp_path / "ref.png")
+
+
+def test_paper_figures_of_a_body_add_the_vehicle(tmp_path, vehicle_results):
+    """A body (thrust modelled) adds its three vehicle figures; a prescribed vehicle keeps two
+    figures (test_paper_figures_written)."""
+    paths = figures.paper_figures(vehicle_results[1], tmp_path / "b")
+    assert [p.name for p in paths[2:]] == [f"paper_acceleration_body_{k}.png" for k in figures.VEHICLE_FIGURES]
+    for p in paths[2:]:
+        _assert_png(p)

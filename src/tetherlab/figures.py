@@ -103,7 +103,9 @@ def paper_figures(result: Result, out_dir: str | Path, *, snapshots: int = 6) ->
 
     Writes ``<label>_end_loads.png`` (a 2 × 6 grid: the six loads T, S_b, S_n, M_t, M_b, M_n at
     the upper and at the lower endpoint over time) and ``<label>_shapes.png`` (shape snapshots
-    in the vertical plane of the chord and in plan view).
+    in the vertical plane of the chord and in plan view); for a body (the thrust modelled) also
+    ``<label>_vehicle_depth.png``, ``<label>_vehicle_pull.png`` and ``<label>_vehicle_thrust.png``
+    (:func:`vehicle_figure`).
 
     Parameters
     ----------
@@ -138,6 +140,9 @@ def paper_figures(result: Result, out_dir: str | Path, *, snapshots: int = 6) ->
     fig = shape_figure([result], snapshots=snapshots)
     fig.suptitle(f"{result.meta.get('scenario', '')}: shape snapshots, {result.method}")
     paths.append(save_figure(fig, out_dir / f"{stem}_shapes.png"))
+    if result.has_vehicle_series() and _modelled(result, "thrust"):  # a body: its depth, pull and thrust too
+        title = f"{result.meta.get('scenario', '')}, {result.method}"
+        paths += [vehicle_figure([result], kind, out_dir / f"{stem}_{kind}.png", title=title) for kind in VEHICLE_FIGURES]
     return paths
 
 
