@@ -628,3 +628,20 @@ def test_vertical_lower_reference_has_a_continuous_material_normal():
         p = np.array([0.0, 0.0, 1e-6, 0.0, 0.01 * sgn, 0.02])
         assert np.allclose(pb.lower_state(p), pb.lower_state_reference(p), rtol=1e-12, atol=1e-14)
     assert abs(e2 @ np.array([0.0, 1.0, 0.0])) > 0.5  # the tilt above is really about the y direction
+
+
+def test_auto_mode_keeps_the_segments_of_a_retried_step_for_a_while(load_named):
+    """Near kappa_l_max single shooting can fail at every step (case A after 40 s with κℓ ≈ 15):
+    after a retry the next _STICKY_STEPS steps start with the retried segments, not single again."""
+    from tetherlab.solvers.shooting import _STICKY_STEPS
+
+    sc = load_named("paper_acceleration").override({"simulation": {"duration": 42.0, "output_interval": 1.0}})
+    res = run(sc, "shooting", options={"kappa_l_max": 17.0})
+    st = res.meta["step_stats"]
+    retried = [float(w.split(" s:")[0].removeprefix("t = ")) for w in res.stats.warnings if "with 1 segment(s)" in w]
+    assert retried, "the case no longer needs a retry: pick another"
+    dt = sc.simulation.dt
+    assert all(b - a > (_STICKY_STEPS - 0.5) * dt for a, b in zip(retried, retried[1:])), retried
+    first = int(round(retried[0] / dt))  # step index of the first retried step (t_start = 0)
+    after = st["shooting"][first: first + _STICKY_STEPS]
+    assert all(u.startswith("multiple") for u in after), after

@@ -103,6 +103,11 @@ _FREE_TIP_KAPPA_FACTOR = 2.5
 _FLEXIBLE_SEGMENT_FACTOR = 2.0
 #: at most this many per-step retry lines in Result.stats.warnings (then a count)
 _MAX_RETRY_LINES = 10
+#: ``auto`` mode: after a step that needed more segments than the κℓ rule chose, the following
+#: steps start with that many for this many steps. Near kappa_l_max the rule's single shooting
+#: can fail at every step (case A after 40 s at κℓ ≈ 14.5–15: 5–12 of 20 steps retried, each
+#: retry ~30 wasted Newton iterations), so retrying it at each step only wastes the failed tries
+_STICKY_STEPS = 50
 
 
 def _time_step(scenario: Scenario, variant: str, options: dict[str, Any]) -> tuple[float, str]:
@@ -168,6 +173,8 @@ class _TimeMarch:
                                                  np.zeros((sol0.crossings.shape[0], 3)))]
         self.sols: list[NodeSolution] = [sol0]
         self.shooter = _Shooter(opts)
+        #: (segments, steps left) after a retried step (see _STICKY_STEPS)
+        self.sticky = (0, 0)
         self.Fs = max(float(np.max(np.linalg.norm(sol0.force, axis=1))), 1e-6)
         #: a rigid-body lower end (docs/vehicle.md §M1), started from the shared static state's F(0)
         self.body = (BodyMarch(scenario, grid.times, static_state(scenario).force[0])
@@ -228,12 +235,16 @@ class _TimeMarch:
         if self.flexible and not self.free_flex:
             seg_kappa /= _FLEXIBLE_SEGMENT_FACTOR
         segments = 1 if mode == "single" else (self.opts["ms_segments"] or max(2, math.ceil(kl / seg_kappa)))
+        sticky, left = self.sticky
+        if self.opts["shooting"] == "auto" and not self.opts["ms_segments"] and left > 0 and sticky > segments:
+            segments = sticky
         try:
             sol = _solve_with_fallback(self.shooter, pb, self.sols, segments, kl, self.opts)
         except _NewtonFailure as exc:
             how = "single" if segments == 1 else f"multiple shooting, {segments} segments"
             raise SolverError(NAME, f"{exc.reason} ({how}, κℓ = {kl:.3g})", time=t, step=i,
                               residual=exc.residual) from None
+        self.sticky = (sol.segments, _STICKY_STEPS) if sol.segments > segments else (sticky, max(left - 1, 0))
         V = cv * sol.position + _hv_at(levels, w1, w2, sol.s)
         xc = sol.crossings
         Vc = cv * xc[:, 1:4] + _hv_at(levels, w1, w2, xc[:, 0]) if xc.shape[0] else np.zeros((0, 3))
