@@ -48,6 +48,8 @@ class BodyRun:
     static_force: FloatArray  #: (3,) N, world: the F_teth given to body_start (StaticState.force[0])
     updates: int = 0  #: controller updates after t_start
     start_force: FloatArray | None = None  #: (3,) N: F_teth of M3's refined static state at t_start
+    #: the reference track on the step times (times, positions (n, 3), velocities (n, 3)), once per run
+    reference: tuple[FloatArray, FloatArray, FloatArray] | None = None
 
 
 def start(scenario: "Scenario", st: Any) -> BodyRun | None:
@@ -73,15 +75,18 @@ def state(pb: "_Problem", X: FloatArray, r: FloatArray) -> FloatArray:
     return out
 
 
-def sample(pb: "_Problem", X: FloatArray, r: FloatArray, t: float) -> None:
-    """At a controller sample instant t > t_start: the thrust for the coming period from the state at t."""
+def sample(pb: "_Problem", X: FloatArray, r: FloatArray, times: FloatArray, k: int) -> None:
+    """At a controller sample instant t = times[k] > t_start: the thrust for the coming period from the
+    state (X, r) at t; the reference track is evaluated once on the step times ``times`` (s)."""
     run = pb.body
+    t = float(times[k])
     if run is None or t <= run.t_start or not vehicle.is_sample_instant(run.params, run.t_start, t):
         return
+    if run.reference is None or run.reference[0] is not times:
+        run.reference = (times, *vehicle.reference_track(pb.sc, times))
     s = state(pb, X, r)
-    ref_pos, ref_vel = vehicle.reference_track(pb.sc, np.array([t]))
-    vehicle.controller_update(run.params, t, s[0], s[1], ref_pos[0], ref_vel[0], run.integrator, run.thrust,
-                              run.integrator)
+    vehicle.controller_update(run.params, t, s[0], s[1], run.reference[1][k], run.reference[2][k], run.integrator,
+                              run.thrust, run.integrator)
     run.updates += 1
 
 

@@ -53,7 +53,10 @@ advanced by the scheme's trapezoidal rule), and the three lower-end velocity row
 body's equation θ_t G^i + (1−θ_t) G^{i−1} = 0 (G = ``vehicle.residual`` with a = Δv/Δt and
 F_teth = T t + S_n n + S_b b of node 0; :func:`._boxfd_kernels._body_rows`), differentiated by
 the same forward differences as the cable; the thrust is held within a step
-(``vehicle.controller_update`` at each sample instant, from the state there).
+(``vehicle.controller_update`` at each sample instant, from the state there). The first
+``restart_steps`` steps are backward Euler (a released body's step load). The published
+variant cannot run a slack tether (vehicle_drop: the pay-out needs compression), as with a
+prescribed vehicle.
 
 Initial state: :func:`tetherlab.statics.static_state` interpolated to the nodes with
 u = v = w = 0 and a twist-free material frame (γ' = −θ' sin φ from the vehicle's imposed
@@ -633,7 +636,7 @@ def _march(pb: _Problem, m: _March, times: FloatArray, *, progress: bool, label:
         t_old, t_new = float(times[k - 1]), float(times[k])
         cmove_top = _step(pb, m, drive, k, t_old, t_new)
         _remesh(pb, m, cmove_top, t_new - t_old)
-        B.sample(pb, m.X1, m.r, t_new)  # the thrust held from t_new (recorded at t_new)
+        B.sample(pb, m.X1, m.r, times, k)  # the thrust held from t_new (recorded at t_new)
         while out_idx < outs.size and abs(outs[out_idx] - t_new) < 1e-9 * max(1.0, abs(t_new)):
             m.record(pb, float(outs[out_idx]))
             out_idx += 1
