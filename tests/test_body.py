@@ -79,3 +79,70 @@ def test_drop_momentum_balance(method, case_dir):
     sc = load_scenario(bc.drop_scenario(case_dir / method))
     result = run(sc, method)
     assert bc.momentum_balance_error(result, sc) < bc.LIMITS["momentum"]
+
+
+# ---------------------------------------------------------------------------------------
+# cross-method: paper case A with a body (shortened to CROSS_DURATION)
+# ---------------------------------------------------------------------------------------
+
+#: the cross-method runs stop here (s): the body is at 0.2 m/s and has risen ≈ 0.2 m (M1);
+#: the full 50-s cases are compared in comparisons/ (vehicle_cases.py, vehicle_sensitivity.py)
+CROSS_DURATION = 20.0
+CROSS_LIMITS = {"depth": 0.02, "tension": 0.05, "thrust": 0.05}  # m, relative, relative (issue #12)
+
+
+def _shortened(name: str, directory):
+    directory.mkdir(parents=True, exist_ok=True)
+    path = directory / f"{name}_{int(CROSS_DURATION)}s.toml"
+    path.write_text(f'base = "{scenario_path(name)}"\nname = "{name}_short"\n\n[simulation]\n'
+                    f"duration = {CROSS_DURATION}\n", encoding="utf-8")
+    return load_scenario(path)
+
+
+@pytest.fixture(scope="module")
+def case_a(case_dir):
+    """Per scenario name, the shortened scenario and M1's Result (the reference)."""
+    cache: dict[str, tuple] = {}
+
+    def get(name: str):
+        if name not in cache:
+            sc = _shortened(name, case_dir / "cross")
+            cache[name] = (sc, run(sc, "shooting"))
+        return cache[name]
+
+    return get
+
+
+def _at_common_times(result, reference):
+    """Indices of the reference's output times in result (both on the scenario's output grid)."""
+    idx = np.searchsorted(result.time, reference.time - 1e-9)
+    assert np.allclose(result.time[idx], reference.time, atol=1e-9)
+    return idx
+
+
+@pytest.mark.parametrize("method", [m for m in ALL_METHODS if m != "shooting"])
+def test_free_depth_against_m1(method, case_a):
+    """Free-depth case A: vehicle depth within 2 cm and both end tensions within 5 % of M1 at every output."""
+    sc, ref = case_a("paper_acceleration_free_depth")
+    res = run(sc, method)
+    k = _at_common_times(res, ref)
+    depth_error = float(np.max(np.abs(res.vehicle_position[k, 2] - ref.vehicle_position[:, 2])))
+    assert ref.vehicle_position[-1, 2] - ref.vehicle_position[0, 2] > 0.1  # M1's body rises
+    assert depth_error < CROSS_LIMITS["depth"], depth_error
+    for end in (0, -1):
+        rel = np.abs(res.tension[k, end] - ref.tension[:, end]) / np.abs(ref.tension[:, end])
+        assert float(np.max(rel)) < CROSS_LIMITS["tension"], (end, float(np.max(rel)))
+
+
+@pytest.mark.parametrize("method", [m for m in ALL_METHODS if m != "shooting"])
+def test_depth_hold_thrust_against_m1(method, case_a):
+    """Depth-holding case A: the vertical thrust at the end within 5 % of M1's (and the depth held)."""
+    sc, ref = case_a("paper_acceleration_depth_hold")
+    res = run(sc, method)
+    k = _at_common_times(res, ref)
+    window = ref.time >= ref.time[-1] - 2.0  # the last 2 s: the thrust is sampled every 0.1 s
+    want = float(np.mean(ref.thrust[window, 2]))
+    got = float(np.mean(res.thrust[k][window, 2]))
+    assert abs(want) > 1.0  # M1 needs a vertical thrust to hold the depth
+    assert abs(got - want) < CROSS_LIMITS["thrust"] * abs(want), (got, want)
+    assert float(np.max(np.abs(res.vehicle_position[:, 2] - res.vehicle_position[0, 2]))) < 0.05
