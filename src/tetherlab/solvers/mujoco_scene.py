@@ -426,7 +426,15 @@ def solve(scenario: Scenario, *, variant: str | None = None, options: dict[str, 
         "notes": "added mass lumped isotropically into vertex masses; twist reference frames re-initialised at rebuilds",
         "wall_time_total_s": _time.perf_counter() - wall0,
     }
-    return rec.build(meta, stats)
+    result = rec.build(meta, stats)
+    if scene.coupling is not None:
+        from tetherlab.result import lower_end_force
+
+        # the body's own tether force against the end segment's (the other methods' F(0))
+        result.meta["tether_force_on_vehicle"] = "M a - F_ext - F_thr, a = MuJoCo's qacc around each output"
+        result.meta["tether_force_vs_end_segment_N"] = float(np.max(np.linalg.norm(
+            result.tether_force_on_vehicle - lower_end_force(result), axis=1)))
+    return result
 
 
 METHOD = MethodSpec(
