@@ -34,7 +34,6 @@ by 24.7 N, so that body starts to rise at t_start (docs/vehicle.md: use a pre-ru
 
 from __future__ import annotations
 
-import math
 from typing import TYPE_CHECKING, Any
 
 import numba
@@ -202,9 +201,10 @@ class LumpedBody:
         self.t_start = float(model.scenario.t_start)
         model.r[0] = start.position
         model.v[0] = start.velocity
-        dt_sim = float(model.scenario.simulation.dt)
+        from tetherlab.solvers.lumped import output_step
+
         #: the RK4 step, s: the largest ≤ the method's step that fits [simulation] dt a whole number of times
-        self.dt = dt_sim / max(1, math.ceil(dt_sim / model.settings.dt - 1e-9))
+        self.dt = output_step(model.scenario, model.settings.dt)
 
     def meta(self) -> dict[str, Any]:
         """What the Result's ``meta`` says about the body's start (N, world)."""

@@ -21,6 +21,10 @@ relaxed with the ends held before the run starts at ``scenario.t_start`` (a Newt
 the discrete statics, :mod:`._lumped_relax`; kinetic-damping dynamic relaxation where Newton
 does not converge); a pre-run is simulated as motion.
 
+A ``[lower_end] kind = "body"`` vehicle (issue #12) rides on node 0: the node moves with the
+body's equation (:mod:`tetherlab.vehicle`) with the half segment lumped onto it, in a compiled
+step loop of its own; see :mod:`._lumped_body` (static start, thrust, the recorded force).
+
 Torsion is not a degree of freedom: M_t = GJ (γ_v − γ_w)/ℓ is reported quasi-statically
 (flagged in ``meta["torsion"]``). Shears come from the moments, F⊥ = t × M'/(1+ε) (§2.7),
 except at the two ends, where the force is the discrete reaction of the end node.
@@ -52,9 +56,8 @@ from tetherlab.scenario import Scenario, ScenarioError
 from tetherlab.solvers import MethodSpec, Option, SolverError, validate_options
 from tetherlab.solvers import _lumped_kernels as K
 from tetherlab.solvers import _lumped_relax as relaxation
-from tetherlab.solvers._lumped_relax import COMPRESSION_TOL, initial_static_state  # noqa: F401 (public names)
+from tetherlab.solvers._lumped_relax import initial_static_state
 from tetherlab.solvers._lumped_body import LumpedBody
-from tetherlab.statics import StaticsError, static_state
 
 FloatArray = NDArray[np.float64]
 log = logging.getLogger(__name__)
@@ -199,8 +202,9 @@ def resolve_settings(scenario: Scenario, variant: str | None, options: dict[str,
 
 def output_step(scenario: Scenario, dt: float) -> float:
     """The RK4 step actually used, s: the largest ≤ ``dt`` that fits a whole number of times
-    into the output interval (each interval is one compiled call of equal steps)."""
-    interval = float(scenario.simulation.output_interval)
+    into the output interval (each interval is one compiled call of equal steps); for a body,
+    into ``[simulation] dt`` (so that every controller sample instant is a step boundary)."""
+    interval = float(scenario.simulation.dt if scenario.lower_end_body else scenario.simulation.output_interval)
     return interval / max(1, math.ceil(interval / dt - 1e-9))
 
 
@@ -210,7 +214,8 @@ def time_step(scenario: Scenario, variant: str = "like-for-like", options: dict[
     The method's own stability rule (physics.md §4): Δt = safety × 2.8/ω_max with
     ω_max = max((2/l)√(EA/m), 2ζ(2/l)√(EA/m), (4/l²)√(EI/m)) and l = l0 (l0/√2 with pay-out),
     or the requested ``dt`` when it is below that limit; then shortened to fit the output
-    interval a whole number of times. ``[simulation] dt`` is not used.
+    interval a whole number of times. ``[simulation] dt`` is not used, except for a body lower
+    end: the step then fits ``[simulation] dt`` (the controller's clock).
 
     Raises
     ------
@@ -223,8 +228,9 @@ def time_step(scenario: Scenario, variant: str = "like-for-like", options: dict[
     src = "requested dt" if options is not None and options.get("dt") is not None else f"{st.safety:g} × stability limit"
     rule = (f"own RK4 stability rule: {src} {st.dt:.4g} s (limit 2.8/ω_max = {st.dt_limit:.4g} s, "
             f"ω_max = {st.omega_max:.4g} rad/s from EA = {st.EA:.4g} N, ζ = {st.damping_ratio:g}, "
-            f"EI = {st.EI:.4g} N·m², l = {le}, l0 = {st.l0:.4g} m), fitted to the output interval: "
-            f"{used:.6g} s; [simulation] dt not used")
+            f"EI = {st.EI:.4g} N·m², l = {le}, l0 = {st.l0:.4g} m), fitted to the "
+            + ("[simulation] dt (the body's controller clock)" if scenario.lower_end_body else "output interval")
+            + f": {used:.6g} s" + ("" if scenario.lower_end_body else "; [simulation] dt not used"))
     return used, rule
 
 
