@@ -366,7 +366,9 @@ def vehicle_figure(
     """One vehicle figure (:data:`VEHICLE_FIGURES` ``kind``) against time, one curve per method.
 
     The depth figure gets a second panel with z − z_ref of every method when a reference with a
-    vehicle position is given (the curves of z alone lie within millimetres of each other).
+    vehicle position is given (the curves of z alone lie within millimetres of each other); its
+    axis is symmetric-log (linear within the smallest method's largest |Δz|) when the methods'
+    largest |Δz| differ by more than 100×.
 
     Parameters
     ----------
@@ -400,8 +402,14 @@ def vehicle_figure(
         ax.grid(alpha=0.3)
     if diff:
         ax = axes[-1]
+        spans = []
         for res, c in zip(results, colors):
-            ax.plot(res.time, res.vehicle_position[:, 2] - np.interp(res.time, ref_t, np.asarray(ref_v)[:, 2]), color=c, lw=1.2)
+            dz = res.vehicle_position[:, 2] - np.interp(res.time, ref_t, np.asarray(ref_v)[:, 2])
+            ax.plot(res.time, dz, color=c, lw=1.2)
+            spans.append(float(np.max(np.abs(dz))))
+        small = [x for x in spans if x > 1e-9]
+        if small and max(small) > 100.0 * min(small):  # millimetres beside metres: both visible
+            ax.set_yscale("symlog", linthresh=min(small))
         ax.axhline(0.0, color="k", lw=0.6)
         ax.set_ylabel("z − z of the reference (m)")
         ax.grid(alpha=0.3)
