@@ -606,3 +606,19 @@ def test_immovable_body_is_a_pinned_lower_end(tmp_path):
     res = run(sc, "lumped", variant="published")
     assert float(np.max(np.abs(res.vehicle_position - res.vehicle_position[0]))) < 1e-9
     assert float(np.max(np.abs(res.vehicle_velocity))) < 1e-9
+
+
+@pytest.mark.parametrize("name", ["paper_acceleration_free_depth", "paper_acceleration_depth_hold", "vehicle_drop"])
+def test_shipped_body_scenarios_run_in_both_variants(load_named, name):
+    """Both variants solve the three shipped body scenarios (shortened, coarse) and record the
+    four vehicle series at every output, starting at rest at [lower_end] position."""
+    sc = load_named(name).override({"simulation": {"duration": 0.5}})
+    opts = {"segments": 10} if name == "vehicle_drop" else SHORT_PAPER_OPTIONS
+    for variant in ("like-for-like", "published"):
+        res = run(sc, "lumped", variant=variant, options=opts)
+        for field in ("vehicle_position", "vehicle_velocity", "thrust", "tether_force_on_vehicle"):
+            series = getattr(res, field)
+            assert series.shape == (res.time.size, 3) and np.all(np.isfinite(series)), field
+        np.testing.assert_array_equal(res.vehicle_position[0], sc.lower_end.position)
+        np.testing.assert_array_equal(res.vehicle_velocity[0], 0.0)
+        assert "thrust" not in res.not_modelled
