@@ -471,3 +471,23 @@ def test_clamped_body_turns_with_its_prescribed_roll(tmp_path: Path) -> None:
     assert np.max(np.abs(r.twist[:, 0] - roll)) < ROLL_TOL * math.radians(30.0)
     assert np.linalg.norm(r.vehicle_position[0] - np.asarray(sc.lower_end.position)) < BODY_START_TOL
     assert r.vehicle_position[-1, 2] < r.vehicle_position[0, 2] - 0.1   # it sinks
+
+
+def test_a_body_scene_stepped_without_settling_lets_go_and_runs_its_controller() -> None:
+    """What the renderer and the viewer do (``TetherScene.step`` alone): the body is released at its
+    first step, and the controller's clock is vehicle.is_sample_instant's on the MuJoCo step times."""
+    from tetherlab import vehicle
+
+    sc = load_scenario(SCENARIOS / "paper_acceleration_depth_hold.toml")
+    scene = ms.TetherScene(sc, {"vertices": 11})
+    cp = scene.coupling
+    assert cp is not None and not cp.released
+    grid = sc.t_start + scene.dt * np.arange(1, 400)
+    assert [cp.is_sample(float(t)) for t in grid] == [bool(vehicle.is_sample_instant(cp.b, sc.t_start, float(t)))
+                                                     for t in grid]
+    thrust0 = cp.thrust.copy()
+    with ms.passive_callback(scene.callback):
+        for t in grid[:40]:
+            scene.step(float(t))
+    assert cp.released and scene.data.eq_active[scene.hold_id] == 0
+    assert not np.array_equal(cp.thrust, thrust0)   # updated at t_start + 0.1 s and 0.2 s

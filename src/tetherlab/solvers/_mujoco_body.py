@@ -172,12 +172,11 @@ class BodyCoupling:
         arm = np.diag(self._M).copy() - self.b.mass
         return BodyBuild(mass=mass, armature=arm, start=self.start.copy(), ball=clamped, hold_solref=hold_solref)
 
-    def sample_flags(self, t_step: FloatArray) -> NDArray[np.bool_]:
-        """Which step times are controller sample instants (the first, t_start, is done by body_start)."""
-        flags = np.array([vehicle.is_sample_instant(self.b, self.t_start, float(t)) for t in t_step])
-        if flags.size:
-            flags[0] = False
-        return flags
+    def is_sample(self, t: float) -> bool:
+        """:func:`vehicle.is_sample_instant` (the same arithmetic, in Python: no compiled call per
+        step), False at t_start (done by body_start)."""
+        k = (t - self.t_start) / self.b.sample_time
+        return k > 0.5 and abs(k - round(k)) <= 1e-9 * max(1.0, abs(k))
 
     def update_controller(self, t: float, pos: FloatArray, vel: FloatArray, ref_pos: FloatArray,
                           ref_vel: FloatArray) -> None:
@@ -234,6 +233,20 @@ class BodySceneMixin:
         if self.coupling is not None:
             self.coupling.released = True
             self.data.eq_active[self.hold_id] = 0
+
+    def _body_before_step(self) -> None:
+        """Let a still-held body go at rest (a caller that steps without settling: render, viewer)."""
+        if not self.coupling.released:
+            self.release()
+            self.stop_body()
+
+    def _body_after_step(self, t: float) -> None:
+        """At a controller sample instant t: :func:`vehicle.controller_update` from the state at t."""
+        cp = self.coupling
+        if cp.is_sample(t):
+            pos, vel = self.body_state()
+            ref_pos, ref_vel = vehicle.reference_track(self.sc, np.array([t]))
+            cp.update_controller(t, pos, vel, ref_pos[0], ref_vel[0])
 
     def stop_body(self) -> None:
         """Zero the body's velocity (it starts at rest at t_start)."""

@@ -595,7 +595,13 @@ class TetherScene(BodySceneMixin):
             Keep the ends and ℓ where they are (settling).
         length, length_rate : float, optional
             ℓ(t_next) and dℓ/dt there, when the caller has them (the scenario's law otherwise).
+
+        A body scenario's controller runs here, after the step to a sample instant (and a body
+        still held, by a caller that did not settle it, is let go at its first step).
         """
+        body = self.coupling is not None and not hold
+        if body:
+            self._body_before_step()
         if hold or length is None or length_rate is None or not self._fast_path_ready():
             self.prepare_step(t_next, hold=hold, length=length, length_rate=length_rate)
             self.settling = hold
@@ -604,8 +610,10 @@ class TetherScene(BodySceneMixin):
             finally:
                 self.settling = False
             self.finish_step(t_next, hold=hold)
-            return
-        self._step_compiled(t_next, float(length), float(length_rate))
+        else:
+            self._step_compiled(t_next, float(length), float(length_rate))
+        if body:
+            self._body_after_step(t_next)
 
     def _fast_path_ready(self) -> bool:
         """The compiled step applies: the tension filter runs and matches the edges."""

@@ -279,17 +279,13 @@ def _record_body(rec: ResultRecorder, scene: TetherScene, t: float, a_before: Fl
 
 def _march_body(scene: TetherScene, rec: ResultRecorder, out_times: FloatArray, t0: float, n_steps: int,
                 bar: Any) -> float:
-    """:func:`_march` for a body scenario: the controller at its sample instants, the vehicle series.
+    """:func:`_march` for a body scenario (the controller runs in :meth:`TetherScene.step`): the vehicle series.
 
     Returns
     -------
     float
         Largest numerical edge strain.
     """
-    from tetherlab.vehicle import reference_track
-
-    cp = scene.coupling
-    assert cp is not None
     dt = scene.dt
     max_strain = 0.0
     k_out = 0
@@ -301,8 +297,6 @@ def _march_body(scene: TetherScene, rec: ResultRecorder, out_times: FloatArray, 
     # rest-length lead by h ℓ̇ and trip the strain guard)
     ell, rate = motion.length(t_step), motion.length_rate(t_step - 0.5 * dt)
     ell_m, rate_m = motion.length(t_meas), motion.length_rate(t_meas - 0.5 * dt)
-    ref_pos, ref_vel = reference_track(scene.sc, t_step)
-    sample = cp.sample_flags(t_step)
     scene.release()
     if out_times.size and abs(out_times[0] - t0) < 0.5 * dt:
         _record_body(rec, scene, float(out_times[0]), None, float(t_meas[0]), float(ell_m[0]), float(rate_m[0]))
@@ -314,10 +308,7 @@ def _march_body(scene: TetherScene, rec: ResultRecorder, out_times: FloatArray, 
         scene.step(t, length=float(ell[k]), length_rate=float(rate[k]))
         if bar is not None:
             bar.update(1)
-        max_strain = max(max_strain, _check_step(scene, t, k))
-        if sample[k]:
-            pos, vel = scene.body_state()
-            cp.update_controller(t, pos, vel, ref_pos[k], ref_vel[k])
+        max_strain = max(max_strain, _check_step(scene, t, k))   # the controller ran in step()
         while k_out < out_times.size and out_times[k_out] <= t + 0.5 * dt:
             if k == n_steps:
                 _record_body(rec, scene, float(out_times[k_out]), scene.body_acceleration(), t + dt,
