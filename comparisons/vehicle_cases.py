@@ -68,8 +68,10 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("out", type=Path, help="output folder (one sub-folder per case)")
     ap.add_argument("--cases", default=",".join(CASES), help=f"comma-separated, default {','.join(CASES)}")
-    ap.add_argument("--methods", default=None, help="comma-separated, among the methods with a body model (default: all of them)")
-    ap.add_argument("--reference", default=None, help="as tetherlab compare --reference (default: shooting if it supports a body, else none)")
+    ap.add_argument("--methods", default=None,
+                    help="comma-separated, among the methods with a body model (default: all of them)")
+    ap.add_argument("--reference", default=None,
+                    help="as tetherlab compare --reference (default: shooting if it supports a body, else none)")
     ap.add_argument("--serial", action="store_true", help="run the methods in this process, one after the other")
     args = ap.parse_args(argv)
     cases = [c.strip() for c in args.cases.split(",") if c.strip()]
@@ -87,8 +89,9 @@ def main(argv: list[str] | None = None) -> int:
         print("none of the methods asked for has a body model: nothing to compare, nothing written", flush=True)
         return 0
     if not methods:
-        print("no method supports a body yet (MethodSpec.supports_body is False for "
-              f"{', '.join(solvers.available_methods()) or 'every method'}): nothing to compare, nothing written", flush=True)
+        names = ", ".join(solvers.available_methods()) or "every method"
+        print(f"no method supports a body yet (MethodSpec.supports_body is False for {names}): "
+              "nothing to compare, nothing written", flush=True)
         return 0
     reference = args.reference or default_reference(methods)
     print(f"methods with a body model: {', '.join(methods)}; reference: {reference}", flush=True)
@@ -102,7 +105,8 @@ def main(argv: list[str] | None = None) -> int:
         report += [f"## {case}", ""] + [f"* {r.label}: {'ok' if r.ok else 'FAILED: ' + str(r.error)}" for r in cmp.runs]
         report.append(vehicle_markdown(vehicle_rows(cmp)))
         if case == PAPER_CASE and good:
-            report += ["", "Paper case A (physics.md §7.2 A) beside the free-depth case: changes from t = 0 to the last output time", "",
+            report += ["", "Paper case A (physics.md §7.2 A) beside the free-depth case: changes from t = 0 "
+                       "to the last output time", "",
                        paper_case_markdown(paper_case_rows([r.result for r in good], [r.label for r in good]))]
         for fig in FIGURES:
             if fig in cmp.files:

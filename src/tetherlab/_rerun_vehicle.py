@@ -113,8 +113,8 @@ def log_track(rec: Any, scenario: Scenario, time: FloatArray) -> None:
         return
     pos = np.atleast_2d(scenario.motion.vehicle_position(np.asarray(time, dtype=float)))
     label = "reference track" if getattr(scenario, "lower_end_body", False) else "ROV"
-    rec.log("/rov/body", rr.Boxes3D(half_sizes=[0.5 * body_size(scenario)], colors=[[*_TRACK_RGB, 90 if label != "ROV" else 255]],
-                                    labels=[label]), static=True)
+    rgba = [*_TRACK_RGB, 255 if label == "ROV" else 90]
+    rec.log("/rov/body", rr.Boxes3D(half_sizes=[0.5 * body_size(scenario)], colors=[rgba], labels=[label]), static=True)
     rr.send_columns("/rov", indexes=[rr.TimeColumn(TIMELINE, duration=time)],
                     columns=rr.Transform3D.columns(translation=pos), recording=rec)
 
@@ -143,26 +143,30 @@ def log_vehicles(rec: Any, scenario: Scenario, results: Sequence[Result], labels
         res, lab, title, color = results[k], labels[k], titles[k], list(colors[k])
         times = [rr.TimeColumn(TIMELINE, duration=res.time)]
         centre = res.vehicle_position
-        rec.log(f"/vehicle/{lab}/body", rr.Boxes3D.from_fields(half_sizes=[half], colors=[color], labels=[title]), static=True)
-        rr.send_columns(f"/vehicle/{lab}/body", indexes=times,
-                        columns=rr.Boxes3D.columns(centers=centre, quaternions=attitude_quaternions(scenario, res.time)),
-                        recording=rec)
-        for name, part, rgb in (("tether_force_on_vehicle", "tether_pull", color), ("thrust", "thrust", list(_light(color)))):
+        body = f"/vehicle/{lab}/body"
+        rec.log(body, rr.Boxes3D.from_fields(half_sizes=[half], colors=[color], labels=[title]), static=True)
+        quats = attitude_quaternions(scenario, res.time)
+        cols = rr.Boxes3D.columns(centers=centre, quaternions=quats)
+        rr.send_columns(body, indexes=times, columns=cols, recording=rec)
+        arrows = (("tether_force_on_vehicle", "tether_pull", color), ("thrust", "thrust", list(_light(color))))
+        for name, part, rgb in arrows:
             if not _modelled(res, name):
                 continue
-            rec.log(f"/vehicle/{lab}/{part}", rr.Arrows3D.from_fields(colors=[rgb], radii=[rr.Radius.ui_points(2.0)]), static=True)
-            rr.send_columns(f"/vehicle/{lab}/{part}", indexes=times,
-                            columns=rr.Arrows3D.columns(origins=centre, vectors=scale * getattr(res, name)), recording=rec)
+            entity = f"/vehicle/{lab}/{part}"
+            rec.log(entity, rr.Arrows3D.from_fields(colors=[rgb], radii=[rr.Radius.ui_points(2.0)]), static=True)
+            cols = rr.Arrows3D.columns(origins=centre, vectors=scale * getattr(res, name))
+            rr.send_columns(entity, indexes=times, columns=cols, recording=rec)
         for q, (_view, name, fn) in SCALARS.items():
             if _modelled(res, name):
                 _log_scalar(rec, f"/vehicle_series/{q}/{lab}", res.time, fn(getattr(res, name)), color, title)
         if reference is not None and reference is not res and reference.has_vehicle_series():
             z_ref = np.interp(res.time, reference.time, reference.vehicle_position[:, 2], left=np.nan, right=np.nan)
             _log_scalar(rec, f"/vehicle_series/dz/{lab}", res.time, res.vehicle_position[:, 2] - z_ref, color, title)
-    note = ("## The vehicle\n\nPer method: the body as a box (its size, at its position and attitude) in the method's "
-            "colour; the tether's pull on it (`tether_force_on_vehicle`) as an arrow from its centre in that colour, the "
-            f"thrust as an arrow in the lightened colour. Arrow scale: **1 m = {1.0 / scale:.4g} N** (the largest force "
-            f"is drawn {arrow_length(scenario, scene_size):.3g} m long).\n" if scale > 0 else
+    note = ("## The vehicle\n\nPer method: the body as a box (its size, at its position and attitude) in the "
+            "method's colour; the tether's pull on it (`tether_force_on_vehicle`) as an arrow from its centre in "
+            "that colour, the thrust as an arrow in the lightened colour. Arrow scale: "
+            f"**1 m = {1.0 / scale:.4g} N** (the largest force is drawn {arrow_length(scenario, scene_size):.3g} m "
+            "long).\n" if scale > 0 else
             "## The vehicle\n\nNo force to draw (every pull and thrust is zero or not modelled).\n")
     rec.log("/vehicle_series/note", rr.TextDocument(note, media_type=rr.MediaType.MARKDOWN), static=True)
 
@@ -179,6 +183,7 @@ def vehicle_tab(scenario: Scenario, results: Sequence[Result], reference: Result
     views = [rrb.TimeSeriesView(origin=f"/vehicle_series/{q}", name=view)
              for q, (view, name, _fn) in SCALARS.items() if any(_modelled(r, name) for r in drawn)]
     if reference is not None and reference.has_vehicle_series() and any(r is not reference for r in drawn):
-        views.insert(1, rrb.TimeSeriesView(origin="/vehicle_series/dz", name=f"vehicle z − z of {reference_name} [m]"))
+        name = f"vehicle z − z of {reference_name} [m]"
+        views.insert(1, rrb.TimeSeriesView(origin="/vehicle_series/dz", name=name))
     views.append(rrb.TextDocumentView(origin="/vehicle_series/note", name="vehicle: arrows"))
     return rrb.Vertical(*views, name="vehicle")

@@ -196,9 +196,9 @@ def closed_form_reference(scenario: Scenario, time: FloatArray | None = None, si
     eps = 1e-9 * max(1.0, float(np.max(np.abs(time)))) if time.size else 0.0
     valid = (time >= lo - eps) & (time <= hi + eps)
     vehicle = _closed_form_vehicle(ref, scenario.motion.length(time), position)
+    scalars = {k: float(v) for k, v in ref.scalars.items()}
     return Reference(name=f"closed form: {ref.description}", kind="closed_form", time=time, sigma=sigma, fields=fields,
-                     position=position, valid=valid, average=True, scalars={k: float(v) for k, v in ref.scalars.items()},
-                     vehicle=vehicle)
+                     position=position, valid=valid, average=True, scalars=scalars, vehicle=vehicle)
 
 
 #: step of the one-sided tangent of a closed form's shape at s = 0, share of ℓ
@@ -234,10 +234,10 @@ def result_reference(result: Result, time: FloatArray | None = None, sigma: Floa
     fields["force_magnitude"] = r.force_magnitude()
     stats = _stats_dict(result)
     dt = stats.get("dt", result.meta.get("settings", {}).get("dt", float("nan")))
-    vehicle = {n: getattr(r, n) for n in VEHICLE_FIELDS if n not in r.not_modelled and not np.all(np.isnan(getattr(r, n)))}
+    vehicle = {n: getattr(r, n) for n in VEHICLE_FIELDS if _has(r, n)}
+    scalars = {"dt": float(dt), "wall_time_s": float(result.meta.get("wall_time_s", float("nan")))}
     return Reference(name=name or f"method {result.method}", kind=kind, time=r.time, sigma=r.sigma, fields=fields,
-                     position=r.position, scalars={"dt": float(dt), "wall_time_s": float(result.meta.get("wall_time_s", float("nan")))},
-                     vehicle=vehicle)
+                     position=r.position, scalars=scalars, vehicle=vehicle)
 
 
 # ---------------------------------------------------------------------------------------
@@ -589,7 +589,8 @@ def score(result: Result, reference: Reference, tolerance: float = float("nan"))
     err = end_tension_error(T, Tr)
     within = bool(err <= tolerance) if reference.closed_form and math.isfinite(tolerance) else None
     return Score(tension_error=err, shape_error=shape, tension_max=float(np.max(np.abs(d))),
-                 tension_rms=float(np.sqrt(np.mean(d**2))), tolerance=tolerance, within=within, **vehicle_scores(r, reference))
+                 tension_rms=float(np.sqrt(np.mean(d**2))), tolerance=tolerance, within=within,
+                 **vehicle_scores(r, reference))
 
 
 def pairwise_differences(results: Mapping[str, Result], rms: bool = False) -> dict[tuple[str, str], float]:

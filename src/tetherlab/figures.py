@@ -142,7 +142,8 @@ def paper_figures(result: Result, out_dir: str | Path, *, snapshots: int = 6) ->
     paths.append(save_figure(fig, out_dir / f"{stem}_shapes.png"))
     if result.has_vehicle_series() and _modelled(result, "thrust"):  # a body: its depth, pull and thrust too
         title = f"{result.meta.get('scenario', '')}, {result.method}"
-        paths += [vehicle_figure([result], kind, out_dir / f"{stem}_{kind}.png", title=title) for kind in VEHICLE_FIGURES]
+        paths += [vehicle_figure([result], kind, out_dir / f"{stem}_{kind}.png", title=title)
+                  for kind in VEHICLE_FIGURES]
     return paths
 
 
@@ -435,7 +436,8 @@ def vehicle_figures(
         ``vehicle_depth``, ``vehicle_pull``, ``vehicle_thrust`` -> the PNG written.
     """
     out = Path(out_dir)
-    return {kind: vehicle_figure(results, kind, out / f"{kind}.png", reference=reference, title=title) for kind in VEHICLE_FIGURES}
+    return {kind: vehicle_figure(results, kind, out / f"{kind}.png", reference=reference, title=title)
+            for kind in VEHICLE_FIGURES}
 
 
 # ---------------------------------------------------------------------------------------

@@ -267,7 +267,8 @@ def write_recording(
                 axes.log_profile(rec, res, label, method_color(k))
             _vehicle.log_track(rec, scenario, results[0].time)
             _vehicle.log_vehicles(rec, scenario, results, labels, [method_title(r) for r in results],
-                                  [method_color(k) for k in range(len(results))], scene.size, ref.result if ref else None)
+                                  [method_color(k) for k in range(len(results))], scene.size,
+                                  ref.result if ref else None)
             rec.flush()
         finally:
             rec.disconnect()

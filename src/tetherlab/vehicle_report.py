@@ -86,7 +86,8 @@ def summary_of(position: FloatArray, pull: FloatArray, thrust: FloatArray | None
         return out | {k: None for k in keys}
     fz = thrust[:, 2]
     fh = np.hypot(thrust[:, 0], thrust[:, 1])
-    return out | dict(zip(keys, (float(fz[-1]), float(fz[int(np.argmax(np.abs(fz)))]), float(fh[-1]), float(np.max(fh)))))
+    values = (float(fz[-1]), float(fz[int(np.argmax(np.abs(fz)))]), float(fh[-1]), float(np.max(fh)))
+    return out | dict(zip(keys, values))
 
 
 def vehicle_summary(res: Result) -> dict[str, float | None]:
@@ -117,9 +118,11 @@ def vehicle_rows(cmp: Any) -> list[dict[str, Any]]:
             row[key] = None if val is None or not np.isfinite(val) else float(val)
         rows.append(row)
     ref = cmp.reference
-    if rows and ref is not None and ref.kind != "method" and {"vehicle_position", "tether_force_on_vehicle"} <= set(ref.vehicle):
-        rows.append({"method": "reference", **summary_of(ref.vehicle["vehicle_position"], ref.vehicle["tether_force_on_vehicle"],
-                                                         ref.vehicle.get("thrust"))} | {k: None for k in errors})
+    wanted = {"vehicle_position", "tether_force_on_vehicle"}
+    if rows and ref is not None and ref.kind != "method" and wanted <= set(ref.vehicle):
+        v = ref.vehicle
+        summary = summary_of(v["vehicle_position"], v["tether_force_on_vehicle"], v.get("thrust"))
+        rows.append({"method": "reference", **summary} | {k: None for k in errors})
     return rows
 
 
@@ -130,9 +133,9 @@ def vehicle_markdown(rows: Sequence[Mapping[str, Any]]) -> str:
     head = ["method"] + [h for _, h in SUMMARY_COLUMNS] + [h for _, h, _ in ERROR_COLUMNS]
     body = [[row["method"]] + [fmt(row.get(k)) for k in SUMMARY_KEYS]
             + [percent(row.get(k)) if rel else fmt(row.get(k)) for k, _, rel in ERROR_COLUMNS] for row in rows]
-    note = ("\nVehicle (lower end, world frame, z up: z < 0 under water; pull = the magnitude of tether_force_on_vehicle, "
-            "F_z its vertical part; thrust F_h = √(F_x² + F_y²); Δr_v, Δz_v = distance and depth difference to the reference; "
-            "— = not modelled or no reference)\n\n")
+    note = ("\nVehicle (lower end, world frame, z up: z < 0 under water; pull = the magnitude of "
+            "tether_force_on_vehicle, F_z its vertical part; thrust F_h = √(F_x² + F_y²); Δr_v, Δz_v = distance "
+            "and depth difference to the reference; — = not modelled or no reference)\n\n")
     return note + markdown_table(head, body)
 
 
@@ -154,5 +157,6 @@ def paper_case_rows(results: Sequence[Result], labels: Sequence[str] | None = No
 def paper_case_markdown(rows: Sequence[Mapping[str, Any]]) -> str:
     """The paper's case-A numbers beside each row of :func:`paper_case_rows` (one column each)."""
     head = ["quantity", "paper (§7.2 A)"] + [f"{r['method']} (t = {fmt(r['t_end_s'])} s)" for r in rows]
-    body = [[f"{label} ({unit})", fmt(val)] + [fmt(r.get(key)) for r in rows] for key, (label, val, unit) in PAPER_CASE_A.items()]
+    body = [[f"{label} ({unit})", fmt(val)] + [fmt(r.get(key)) for r in rows]
+            for key, (label, val, unit) in PAPER_CASE_A.items()]
     return markdown_table(head, body)
