@@ -29,7 +29,7 @@ the cable's end twist as for a prescribed vehicle, through a ball joint reset ev
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import mujoco
 
@@ -204,7 +204,7 @@ class BodySceneMixin:
 
     coupling: BodyCoupling | None
 
-    def _body_build(self) -> Any:
+    def _body_build(self) -> BodyBuild | None:
         """The builder's body numbers (None without a body): m + the held vertices' cable mass."""
         if self.coupling is None:
             return None
