@@ -466,17 +466,22 @@ def test_fig9_shooting_on_tank_pinned():
     assert np.all(err[1:] <= FIG9_TOLERANCE), tab.markdown()
 
 
-def test_compare_refuses_a_body_scenario_no_method_can_solve_before_solving(tmp_path, capsys):
-    """A body lower end that no planned method models is one line and exit 2, nothing solved or written."""
+def test_compare_refuses_a_body_scenario_no_method_can_solve_before_solving(tmp_path, capsys, monkeypatch):
+    """A body lower end that no planned method models is one line and exit 2, nothing solved or written.
+
+    Every shipped method models a body, so M3's declaration is replaced by one without body
+    support for this test (the refusal is the contract a new method meets until it has one).
+    """
+    import dataclasses
+
     from tetherlab import cli, solvers
     from tetherlab.resources import scenario_path
 
     sc = load_scenario(scenario_path("vehicle_drop"))
-    without = [m for m in solvers.METHODS if not solvers.method_spec(m).supports_body]
-    if not without:
-        pytest.skip("every method models the body now: there is nothing left to refuse")
+    module = solvers.load_method("boxfd")
+    monkeypatch.setattr(module, "METHOD", dataclasses.replace(module.METHOD, supports_body=False))
     out = tmp_path / "out"
-    code = cli.main(["compare", str(sc.source), "--methods", ",".join(without), "--out", str(out)])
+    code = cli.main(["compare", str(sc.source), "--methods", "boxfd", "--serial", "--out", str(out)])
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2
     assert len(err) == 1 and "[lower_end] kind" in err[0] and "body" in err[0]
