@@ -565,8 +565,9 @@ def test_body_lower_state_puts_r0_where_the_body_equation_holds(flexible, bdf2):
 
 
 def test_body_run_records_the_forces_of_the_body_equation_and_the_held_thrust(load_named):
-    """The recorded thrust and tether force are those in the body's BDF equation at each step,
-    and the thrust is the controller's output from the state at the last sample instant (ZOH).
+    """The recorded tether force is the one in the body's BDF equation at each step, with the
+    thrust that acted over that step (the previous output's), and the recorded thrust is the
+    controller's held output (ZOH), the sample taken at t_n included (docs/results.md).
 
     sample_time = 2 dt, so the thrust changes every second step; outputs at every step.
     """
@@ -587,18 +588,18 @@ def test_body_run_records_the_forces_of_the_body_equation_and_the_held_thrust(lo
         vn = (al[0] * r[n] + al[1] * r[n - 1] + (al[2] * r[n - 2] if n >= 2 else 0.0)) / dt
         assert np.allclose(vn, v[n], rtol=0, atol=1e-9)
         a = (al[0] * v[n] + al[1] * v[n - 1] + (al[2] * v[n - 2] if n >= 2 else 0.0)) / dt
-        V.residual(b, lp, float(t[n]), r[n], v[n], a, thrust[n], F[n], g)
+        V.residual(b, lp, float(t[n]), r[n], v[n], a, thrust[n - 1], F[n], g)
         assert np.max(np.abs(g)) < 1e-7 * np.max(np.abs(F[n])), (t[n], g)
-    # replay the controller along the recorded states: the thrust in step n comes from the
-    # last sample instant at or before t_{n-1}
+    # replay the controller along the recorded states: the thrust at t_n comes from the last
+    # sample instant at or before t_n
     st = V.body_start(sc, static_state(sc).force[0])
     integ, held = st.integrator.copy(), st.thrust.copy()
     ref_pos, ref_vel = V.reference_track(sc, t)
     assert np.array_equal(thrust[0], held)
     for n in range(1, t.size):
-        assert np.allclose(thrust[n], held, rtol=1e-12, atol=1e-9), t[n]
         if V.is_sample_instant(b, sc.t_start, float(t[n])):
             V.controller_update(b, float(t[n]), r[n], v[n], ref_pos[n], ref_vel[n], integ, held, integ)
+        assert np.allclose(thrust[n], held, rtol=1e-12, atol=1e-9), t[n]
     assert len({tuple(np.round(x, 9)) for x in thrust[1:]}) > 3  # the controller did act
 
 

@@ -85,12 +85,14 @@ class BodyMarch:
     def series(self, tether_force: FloatArray, at_start: bool = False) -> dict[str, FloatArray]:
         """The four vehicle values at the last accepted time (``ResultRecorder.record(vehicle=…)``).
 
-        ``thrust`` is the thrust in the body's equation at that time (at t_start: the thrust of
-        the first sample period), so thrust + F_ext + F_teth = M a at every output.
+        ``thrust`` is the held controller output at that time, a sample taken at t_n included
+        (docs/results.md; at t_start the thrust of the first sample period): it acts from t_n
+        on. The thrust in the body's equation at t_n is the previous output's when t_n is a
+        sample instant (``thrust_used``).
         """
         return {
             "vehicle_position": self.r_hist[0].copy(),
             "vehicle_velocity": self.v_hist[0].copy(),
-            "thrust": (self.thrust if at_start else self.thrust_used).copy(),
+            "thrust": self.thrust.copy(),
             "tether_force_on_vehicle": np.asarray(tether_force, dtype=float).copy(),
         }
