@@ -25,11 +25,53 @@ import math
 
 import numba
 import numpy as np
+from numba import types
+from numba.extending import overload
 from numpy.typing import NDArray
 
 from tetherlab.loads import LoadParams, distributed_load, point_wet_fraction, segment_wet_fraction
 
 FloatArray = NDArray[np.float64]
+
+
+# ---------------------------------------------------------------------------------------
+# the load record as one float64 array (cheap to pass)
+# ---------------------------------------------------------------------------------------
+
+
+def load_vector(p: LoadParams) -> FloatArray:
+    """The load record's fields as one float64 array, in field order; shape (len(LoadParams._fields),).
+
+    Passing this array into a compiled kernel costs ~0.1 µs; passing the 19-field record
+    itself costs ~2 µs per call (numba unboxes every field), three calls per MuJoCo step.
+    The kernels turn it back into the record with :func:`load_record`.
+    """
+    return np.array([float(v) for v in p], dtype=np.float64)
+
+
+def load_record(p: LoadParams | FloatArray) -> LoadParams:
+    """The :class:`~tetherlab.loads.LoadParams` of a record or of its :func:`load_vector` (also in compiled code)."""
+    if isinstance(p, LoadParams):
+        return p
+    return LoadParams(*(float(v) for v in p))
+
+
+def _record_from_array() -> object:
+    # LoadParams(p[0], ..., p[n-1]) for however many fields the record has (numba builds the
+    # named tuple in nopython mode; star-arguments of an array are not supported there)
+    n = len(LoadParams._fields)
+    src = "def impl(p):\n    return LoadParams(" + ", ".join(f"p[{i}]" for i in range(n)) + ")\n"
+    namespace: dict[str, object] = {"LoadParams": LoadParams}
+    exec(src, namespace)  # noqa: S102 - generated from the record's own field count
+    return namespace["impl"]
+
+
+@overload(load_record)
+def _load_record_compiled(p):  # type: ignore[no-untyped-def]  # numba wants the impls' signature, unannotated
+    if isinstance(p, types.Array):
+        return _record_from_array()
+    return lambda p: p
+
 
 @numba.njit(cache=True)
 def _edge_kinematics(X: FloatArray, V: FloatArray, rest: FloatArray, tangent: FloatArray, velocity: FloatArray,
@@ -164,17 +206,19 @@ def vertex_state(xpos: FloatArray, xmat: FloatArray, vertex_body: NDArray[np.int
 
 
 @numba.njit(cache=True)
-def passive_loads(p: LoadParams, t: float, xpos: FloatArray, xmat: FloatArray, vertex_body: NDArray[np.int32],
-                  vertex_local: FloatArray, qvel: FloatArray, free: NDArray[np.int64], free_dof: NDArray[np.int64],
-                  held: NDArray[np.int64], held_origin: FloatArray, held_velocity: FloatArray, rest: FloatArray,
-                  damping: float, X: FloatArray, V: FloatArray, vertex_force: FloatArray, out: FloatArray) -> None:
+def passive_loads(p: LoadParams | FloatArray, t: float, xpos: FloatArray, xmat: FloatArray,
+                  vertex_body: NDArray[np.int32], vertex_local: FloatArray, qvel: FloatArray,
+                  free: NDArray[np.int64], free_dof: NDArray[np.int64], held: NDArray[np.int64],
+                  held_origin: FloatArray, held_velocity: FloatArray, rest: FloatArray, damping: float,
+                  X: FloatArray, V: FloatArray, vertex_force: FloatArray, out: FloatArray) -> None:
     """The load callback's compiled part: state, loads, and ``out[free dofs] += F``.
 
     Arguments as in :func:`vertex_state` and :func:`rod_vertex_loads`; ``X``, ``V`` and
     ``vertex_force`` (N, 3) are outputs, ``out`` (nv,) is added to (``qfrc_passive`` or
     ``qfrc_applied``). The forces on the ROV-held vertices are left to the caller
-    (``mj_applyFT`` on the ROV body).
+    (``mj_applyFT`` on the ROV body). ``p`` may be the record's :func:`load_vector`.
     """
+    p = load_record(p)
     vertex_state(xpos, xmat, vertex_body, vertex_local, qvel, free, free_dof, held, held_origin, held_velocity, X, V)
     rod_vertex_loads(p, t, X, V, rest, damping, vertex_force)
     for j in range(free.shape[0]):

@@ -16,7 +16,7 @@ from numpy.typing import NDArray
 
 from tetherlab.frames import unit
 from tetherlab.loads import LoadParams
-from tetherlab.solvers._mujoco_loads import vertex_masses
+from tetherlab.solvers._mujoco_loads import load_record, vertex_masses
 
 FloatArray = NDArray[np.float64]
 
@@ -358,10 +358,10 @@ def solver_iterations(niter: NDArray[np.int32], nisland: int) -> int:
 
 
 @numba.njit(cache=True)
-def before_step(p: LoadParams, rest: FloatArray, ev: int, can_merge: bool, filtered: FloatArray, axial: bool,
-                gain: float, length0: FloatArray, bending: FloatArray, bend_vertex: NDArray[np.int64], EI: float,
-                GJ: float, twist_edges: NDArray[np.int64], twist_body: NDArray[np.int64], body_inertia: FloatArray,
-                radius_squared: float, with_added: bool, xpos: FloatArray, xmat: FloatArray,
+def before_step(p: LoadParams | FloatArray, rest: FloatArray, ev: int, can_merge: bool, filtered: FloatArray,
+                axial: bool, gain: float, length0: FloatArray, bending: FloatArray, bend_vertex: NDArray[np.int64],
+                EI: float, GJ: float, twist_edges: NDArray[np.int64], twist_body: NDArray[np.int64],
+                body_inertia: FloatArray, radius_squared: float, with_added: bool, xpos: FloatArray, xmat: FloatArray,
                 vertex_body: NDArray[np.int32], vertex_local: FloatArray, free: NDArray[np.int64],
                 free_body: NDArray[np.int64], body_mass: FloatArray, nominal: float, frames: NDArray[np.int64],
                 left: FloatArray, work: FloatArray, ell: float, tension: FloatArray, lead: float,
@@ -374,7 +374,8 @@ def before_step(p: LoadParams, rest: FloatArray, ev: int, can_merge: bool, filte
     ``radius_squared`` = (d/2)², m²; ``frames``, ``left``, ``work`` (3, N) are work space, so that
     the compiled unit allocates nothing). The arguments that change every step come last;
     ``do_length``, ``do_rest``, ``do_masses`` select the stages (the Python path of
-    :class:`TetherScene` calls them one at a time).
+    :class:`TetherScene` calls them one at a time). ``p``: the load record or its
+    :func:`~tetherlab.solvers._mujoco_loads.load_vector` (cheaper to pass).
 
     Returns
     -------
@@ -382,6 +383,7 @@ def before_step(p: LoadParams, rest: FloatArray, ev: int, can_merge: bool, filte
         0: done. 1: the edge reached 1.5 l (split), 2: it fell below 0.5 l and may merge,
         3: it is not positive; nothing was changed then (the caller takes the general path).
     """
+    p = load_record(p)
     if do_length:
         others = numpy_sum_with(rest, frames, left) - rest[ev]
         lv = ell - others
@@ -404,9 +406,9 @@ def before_step(p: LoadParams, rest: FloatArray, ev: int, can_merge: bool, filte
 
 
 @numba.njit(cache=True)
-def after_step(p: LoadParams, rest: FloatArray, ev: int, filtered: FloatArray, axial: bool, gain: float,
-               length0: FloatArray, bending: FloatArray, bend_vertex: NDArray[np.int64], EI: float, GJ: float,
-               twist_edges: NDArray[np.int64], twist_body: NDArray[np.int64], body_inertia: FloatArray,
+def after_step(p: LoadParams | FloatArray, rest: FloatArray, ev: int, filtered: FloatArray, axial: bool,
+               gain: float, length0: FloatArray, bending: FloatArray, bend_vertex: NDArray[np.int64], EI: float,
+               GJ: float, twist_edges: NDArray[np.int64], twist_body: NDArray[np.int64], body_inertia: FloatArray,
                radius_squared: float, niter: NDArray[np.int32], eq_id: int, weld_id: int,
                nonrigid: NDArray[np.int64], impedance: FloatArray, length: FloatArray, qpos: FloatArray, dt: float,
                nisland: int, efc_type: NDArray[np.int32], efc_id: NDArray[np.int32], efc_KBIP: FloatArray,
@@ -417,7 +419,8 @@ def after_step(p: LoadParams, rest: FloatArray, ev: int, filtered: FloatArray, a
     :func:`edge_rows`, then (when ``axial``) :func:`filter_tension` and :func:`rest_lengths`
     with lead = B/(K imp)·ℓ̇ of the new reading, then :func:`step_strain` with the offset
     (dt + B/(K imp)) ℓ̇ (``length`` = ``data.flexedge_length`` of the cable). The arguments
-    that change every step come last; ``do_rest`` = False reads the rows only.
+    that change every step come last; ``do_rest`` = False reads the rows only. ``p``: the
+    load record or its :func:`~tetherlab.solvers._mujoco_loads.load_vector`.
 
     Returns
     -------
@@ -426,6 +429,7 @@ def after_step(p: LoadParams, rest: FloatArray, ev: int, filtered: FloatArray, a
     strain : float
         Largest edge strain (NaN: a non-finite state).
     """
+    p = load_record(p)
     n = solver_iterations(niter, nisland)
     edge_rows(efc_type, efc_id, efc_KBIP, efc_force, eq_id, weld_id, nonrigid, tension, impedance)
     if do_rest and axial:

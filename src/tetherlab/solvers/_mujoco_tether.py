@@ -26,9 +26,10 @@ from tetherlab.scenario import Scenario
 from tetherlab.solvers import SolverError, validate_options
 from tetherlab.solvers._mujoco_body import BodyCoupling, BodySceneMixin, body_loads
 from tetherlab.solvers._mujoco_build import CABLE, SceneSpec, build_model, initial_layout
-from tetherlab.solvers._mujoco_loads import passive_loads, vertex_state
+from tetherlab.solvers._mujoco_loads import load_vector, passive_loads, vertex_state
 from tetherlab.solvers._mujoco_options import NAME, substeps
 from tetherlab.solvers._mujoco_rod import after_step, before_step, rod_internal_loads, step_strain
+from tetherlab.solvers._mujoco_target import target_law, write_target
 from tetherlab.statics import StaticState, static_state
 
 FloatArray = NDArray[np.float64]
@@ -154,6 +155,10 @@ class TetherScene(BodySceneMixin):
             body=self._body_build(),
         )
         self.with_target = with_target and has_rov
+        self._pvec = load_vector(self.params)   # the load record as the kernels' cheap argument
+        #: the compiled target law (None: target_pose in Python) and its mocap views (per MjData)
+        self._target = target_law(scenario.motion, self._no_roll_quat) if self.with_target else None
+        self._mocap: tuple | None = None
         self.tension_edges = np.zeros(self.layout.rest.size)
         self._T_filtered: FloatArray | None = None
         self.payout_rate = 0.0      # dℓ/dt of the variable edge, m/s
@@ -414,7 +419,7 @@ class TetherScene(BodySceneMixin):
             mujoco.mj_objectVelocity(self.model, self.data, mujoco.mjtObj.mjOBJ_BODY, self.rov_id,
                                      self._rov_velocity, 0)
         # the one compiled call: vertex state, loads (tetherlab.loads.distributed_load), out[free dofs] += F
-        passive_loads(self.params, self.time, *state, c, *outputs, out)
+        passive_loads(self._pvec, self.time, *state, c, *outputs, out)
         for F_i, X_i in held:
             mujoco.mj_applyFT(m, d, F_i, self._zero3, X_i, self.rov_id, out)
         if self.external_rov_wrench is not None and self.rov_id >= 0:
@@ -547,6 +552,16 @@ class TetherScene(BodySceneMixin):
         q = np.array([math.cos(ang / 2), *(math.sin(ang / 2) * ax / self._roll_axis_norm)])
         return pos, q
 
+    def _write_target(self, t: float) -> None:
+        """The weld target (``mocap_pos``/``mocap_quat``) at the prescribed pose of time t."""
+        law, d = self._target, self.data
+        if law is None:
+            d.mocap_pos[self.mocap_id], d.mocap_quat[self.mocap_id] = self.target_pose(t)
+            return
+        if self._mocap is None or self._mocap[0] is not d:
+            self._mocap = (d, d.mocap_pos[self.mocap_id], d.mocap_quat[self.mocap_id])
+        write_target(law[0], law[1], t, law[2], self._mocap[1], self._mocap[2])
+
     def prepare_step(self, t_next: float, *, hold: bool = False, length: float | None = None,
                      length_rate: float | None = None) -> None:
         """Everything before ``mj_step``: pay-out to ℓ(t_next), the ROV target, the vertex masses.
@@ -565,9 +580,7 @@ class TetherScene(BodySceneMixin):
                 # a mocap body has no velocity, so the weld's damping resists the vehicle speed
                 # (steady lag B v / (K imp), 8 mm at 0.4 m/s with solref 0.01): lead the target
                 # by that time so that aref = −B (v − v_target) − … and the ROV is on its path
-                pos, q = self.target_pose(t_next + self._weld_lead)
-                self.data.mocap_pos[self.mocap_id] = pos
-                self.data.mocap_quat[self.mocap_id] = q
+                self._write_target(t_next + self._weld_lead)
         if self._ball_qadr >= 0:
             self.orient_body(self.time, t_next)
         self._update_masses()
@@ -636,7 +649,7 @@ class TetherScene(BodySceneMixin):
         axial = bool(self.opts["axial_elasticity"])
         ev = lay.variable_edge
         length0 = m.flexedge_length0[self.eadr:self.eadr + self.ne]
-        rod = (self.params, lay.rest, ev, filtered, axial, self._filter_gain, length0, m.flex_bending,
+        rod = (self._pvec, lay.rest, ev, filtered, axial, self._filter_gain, length0, m.flex_bending,
                self.bend_vertex, self.EI_model, self.GJ_model, self.tw_edges, self.tw_body, m.body_inertia,
                self._radius_squared)
         before = (*rod[:3], self._can_merge, *rod[3:], bool(self.opts["added_mass"]), d.xpos, d.xmat, self._vbody,
@@ -655,20 +668,18 @@ class TetherScene(BodySceneMixin):
         merge of the pay-out edge goes through :meth:`set_length` (a rebuild).
         """
         self.payout_rate = rate
-        before, _ = self._kernel_args()
+        before, after = self._kernel_args()
         code = before_step(*before, ell, self.tension_edges, self._damping_shift * rate, True, True, True)
         if code != 0:
             self.set_length(ell)             # split/merge (rebuild) or the error
         d = self.data
         if self.with_target:
-            pos, q = self.target_pose(t_next + self._weld_lead)
-            d.mocap_pos[self.mocap_id] = pos
-            d.mocap_quat[self.mocap_id] = q
+            self._write_target(t_next + self._weld_lead)
         if code != 0:
             self._update_masses()
+            _, after = self._kernel_args()   # the rebuilt model's
         if self._ball_qadr >= 0:
             self.orient_body(self.time, t_next)
-        _, after = self._kernel_args()
         mujoco.mj_step(self.model, d)
         self.mj_steps += 1
         self.time = t_next
