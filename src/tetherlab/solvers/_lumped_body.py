@@ -52,7 +52,7 @@ FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", fastmath=K._FASTMATH)
 def integrate_body(
     r: FloatArray, v: FloatArray, seg_len: FloatArray, n: int, nsteps: int, dt: float, t0: float, t_start: float,
     tab_len: FloatArray, tab_rate: FloatArray, tab_uc: FloatArray, ref_pos: FloatArray, ref_vel: FloatArray,
@@ -148,7 +148,8 @@ def _rk4_body_step(
         vs = v if stage == 0 else v1
         seg_len[n - 2] = tab_len[j] - fixed
         kv = scratch[3 + 2 * stage] if stage < 3 else scratch[8]
-        K.accelerations(rs, vs, n, seg_len, tab_rate[j], tab_uc[j], lp, par, ipar, t_top, t_bot, kv, work)
+        K._accelerations(rs, vs, n, seg_len, tab_rate[j], tab_uc[j, 0], tab_uc[j, 1], tab_uc[j, 2], lp, par, ipar,
+                         t_top, t_bot, kv, work)
         force = work[0]
         for c in range(3):
             f0[c] = force[0, c]

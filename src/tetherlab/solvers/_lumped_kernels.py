@@ -332,9 +332,21 @@ def accelerations(
     """Nodal accelerations M_i⁻¹ F_i of the free nodes (ends with prescribed motion get 0).
 
     The nodal mass matrix m Λ I + a (I − q̂q̂ᵀ) is inverted in closed form:
-    M⁻¹ f = (f·q̂) q̂ / (mΛ) + (f − (f·q̂) q̂) / (mΛ + a).
+    M⁻¹ f = (f·q̂) q̂ / (mΛ) + (f − (f·q̂) q̂) / (mΛ + a). ``work`` (:func:`make_work`) receives
+    the outputs of :func:`nodal_forces`.
     """
-    nodal_forces(r, v, n, seg_len, top_rate, uc, lp, par, ipar, t_top, t_bot, work)
+    _accelerations(r, v, n, seg_len, top_rate, uc[0], uc[1], uc[2], lp, par, ipar, t_top, t_bot, acc, work)
+
+
+@numba.njit(cache=True, inline="always", error_model="numpy", fastmath=_FASTMATH)
+def _accelerations(
+    r: FloatArray, v: FloatArray, n: int, seg_len: FloatArray, top_rate: float, ux: float, uy: float, uz: float,
+    lp: LoadParams, par: FloatArray, ipar: IntArray, t_top: FloatArray, t_bot: FloatArray, acc: FloatArray,
+    work: tuple,
+) -> None:
+    """The body of :func:`accelerations`, inlined into the RK4 stages (a compiled call per stage
+    cost ≈ 0.4 µs of argument passing and reference counting, a third of a stage at N = 20)."""
+    _nodal_forces(r, v, n, seg_len, top_rate, ux, uy, uz, lp, par, ipar, t_top, t_bot, work)
     force, mass_axial, mass_added, node_tangent = work[0], work[1], work[2], work[3]
     first = 0 if ipar[I_FREE_BOTTOM] != 0 else 1
     for c in range(3):
@@ -631,7 +643,8 @@ def _rk4_step(
                 rs[0, c] = tab_rb[j, c]
                 vs[0, c] = tab_vb[j, c]
         kv = scratch[3 + 2 * stage] if stage < 3 else scratch[8]
-        accelerations(rs, vs, n, seg_len, tab_rate[j], tab_uc[j], lp, par, ipar, t_top, t_bot, kv, work)
+        _accelerations(rs, vs, n, seg_len, tab_rate[j], tab_uc[j, 0], tab_uc[j, 1], tab_uc[j, 2], lp, par, ipar,
+                       t_top, t_bot, kv, work)
         if stage < 3:
             kr = scratch[2 + 2 * stage]
             h = 0.5 * dt if stage < 2 else dt
