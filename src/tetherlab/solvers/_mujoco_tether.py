@@ -157,7 +157,8 @@ class TetherScene(BodySceneMixin):
         self.with_target = with_target and has_rov
         self._pvec = load_vector(self.params)   # the load record as the kernels' cheap argument
         #: the compiled target law (None: target_pose in Python) and its mocap views (per MjData)
-        self._target = target_law(scenario.motion, self._no_roll_quat) if self.with_target else None
+        self._target = target_law(scenario.motion, self._no_roll_quat, self.static.lower_tangent) \
+            if self.with_target else None
         self._mocap: tuple | None = None
         self.tension_edges = np.zeros(self.layout.rest.size)
         self._T_filtered: FloatArray | None = None
@@ -787,7 +788,12 @@ class TetherScene(BodySceneMixin):
         """Distance of the ROV attachment point from the prescribed position, m (0 without ROV)."""
         if not self.layout.has_rov or self.coupling is not None:
             return 0.0
-        pos, _ = self.target_pose(self.time)
+        law = self._target
+        if law is None:
+            pos = self.target_pose(self.time)[0]
+        else:
+            pos, q = np.empty(3), np.empty(4)
+            write_target(law[0], law[1], self.time, law[2], pos, q)
         return float(np.linalg.norm(self.data.xpos[self.rov_id] - pos))
 
 
