@@ -286,6 +286,46 @@ def test_compiled_step_is_bit_identical_to_the_python_path(case: str) -> None:
         (general.mj_steps, general.newton_iterations, general.rebuilds)
 
 
+def test_compiled_target_has_the_bits_of_target_pose() -> None:
+    """The compiled weld target (one call per step) equals TetherScene.target_pose, i.e.
+    motion.vehicle_position and the roll quaternion, bit for bit: every compiled trajectory kind,
+    with and without roll, before the start, through the end of the acceleration and beyond."""
+    import dataclasses
+    from types import SimpleNamespace
+
+    from tetherlab.motion import Motion, Roll, Trajectory
+    from tetherlab.solvers._mujoco_target import target_law, write_target
+
+    base = load_scenario(SCENARIOS / "paper_acceleration.toml").motion
+    axis = np.array([0.3, -0.2, 0.9])
+    start = np.array([1.5, -27.711, -9.0])
+    trajectories = [
+        base.trajectory,
+        Trajectory("accelerate", start, -3.0, np.array([0.2, -1.0, 0.1]), 0.013, 0.37),
+        Trajectory("uniform", start, 0.5, velocity=np.array([0.1, -0.2, 0.05])),
+        Trajectory("rest", start, 0.0),
+    ]
+    rolls = [Roll(), Roll(math.radians(6.0), math.radians(90.0), 0.0), Roll(-0.07, math.inf, 2.0)]
+    times = np.concatenate([np.linspace(-5.0, 60.0, 1301), [28.4615384615, 37.0, 40.0 + 1e-12]])
+    for traj in trajectories:
+        for roll in rolls:
+            motion = dataclasses.replace(base, trajectory=traj, roll=roll)
+            no_roll = None
+            if roll.rate == 0.0:
+                no_roll = np.array([math.cos(0.0 / 2), *(math.sin(0.0 / 2) * axis / np.linalg.norm(axis))])
+            law = target_law(motion, no_roll, axis)
+            assert law is not None
+            scene = SimpleNamespace(sc=SimpleNamespace(motion=motion), _no_roll_quat=no_roll,
+                                    static=SimpleNamespace(lower_tangent=axis), _roll_axis_norm=np.linalg.norm(axis))
+            pos, quat = np.empty(3), np.empty(4)
+            for t in times:
+                want_pos, want_quat = ms.TetherScene.target_pose(scene, float(t))  # type: ignore[arg-type]
+                write_target(law[0], law[1], float(t), law[2], pos, quat)
+                assert np.array_equal(pos, want_pos) and np.array_equal(quat, want_quat), (traj.kind, roll, t)
+    table = Trajectory("table", start, 0.0, table_time=np.array([0.0, 1.0]), table_position=np.zeros((2, 3)))
+    assert target_law(dataclasses.replace(base, trajectory=table), None, axis) is None   # Python path
+
+
 def test_numpy_order_sum_has_numpy_bits() -> None:
     """The compiled pay-out sum reproduces np.sum (pairwise, 8-way unrolled) bit for bit."""
     from tetherlab.solvers._mujoco_rod import numpy_sum
