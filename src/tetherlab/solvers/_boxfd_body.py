@@ -33,8 +33,6 @@ if TYPE_CHECKING:  # pragma: no cover
 
 FloatArray = NDArray[np.float64]
 
-#: the body record passed to the kernels of a run without a body (never read: ``flg[F_BODY]`` = 0)
-NO_BODY = BodyParams(**{name: 0.0 for name in BodyParams._fields})
 
 
 @dataclass

@@ -579,8 +579,9 @@ def residual(
     prm, vec, flg : the method's numerical and boundary data (indices ``P_*``, ``V_*``, ``F_*``).
     rsc : ndarray, shape (nn·nc,)
         Row scales (the residual is returned multiplied by them).
-    bp : BodyParams
-        The body of a ``[lower_end] kind = "body"`` run (``flg[F_BODY]``; any record otherwise).
+    bp : BodyParams or None
+        The body of a ``[lower_end] kind = "body"`` run (``flg[F_BODY]``); None otherwise (a
+        separate compiled specialisation without the body's rows).
 
     Returns
     -------
@@ -634,8 +635,11 @@ def residual_core(
     else:
         _bending_cells(R, Yb, Ys, Yt, load, added, lp, static)
     _boundary_rows(R, X, Xo, fn, Vn, wet[0], lp, Pm, uc, prm, vec, flg)
-    if flg[F_BODY] == 1 and not static:
-        _body_rows(R, X, fn, Vn, Xo, fo, Vo, r_old, lp, Pm, prm, vec, bp, flex)
+    # ``bp is None`` (no body) is pruned by numba before typing: a run without a body never
+    # compiles the body's equation (tetherlab.vehicle), ~2 s of a cold start
+    if bp is not None:
+        if flg[F_BODY] == 1 and not static:
+            _body_rows(R, X, fn, Vn, Xo, fo, Vo, r_old, lp, Pm, prm, vec, bp, flex)
     for k in range(R.shape[0]):
         R[k] *= rsc[k]
     return R

@@ -304,7 +304,7 @@ def free_tip_tangent(s: float, y: np.ndarray, lp: LoadParams, par: np.ndarray, h
     return False
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _start_medium(s: float, y: np.ndarray, flex: int, lp: LoadParams, par: np.ndarray, hk: np.ndarray,
                   hc: np.ndarray, he: np.ndarray, work: np.ndarray, scratch: np.ndarray) -> int:
     """Medium at the start of an integration (1 water, 0 air); on z = 0 the side the cable heads to."""
@@ -317,7 +317,7 @@ def _start_medium(s: float, y: np.ndarray, flex: int, lp: LoadParams, par: np.nd
     return 1 if scratch[2] < 0.0 else 0
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _surface_step(s: float, y: np.ndarray, rem: float, h: float, wet: int, flex: int, lp: LoadParams,
                   par: np.ndarray, hk: np.ndarray, hc: np.ndarray, he: np.ndarray, work: np.ndarray,
                   k: np.ndarray, zn: float, ytry: np.ndarray, notab: np.ndarray) -> float:
@@ -356,7 +356,7 @@ def _surface_step(s: float, y: np.ndarray, rem: float, h: float, wet: int, flex:
     return x
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, inline="always")
 def _record_crossing(sc: float, y: np.ndarray, flex: int, record: int, cross: np.ndarray, xrec: np.ndarray) -> None:
     """Count a waterline crossing at s = sc with state y (and store it when ``record`` is 1)."""
     ny = y.shape[0]
@@ -384,8 +384,9 @@ def integrate(y0: np.ndarray, i0: int, i1: int, h: float, flex: int, lp: LoadPar
     Parameters
     ----------
     y0 : ndarray, shape (ny,)
-        State at s = i0 h. In the flexible limit, F = 0 marks a free end
-        (:func:`free_tip_tangent`).
+        State at s = i0 h. In the flexible limit a free end (F = 0) must first be given its
+        tip tangent by :func:`free_tip_tangent` (the caller does it, so that the rarely used
+        series start is not compiled into this kernel).
     lp : LoadParams
         Cable and medium (:mod:`tetherlab.loads`).
     par : ndarray, shape (N_PAR,)
@@ -422,9 +423,6 @@ def integrate(y0: np.ndarray, i0: int, i1: int, h: float, flex: int, lp: LoadPar
     cross[1] = np.nan
     cross[2] = np.nan
     cross[3] = 0.0
-    if flex == 1 and y[3] == 0.0 and y[4] == 0.0 and y[5] == 0.0:
-        if not free_tip_tangent(i0 * h, y, lp, par, hk, hc, he, work):
-            return y
     wet = _start_medium(i0 * h, y, flex, lp, par, hk, hc, he, work, ynew)
     if record == 1:
         for j in range(ny):

@@ -73,6 +73,12 @@ class _Shooter:
         buf = rec if rec is not None else np.empty((1, pb.ny))
         hk, hc, he = pb.hist
         self.shots += 1
+        if pb.flexible and y0[3] == 0.0 and y0[4] == 0.0 and y0[5] == 0.0:
+            # a free flexible tip (F = 0): the series start, outside the integration kernel
+            y0 = np.array(y0, dtype=float)
+            if not K.free_tip_tangent(i0 * pb.h, y0, pb.lp, pb.par, hk, hc, he, np.empty(24)):
+                self.cross[:] = (0.0, np.nan, np.nan, 0.0)
+                return y0
         return K.integrate(y0, i0, i1, pb.h, 1 if pb.flexible else 0, pb.lp, pb.par, hk, hc, he, pb.breaks, buf, record,
                            self.cross, self.xrec, pb.htab)
 

@@ -201,8 +201,8 @@ class _Problem:
 
     @property
     def bp(self) -> Any:
-        """The body record for the kernels (a placeholder without a body)."""
-        return B.NO_BODY if self.body is None else self.body.params
+        """The body record for the kernels; None without a body (numba then prunes the body's rows)."""
+        return None if self.body is None else self.body.params
 
     @property
     def nb0(self) -> int:
