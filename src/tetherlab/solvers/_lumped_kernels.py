@@ -226,10 +226,15 @@ def _node_loads(
         node_tangent[i, 2] = tz
         # weight, buoyancy, drag (wet share in water relative to the current, dry share in
         # still air) and added mass per unit length: the shared kernel, times Λ_i
-        wet = 1.0 if lw == lt else lw / lt  # (lw == lt: wholly wet, no division)
-        fx, fy, fz, ma = point_load(
-            lp, ux, uy, uz, wet, tx, ty, tz, v[i, 0], v[i, 1], v[i, 2], math.sqrt(1.0 + strain), 0.0, 0.0, 0.0,
-        )
+        stretch = math.sqrt(1.0 + strain)
+        if lw == lt:
+            # wholly wet (no division): the literal F = 1 lets the compiler drop the kernel's
+            # partial-submergence branches from this copy (≈ 8 ns per node per stage)
+            fx, fy, fz, ma = point_load(lp, ux, uy, uz, 1.0, tx, ty, tz, v[i, 0], v[i, 1], v[i, 2], stretch, 0.0, 0.0, 0.0)
+        else:
+            fx, fy, fz, ma = point_load(
+                lp, ux, uy, uz, lw / lt, tx, ty, tz, v[i, 0], v[i, 1], v[i, 2], stretch, 0.0, 0.0, 0.0,
+            )
         mass_axial[i] = lp.mass_per_length * lt
         mass_added[i] = ma * lt
         fx *= lt
