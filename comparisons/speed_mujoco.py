@@ -3,18 +3,21 @@
 Usage::
 
     python comparisons/speed_mujoco.py [--vertices 20 40 80 160] [--duration 10] [--dt 0.005]
-                                       [--chunk 100] [--cold] [--m1] [--dts 0.002 0.005 0.01 0.02]
-                                       [--out logs/speed_mujoco.json]
+                                       [--chunk 100] [--repeats 1] [--cold] [--m1]
+                                       [--dts 0.002 0.005 0.01 0.02] [--out logs/speed_mujoco.json]
 
 For each vertex count the scene is stepped along the scenario exactly as
-:func:`tetherlab.solvers.mujoco_scene.solve` steps it (pay-out, target, loads, rest lengths,
-strain guard, measuring and recording at the output times), in chunks of ``--chunk`` steps;
+:func:`tetherlab.solvers.mujoco_scene.solve` steps it (pay-out, target, loads with the compiled
+callback, rest lengths, strain guard, measuring and recording at the output times), in chunks
+of ``--chunk`` steps;
 after every chunk the same compiled model is stepped ``--chunk`` times by a bare ``mj_step``
 (no load callback, no bookkeeping) from a copy of the current state. The two are interleaved
 so that the machine's load drifts equally over both, and the report is their ratio
 (``full / bare``, issue #10 target 4: ≤ 1.5) with ``/proc/loadavg`` beside it, in CPU time of
 the stepping thread (robust when other jobs share the cores) and in wall time. The real-time
-factor is simulated time / full stepping time (settling excluded).
+factor is simulated time / full stepping time (settling excluded). ``--repeats R`` runs the
+whole measurement R times per vertex count (a new scene each time) and reports the median
+ratio with its range (the rows of every repeat are in the JSON).
 
 The scaling exponent (target 7) is the least-squares slope of log(full per-step cost) against
 log(mean vertex count) over the vertex counts given. ``--cold`` times a 1-s run in two fresh
@@ -26,6 +29,7 @@ MuJoCo Δt in ``--dts``, the largest relative difference of the two end tensions
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import logging
 import math
@@ -45,6 +49,7 @@ from tetherlab.result import ResultRecorder
 from tetherlab.scenario import Scenario, load_scenario
 from tetherlab.solvers import SolverError, run
 from tetherlab.solvers.mujoco_scene import TetherScene, _check_step, _settle, passive_callback, record_scene
+from tetherlab.solvers._mujoco_ccallback import compiled_loads
 
 HERE = Path(__file__).resolve().parent
 SCENARIO = HERE / "scenarios" / "paper_acceleration.toml"
@@ -96,8 +101,9 @@ def full_vs_bare(sc: Scenario, options: dict[str, Any], chunk: int) -> dict[str,
     ell_m, rate_m = motion.length(t_meas), motion.length_rate(t_meas)
     full = bare = full_wall = bare_wall = 0.0
     vertices = []
-    with passive_callback(scene.callback):
+    with passive_callback(scene.callback), contextlib.ExitStack() as stack:
         _settle(scene, t0)
+        stack.enter_context(compiled_loads(scene))   # as solve's march (bare steps: no callback at all)
         scene.forward(float(t_meas[0]), length=float(ell_m[0]), length_rate=float(rate_m[0]))
         k_out = 0
         k = 1
@@ -177,6 +183,7 @@ def main() -> int:
     ap.add_argument("--duration", type=float, default=10.0)
     ap.add_argument("--dt", type=float, default=0.005)
     ap.add_argument("--chunk", type=int, default=100)
+    ap.add_argument("--repeats", type=int, default=1)
     ap.add_argument("--cold", action="store_true")
     ap.add_argument("--m1", action="store_true")
     ap.add_argument("--dts", type=float, nargs="+", default=[0.002, 0.005, 0.01, 0.02])
@@ -188,14 +195,21 @@ def main() -> int:
     run(sc.override({"simulation": {"duration": 1.0}}), "mujoco", options={"vertices": 11, "settle": 0.1})
     rows = []
     for n in args.vertices:
-        row = {"vertices": n, **full_vs_bare(sc, {"vertices": n, "dt": args.dt, "max_strain": 1.0}, args.chunk)}
-        row["full_us_per_step"] = 1e6 * row["full_s"] / row["steps"]
-        row["bare_us_per_step"] = 1e6 * row["bare_s"] / row["steps"]
+        reps = []
+        for _ in range(max(args.repeats, 1)):
+            r = {"vertices": n, **full_vs_bare(sc, {"vertices": n, "dt": args.dt, "max_strain": 1.0}, args.chunk)}
+            r["full_us_per_step"] = 1e6 * r["full_s"] / r["steps"]
+            r["bare_us_per_step"] = 1e6 * r["bare_s"] / r["steps"]
+            reps.append(r)
+        row = dict(sorted(reps, key=lambda r: r["ratio"])[len(reps) // 2])   # the median repeat
+        row["ratio_range"] = [min(r["ratio"] for r in reps), max(r["ratio"] for r in reps)]
+        row["repeats"] = reps
         rows.append(row)
-        log.info("N=%3d (mean %5.1f)  CPU: full %6.0f us/step  bare %6.0f us/step  full/bare %.2f  RTF %6.2f | "
-                 "wall: full/bare %.2f  RTF %6.2f | rebuilds %d  load %s", n, row["mean_vertices"],
-                 row["full_us_per_step"], row["bare_us_per_step"], row["ratio"], row["real_time_factor"],
-                 row["wall_ratio"], row["wall_real_time_factor"], row["rebuilds"], row["loadavg"])
+        log.info("N=%3d (mean %5.1f)  CPU: full %6.0f us/step  bare %6.0f us/step  full/bare %.2f [%.2f-%.2f] "
+                 "RTF %6.2f | wall: full/bare %.2f  RTF %6.2f | rebuilds %d  load %s", n, row["mean_vertices"],
+                 row["full_us_per_step"], row["bare_us_per_step"], row["ratio"], *row["ratio_range"],
+                 row["real_time_factor"], row["wall_ratio"], row["wall_real_time_factor"], row["rebuilds"],
+                 row["loadavg"])
     out: dict[str, Any] = {"scenario": str(SCENARIO), "duration": args.duration, "dt": args.dt, "speed": rows}
     if len(rows) >= 2:
         x = np.log([r["mean_vertices"] for r in rows])

@@ -326,6 +326,39 @@ def test_compiled_target_has_the_bits_of_target_pose() -> None:
     assert target_law(dataclasses.replace(base, trajectory=table), None, axis) is None   # Python path
 
 
+def test_compiled_load_callback_has_the_bits_of_the_python_one() -> None:
+    """The compiled mjcb_passive (no Python per mj_step) steps paper_acceleration to the same bits
+    as the Python callback, counts its calls, leaves any other MjData alone and restores the
+    previous callback."""
+    from tetherlab.solvers._mujoco_ccallback import _BLOCK, _ENABLED, compiled_loads
+
+    sc = load_scenario(SCENARIOS / "paper_acceleration.toml")
+    options, n_steps = {"vertices": 11, "settle": 0.1}, 300
+    scenes = [ms.TetherScene(sc, options), ms.TetherScene(sc, options)]
+    dt = scenes[0].dt
+    before = mujoco.get_mjcb_passive()
+    for compiled, scene in zip((False, True), scenes):
+        with ms.passive_callback(scene.callback), (compiled_loads(scene) if compiled else ms.passive_callback(
+                scene.callback)) as used:
+            assert used is (True if compiled else None)
+            for k in range(1, n_steps + 1):
+                t = k * dt
+                scene.step(t, length=float(sc.motion.length(t)), length_rate=float(sc.motion.length_rate(t)))
+            if compiled:   # another MjData of the same model: the installed callback leaves it alone
+                other = [mujoco.MjData(scene.model) for _ in range(2)]
+                mujoco.mj_forward(scene.model, other[0])
+                with ms.passive_callback(None):
+                    mujoco.mj_forward(scene.model, other[1])
+                assert np.array_equal(other[0].qfrc_passive, other[1].qfrc_passive)
+        assert mujoco.get_mjcb_passive() is before
+    python, compiled_scene = scenes
+    assert _BLOCK[_ENABLED] == 0
+    assert compiled_scene.cb_calls == n_steps and compiled_scene.compiled_registration is None
+    for name in ("qpos", "qvel", "qfrc_passive", "mocap_pos"):
+        assert np.array_equal(getattr(compiled_scene.data, name), getattr(python.data, name)), name
+    assert np.array_equal(compiled_scene.tension_edges, python.tension_edges)
+
+
 def test_numpy_order_sum_has_numpy_bits() -> None:
     """The compiled pay-out sum reproduces np.sum (pairwise, 8-way unrolled) bit for bit."""
     from tetherlab.solvers._mujoco_rod import numpy_sum

@@ -9,10 +9,9 @@ drives it through a scenario; :mod:`tetherlab.mujoco_env` through dm_control.
 
 from __future__ import annotations
 
-import contextlib
 import math
 import time as _time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -25,6 +24,7 @@ from tetherlab.loads import LoadParams, load_params
 from tetherlab.scenario import Scenario
 from tetherlab.solvers import SolverError, validate_options
 from tetherlab.solvers._mujoco_body import BodyCoupling, BodySceneMixin, body_loads
+from tetherlab.solvers._mujoco_ccallback import Registration, passive_callback
 from tetherlab.solvers._mujoco_build import CABLE, SceneSpec, build_model, initial_layout
 from tetherlab.solvers._mujoco_loads import load_vector, passive_loads, vertex_state
 from tetherlab.solvers._mujoco_options import NAME, substeps
@@ -33,29 +33,6 @@ from tetherlab.solvers._mujoco_target import target_law, write_target
 from tetherlab.statics import StaticState, static_state
 
 FloatArray = NDArray[np.float64]
-
-# ---------------------------------------------------------------------------------------
-# callback hygiene
-# ---------------------------------------------------------------------------------------
-
-
-@contextlib.contextmanager
-def passive_callback(callback: Callable[[mujoco.MjModel, mujoco.MjData], None] | None) -> Iterator[None]:
-    """Install ``callback`` as the process-global ``mjcb_passive`` and always restore the previous one.
-
-    Parameters
-    ----------
-    callback : callable or None
-        ``callback(model, data)``; it adds its forces to ``data.qfrc_passive``.
-    """
-    previous = mujoco.get_mjcb_passive()
-    mujoco.set_mjcb_passive(callback)
-    try:
-        yield
-    finally:
-        mujoco.set_mjcb_passive(previous)
-
-
 
 # ---------------------------------------------------------------------------------------
 # the scene
@@ -184,6 +161,8 @@ class TetherScene(BodySceneMixin):
         self.settling = False       # True inside a settling step (extra damping in the load callback)
         self.cb_time = 0.0
         self.cb_calls = 0
+        #: set while the compiled load callback is installed (_mujoco_ccallback.compiled_loads)
+        self.compiled_registration: Registration | None = None
         self.time = float(scenario.t_start)
         self.external_rov_wrench: FloatArray | None = None  # (6,) world force and torque on the ROV, N, N m
         self.rebuild_hook: Callable[[TetherScene], None] | None = None  # called after every rebuild
@@ -402,11 +381,7 @@ class TetherScene(BodySceneMixin):
             ``d.qfrc_passive`` (callback) or ``d.qfrc_applied`` (step1/step2 or dm_control).
         """
         t0 = _time.perf_counter()
-        c = self.spec_numbers.vertex_damping
-        if self.settling:
-            # settling towards the shared static state only: the hanging cable's slow swing is
-            # nearly undamped in still fluid, and a residual swing at t = 0 shows in every output
-            c += float(self.opts["settle_damping"]) * self.params.mass_per_length * float(np.mean(self.layout.rest))
+        c = self.load_damping()
         if self.coupling is not None:
             # the body scenario's one compiled call: cable loads, the body's loads and thrust
             args = self._body_args()
@@ -428,6 +403,15 @@ class TetherScene(BodySceneMixin):
             mujoco.mj_applyFT(m, d, w[:3], w[3:], d.xipos[self.rov_id], self.rov_id, out)
         self.cb_time += _time.perf_counter() - t0
         self.cb_calls += 1
+
+    def load_damping(self) -> float:
+        """The numerical vertex damping of the load callback, N s/m."""
+        c = self.spec_numbers.vertex_damping
+        if self.settling:
+            # settling towards the shared static state only: the hanging cable's slow swing is
+            # nearly undamped in still fluid, and a residual swing at t = 0 shows in every output
+            c += float(self.opts["settle_damping"]) * self.params.mass_per_length * float(np.mean(self.layout.rest))
+        return c
 
     def _load_args(self) -> tuple[tuple, tuple, list[tuple[FloatArray, FloatArray]]]:
         """:func:`passive_loads`' per-build arguments and the (force, position) views of the
@@ -620,6 +604,8 @@ class TetherScene(BodySceneMixin):
             self.prepare_step(t_next, hold=hold, length=length, length_rate=length_rate)
             self.settling = hold
             try:
+                if self.compiled_registration is not None:
+                    self.compiled_registration.sync()
                 mujoco.mj_step(self.model, self.data)
             finally:
                 self.settling = False
@@ -681,6 +667,8 @@ class TetherScene(BodySceneMixin):
             _, after = self._kernel_args()   # the rebuilt model's
         if self._ball_qadr >= 0:
             self.orient_body(self.time, t_next)
+        if self.compiled_registration is not None:
+            self.compiled_registration.sync()
         mujoco.mj_step(self.model, d)
         self.mj_steps += 1
         self.time = t_next
@@ -741,6 +729,8 @@ class TetherScene(BodySceneMixin):
         """
         if t_next is not None:
             self.prepare_step(t_next, length=length, length_rate=length_rate)
+        if self.compiled_registration is not None:
+            self.compiled_registration.sync()
         mujoco.mj_forward(self.model, self.data)
         self._read_tension()
 

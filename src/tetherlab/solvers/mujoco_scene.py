@@ -16,7 +16,9 @@ follows the common ground:
   with the scenario's :class:`~tetherlab.loads.LoadParams`, per edge, with the MoorDyn wet
   fraction of each edge (continuous across z = 0), half to each vertex, in one compiled call
   per step (:mod:`tetherlab.solvers._mujoco_loads`) inside ``mjcb_passive``
-  (:func:`passive_callback` restores the previous callback always). MuJoCo's own gravity on the vertex bodies is cancelled by ``gravcomp`` so the net
+  (:func:`passive_callback` restores the previous callback always); while a prescribed scene
+  steps, that callback is a compiled C function with no Python at all
+  (:mod:`tetherlab.solvers._mujoco_ccallback`, bit-identical to the Python one). MuJoCo's own gravity on the vertex bodies is cancelled by ``gravcomp`` so the net
   weight comes from ``loads.py`` alone. Added mass is lumped into the vertex masses
   (isotropic approximation of C_a ρ A, normal-only in the continuum model).
 * **Axial elasticity**: the edge equality is (nearly) inextensible; each step the edge rest
@@ -26,7 +28,8 @@ follows the common ground:
   ``mj_step`` (:func:`~tetherlab.solvers._mujoco_rod.before_step`,
   :func:`~tetherlab.solvers._mujoco_rod.after_step`), bit-identical to the Python path that
   the dm_control environment and the settling phase use; the pay-out law is evaluated once
-  for all step times. ``comparisons/speed_mujoco.py`` measures the full step against a bare
+  for all step times, and the weld target of each step in one compiled call
+  (:mod:`tetherlab.solvers._mujoco_target`). ``comparisons/speed_mujoco.py`` measures the full step against a bare
   ``mj_step`` on the same model.
 * **Pay-out**: the edge next to the winch (below the winch stub when clamped) has a variable
   rest length ℓ(t) − Σ others; at 1.5 l it is split (new vertex inserted, model rebuilt with
@@ -90,6 +93,7 @@ from tetherlab.result import PROFILE_FIELDS, Result, ResultRecorder, RunStats
 from tetherlab.scenario import Scenario, ScenarioError
 from tetherlab.solvers import MethodSpec, SolverError
 from tetherlab.solvers._mujoco_build import FLEXIBLE_FLOOR
+from tetherlab.solvers._mujoco_ccallback import compiled_loads
 from tetherlab.solvers._mujoco_options import NAME, OPTIONS, time_step
 from tetherlab.solvers._mujoco_rod import extrapolated, rod_internal_loads
 from tetherlab.solvers._mujoco_tether import TetherScene, passive_callback
@@ -376,10 +380,13 @@ def solve(scenario: Scenario, *, variant: str | None = None, options: dict[str, 
         scene.cb_time = 0.0
         scene.cb_calls = 0
         settle_iterations = scene.newton_iterations
-        step_wall0 = _time.perf_counter()
         if scene.coupling is None:
-            max_strain, max_path = _march(scene, rec, out_times, t0, n_steps, bar)
+            with compiled_loads(scene) as compiled:   # the load callback without Python per mj_step
+                step_wall0 = _time.perf_counter()     # (its compilation, once per process, is set-up)
+                max_strain, max_path = _march(scene, rec, out_times, t0, n_steps, bar)
         else:
+            compiled = False
+            step_wall0 = _time.perf_counter()
             max_strain, max_path = _march_body(scene, rec, out_times, t0, n_steps, bar), 0.0
         step_wall = _time.perf_counter() - step_wall0
     if bar is not None:
@@ -410,8 +417,10 @@ def solve(scenario: Scenario, *, variant: str | None = None, options: dict[str, 
         "max_path_error_m": max_path,
         "steps_per_second": steps / max(step_wall, 1e-12),
         "real_time_factor": (scenario.simulation.duration - t0) / max(step_wall, 1e-12),
-        "callback_share": scene.cb_time / max(step_wall, 1e-12),
-        "callback_us_per_call": 1e6 * scene.cb_time / max(scene.cb_calls, 1),
+        # the compiled callback is not timed (NaN): only the Python one's share is measured
+        "callback_compiled": compiled,
+        "callback_share": math.nan if compiled else scene.cb_time / max(step_wall, 1e-12),
+        "callback_us_per_call": math.nan if compiled else 1e6 * scene.cb_time / max(scene.cb_calls, 1),
         "EI_model": scene.EI_model,
         "GJ_model": scene.GJ_model,
         "notes": "added mass lumped isotropically into vertex masses; twist reference frames re-initialised at rebuilds",
