@@ -190,9 +190,11 @@ def _node_loads(
     wet fractions of its half segments (MoorDyn's partial submergence), its stretch √(1+ε̄)
     from the mean strain of the adjacent segments, its tangent q̂_i along r_{i+1} − r_{i−1}
     (the end segment at the ends). Force = Λ_i × :func:`tetherlab.loads.point_load` − T_{i−1}
-    q_{i−1} + T_i q_i; masses m Λ_i and C_a ρ(F) A Λ_i. ``force`` is overwritten.
+    q_{i−1} + T_i q_i; masses m Λ_i and C_a ρ(F) A Λ_i. ``force`` is overwritten. The load
+    record enters with its drag-law flags as literals (:func:`_isotropic`).
     """
     ns = n - 1
+    lp = _isotropic(lp)
     for i in range(n):
         # nodal length Λ_i (half of each adjacent segment), its wet share and mean strain
         lt = 0.0
@@ -254,6 +256,19 @@ def _node_loads(
         force[i, 0] = fx
         force[i, 1] = fy
         force[i, 2] = fz
+
+
+@numba.njit(cache=True, inline="always", error_model="numpy", fastmath=_FASTMATH)
+def _isotropic(lp: LoadParams) -> LoadParams:
+    """``lp`` with the drag-law flags as literals 0 (cross-flow, C_b = C_n): the compiler then
+    drops :func:`tetherlab.loads.point_load`'s material-frame branch. The lumped-mass method
+    refuses any other drag law when it is built (:class:`.lumped.LumpedModel`), so this is the
+    record's own law."""
+    return LoadParams(
+        lp.mass_per_length, lp.area, lp.diameter, lp.gravity, lp.water_density, lp.air_density, lp.drag_normal,
+        lp.drag_normal, lp.drag_tangential_length, lp.added_mass_coefficient, 0.0, 0.0, lp.current_x, lp.current_y,
+        lp.current_z, lp.current_ramp_time, lp.axial_stiffness, lp.bending_stiffness, lp.torsional_stiffness,
+    )
 
 
 @numba.njit(cache=True, inline="always", error_model="numpy", fastmath=_FASTMATH)
