@@ -411,11 +411,11 @@ def _bending_cells(
 @numba.njit(cache=True, inline="always")
 def _boundary_rows(
     R: np.ndarray, X: np.ndarray, Xo: np.ndarray, fn: np.ndarray, Vnode: np.ndarray, wet0: float, lp: LoadParams,
-    Pm: np.ndarray, uc: tuple, prm: np.ndarray, vec: np.ndarray, flg: np.ndarray,
+    Pm: np.ndarray, uc: tuple, prm: np.ndarray, vec: np.ndarray, flg: np.ndarray, fmark: bool | None,
 ) -> None:
     """The end conditions (physics.md §5 table): ``nb0`` rows at the lower end, ``nc − nb0`` at the winch.
 
-    ``fn``, ``Vnode``: the node frames and velocities of X (dynamic only)."""
+    ``fn``, ``Vnode``: the node frames and velocities of X (dynamic only); ``fmark`` as in :func:`residual`."""
     flex = flg[F_FLEX] == 1
     static = flg[F_STATIC] == 1
     free = flg[F_FREE] == 1
@@ -434,7 +434,7 @@ def _boundary_rows(
         else:
             Vl[k] = Vnode[0, k] - vec[V_VV, k]
             Vu[k] = Vnode[N, k] + prm[P_LDOT_N] * fn[N, k]
-    if free and flex:
+    if fmark is not None and free and flex:  # (fmark None: pruned for a fmark)
         R[0] = X[0, 0]  # T = 0; the end's normal balance μ_n a_n = f_n, μ_n a_b = f_b (the T → 0 limit)
         th = 1.0 if static else prm[P_THETA]
         an, ab_, fn0, fb0 = _free_end_balance(X, Xo, wet0, static, th, prm[P_DT], lp, Pm, uc)
@@ -553,7 +553,8 @@ def residual(
     vec: np.ndarray,
     flg: np.ndarray,
     rsc: np.ndarray,
-    bp: BodyParams,
+    bp: BodyParams | None,
+    fmark: bool | None,
 ) -> np.ndarray:
     """Scaled residual of the box equations on the whole grid.
 
@@ -582,6 +583,9 @@ def residual(
     bp : BodyParams or None
         The body of a ``[lower_end] kind = "body"`` run (``flg[F_BODY]``); None otherwise (a
         separate compiled specialisation without the body's rows).
+    fmark : True or None
+        True in the flexible limit (``flg[F_FLEX]`` = 1), None for a rod: numba then prunes the
+        flexible cell equations and free-end balance before typing (a rod's run never compiles them).
 
     Returns
     -------
@@ -589,17 +593,17 @@ def residual(
     """
     flex = flg[F_FLEX] == 1
     if flg[F_STATIC] == 1:
-        return residual_core(X, Xo, Xo, Xo, ds_n, ds_o, cmove, r_old, lp, Pm, prm, vec, flg, rsc, bp)
+        return residual_core(X, Xo, Xo, Xo, ds_n, ds_o, cmove, r_old, lp, Pm, prm, vec, flg, rsc, bp, fmark)
     fo = node_frames(Xo, flex)
     return residual_core(X, Xo, fo, frame_velocities(Xo, fo, flex), ds_n, ds_o, cmove, r_old, lp, Pm, prm, vec,
-                         flg, rsc, bp)
+                         flg, rsc, bp, fmark)
 
 
 @numba.njit(cache=True)
 def residual_core(
     X: np.ndarray, Xo: np.ndarray, fo: np.ndarray, Vo: np.ndarray, ds_n: np.ndarray, ds_o: np.ndarray,
     cmove: np.ndarray, r_old: np.ndarray, lp: LoadParams, Pm: np.ndarray, prm: np.ndarray, vec: np.ndarray,
-    flg: np.ndarray, rsc: np.ndarray, bp: BodyParams,
+    flg: np.ndarray, rsc: np.ndarray, bp: BodyParams | None, fmark: bool | None,
 ) -> np.ndarray:
     """:func:`residual` with the old level's node frames ``fo`` (nn, 9) and velocities ``Vo`` (nn, 3)
     given (they are fixed through a time step's Newton iteration; unused, any array, when static)."""
@@ -630,11 +634,11 @@ def residual_core(
     uc = current_at(lp, prm[P_T_LOAD])
     load, added = _cell_loads(Yb, wet, lp, Pm, uc, flex, static)
     R = np.zeros(nn * nc)
-    if flex:
+    if fmark is not None:  # the flexible limit (flex); for a rod (None) pruned before typing
         _flexible_cells(R, Yb, Ys, Yt, load, added, lp, static)
     else:
         _bending_cells(R, Yb, Ys, Yt, load, added, lp, static)
-    _boundary_rows(R, X, Xo, fn, Vn, wet[0], lp, Pm, uc, prm, vec, flg)
+    _boundary_rows(R, X, Xo, fn, Vn, wet[0], lp, Pm, uc, prm, vec, flg, fmark)
     # ``bp is None`` (no body) is pruned by numba before typing: a run without a body never
     # compiles the body's equation (tetherlab.vehicle), ~2 s of a cold start
     if bp is not None:
@@ -684,7 +688,8 @@ def _free_end_balance(
 def fd_jacobian(
     ab: np.ndarray, row0: int, X: np.ndarray, R0: np.ndarray, xsc: np.ndarray, Xo: np.ndarray, fo: np.ndarray,
     Vo: np.ndarray, ds_n: np.ndarray, ds_o: np.ndarray, cmove: np.ndarray, r_old: np.ndarray, lp: LoadParams,
-    Pm: np.ndarray, prm: np.ndarray, vec: np.ndarray, flg: np.ndarray, rsc: np.ndarray, bp: BodyParams,
+    Pm: np.ndarray, prm: np.ndarray, vec: np.ndarray, flg: np.ndarray, rsc: np.ndarray, bp: BodyParams | None,
+    fmark: bool | None,
 ) -> None:
     """Forward-difference Jacobian with two-colour grouping, into LAPACK banded storage, in place.
 
@@ -726,7 +731,7 @@ def fd_jacobian(
             for n in range(parity, nn, 2):
                 h[n] = 1e-7 * max(abs(X[n, c]), xsc[c])
                 Xp[n, c] = X[n, c] + h[n]
-            Rp = residual_core(Xp, Xo, fo, Vo, ds_n, ds_o, cmove, r_old, lp, Pm, prm, vec, flg, rsc, bp)
+            Rp = residual_core(Xp, Xo, fo, Vo, ds_n, ds_o, cmove, r_old, lp, Pm, prm, vec, flg, rsc, bp, fmark)
             for n in range(parity, nn, 2):
                 Xp[n, c] = X[n, c]
                 col = n * nc + c
@@ -740,7 +745,7 @@ def fd_jacobian(
 def banded_jacobian(
     X: np.ndarray, R0: np.ndarray, xsc: np.ndarray, Xo: np.ndarray, ds_n: np.ndarray, ds_o: np.ndarray,
     cmove: np.ndarray, r_old: np.ndarray, lp: LoadParams, Pm: np.ndarray, prm: np.ndarray, vec: np.ndarray,
-    flg: np.ndarray, rsc: np.ndarray, bp: BodyParams,
+    flg: np.ndarray, rsc: np.ndarray, bp: BodyParams | None, fmark: bool | None,
 ) -> np.ndarray:
     """:func:`fd_jacobian` in ``scipy.linalg.solve_banded`` layout, shape (kl + ku + 1, nn·nc)."""
     flex = flg[F_FLEX] == 1
@@ -753,5 +758,5 @@ def banded_jacobian(
     else:
         fo = node_frames(Xo, flex)
         Vo = frame_velocities(Xo, fo, flex)
-    fd_jacobian(ab, 0, X, R0, xsc, Xo, fo, Vo, ds_n, ds_o, cmove, r_old, lp, Pm, prm, vec, flg, rsc, bp)
+    fd_jacobian(ab, 0, X, R0, xsc, Xo, fo, Vo, ds_n, ds_o, cmove, r_old, lp, Pm, prm, vec, flg, rsc, bp, fmark)
     return ab.T.copy()

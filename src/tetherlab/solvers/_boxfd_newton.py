@@ -162,8 +162,8 @@ def _dot(a: np.ndarray) -> float:
 def newton_kernel(
     X0: np.ndarray, xsc: np.ndarray, Xo: np.ndarray, ds_n: np.ndarray, ds_o: np.ndarray, cmove: np.ndarray,
     r_old: np.ndarray, lp: LoadParams, Pm: np.ndarray, prm: np.ndarray, vec: np.ndarray, flg: np.ndarray,
-    rsc: np.ndarray, bp: BodyParams, lu: np.ndarray, piv: np.ndarray, have_lu: bool, reuse: bool, tol: float, max_it: int,
-    max_halvings: int, counts: np.ndarray,
+    rsc: np.ndarray, bp: BodyParams | None, fmark: bool | None, lu: np.ndarray, piv: np.ndarray, have_lu: bool,
+    reuse: bool, tol: float, max_it: int, max_halvings: int, counts: np.ndarray,
 ) -> tuple:
     """Damped Newton on the box equations of one time level, compiled.
 
@@ -173,7 +173,7 @@ def newton_kernel(
         Starting iterate.
     xsc : ndarray, shape (nc,)
         Scales of the unknowns (convergence test and difference steps).
-    Xo ... bp
+    Xo ... bp, fmark
         As :func:`_boxfd_kernels.residual`.
     lu : ndarray, shape (nn·nc, 2 kl + ku + 1); piv : ndarray of int64, shape (nn·nc,)
         The factorised Jacobian (kept between calls when ``reuse``); valid on entry when
@@ -206,7 +206,7 @@ def newton_kernel(
     for j in range(nn):
         for c in range(nc):
             X[j, c] = X0[j, c]
-    R = K.residual_core(X, Xo, fo, Vo, ds_n, ds_o, cmove, r_old, lp, Pm, prm, vec, flg, rsc, bp)
+    R = K.residual_core(X, Xo, fo, Vo, ds_n, ds_o, cmove, r_old, lp, Pm, prm, vec, flg, rsc, bp, fmark)
     counts[C_RESIDUALS] += 1
     rnorm = _norm_inf(R)
     if not _all_finite(R):
@@ -221,7 +221,7 @@ def newton_kernel(
         counts[C_NEWTON] += 1
         fresh = force_fresh
         if fresh:
-            K.fd_jacobian(lu, kl, X, R, xsc, Xo, fo, Vo, ds_n, ds_o, cmove, r_old, lp, Pm, prm, vec, flg, rsc, bp)
+            K.fd_jacobian(lu, kl, X, R, xsc, Xo, fo, Vo, ds_n, ds_o, cmove, r_old, lp, Pm, prm, vec, flg, rsc, bp, fmark)
             counts[C_JACOBIANS] += 1
             counts[C_RESIDUALS] += 2 * nc  # two-colour grouping
             have_lu = False
@@ -242,7 +242,7 @@ def newton_kernel(
             for j in range(nn):
                 for c in range(nc):
                     Xt[j, c] = X[j, c] + lam * dx[j * nc + c]
-            Rt = K.residual_core(Xt, Xo, fo, Vo, ds_n, ds_o, cmove, r_old, lp, Pm, prm, vec, flg, rsc, bp)
+            Rt = K.residual_core(Xt, Xo, fo, Vo, ds_n, ds_o, cmove, r_old, lp, Pm, prm, vec, flg, rsc, bp, fmark)
             counts[C_RESIDUALS] += 1
             mt = _dot(Rt)
             if math.isfinite(mt) and mt <= (1.0 - ARMIJO * lam) * merit0:

@@ -205,6 +205,11 @@ class _Problem:
         return None if self.body is None else self.body.params
 
     @property
+    def fmark(self) -> bool | None:
+        """True in the flexible limit, None for a rod (numba then prunes the flexible equations)."""
+        return True if self.flex else None
+
+    @property
     def nb0(self) -> int:
         return 3 if self.flex else 6
 
@@ -393,7 +398,7 @@ def _refine_static(pb: _Problem, Xs: FloatArray, ds: FloatArray) -> tuple[FloatA
     if not sc.lower_end_free:
         vec[K.V_RV] = P.T @ np.asarray(sc.motion.vehicle_position(sc.t_start), dtype=float)
     rsc = pb.row_scales(nn, static=True)
-    args = (Xs.copy(), ds, ds, np.zeros(nn - 1), np.zeros((nn, 3)), pb.lp, P, prm, vec, flg, rsc, pb.bp)
+    args = (Xs.copy(), ds, ds, np.zeros(nn - 1), np.zeros((nn, 3)), pb.lp, P, prm, vec, flg, rsc, pb.bp, pb.fmark)
     return newton(pb, Xs, args, static=True, step=0, time=sc.t_start)
 
 
@@ -583,7 +588,7 @@ def _step(pb: _Problem, m: _March, drive: _Drive, k: int, t_old: float, t_new: f
         X0 = m.X1.copy()
     else:  # linear extrapolation, scaled for unequal steps
         X0 = m.X1 + (m.X1 - m.X2) * (dt / m.dt_prev)
-    args = (m.X1, ds_n, m.ds, cmove, m.r, pb.lp, pb.P, prm, vec, pb.flg, rsc, pb.bp)
+    args = (m.X1, ds_n, m.ds, cmove, m.r, pb.lp, pb.P, prm, vec, pb.flg, rsc, pb.bp, pb.fmark)
     Xn, its, _res = newton(pb, X0, args, static=False, step=k, time=t_new)
     m.iters.append(its)
     r_new = K.advance_positions(Xn, m.X1, m.r, dt, prm[K.P_LDOT_N], prm[K.P_LDOT_O], pb.lp.axial_stiffness, pb.flex)
