@@ -181,7 +181,8 @@ def compiled_callback() -> Any:
         try:
             _CFUNC = _build_cfunc()
         except Exception as exc:  # pragma: no cover - a platform where MuJoCo's symbols cannot be linked
-            log.warning("compiled MuJoCo load callback unavailable (%s); using the Python one", exc)
+            log.warning("compiled MuJoCo load callback unavailable (%s: %s); using the Python one",
+                        type(exc).__name__, str(exc).strip().splitlines()[0] if str(exc).strip() else "")
             _CFUNC = None
         _UNAVAILABLE = _CFUNC is None
     return _CFUNC
