@@ -175,14 +175,15 @@ def _history_at(s: float, par: np.ndarray, hk: np.ndarray, hc: np.ndarray, he: n
 
 
 @numba.njit(cache=True)
-def rhs(s: float, y: np.ndarray, wet: int, flex: int, lp: LoadParams, par: np.ndarray, hk: np.ndarray,
+def rhs(s: float, y: np.ndarray, wet: int, flex: int | None, lp: LoadParams, par: np.ndarray, hk: np.ndarray,
         hc: np.ndarray, he: np.ndarray, work: np.ndarray, dy: np.ndarray, htab: np.ndarray, it: int,
         st: int) -> None:
     """dy/ds of the rod (15) or flexible (6) state at s in medium ``wet`` (1 water, 0 air).
 
-    ``htab, it, st``: the tabulated history at s (see :func:`_load_and_inertia`).
+    ``htab, it, st``: the tabulated history at s (see :func:`_load_and_inertia`). ``flex``: 1 in
+    the flexible limit, None for a rod (numba then prunes the flexible branch before typing).
     """
-    if flex == 1:
+    if flex is not None:
         Fx, Fy, Fz = y[3], y[4], y[5]
         T = math.sqrt(Fx * Fx + Fy * Fy + Fz * Fz)
         tx = Fx / T
@@ -234,7 +235,7 @@ def rhs(s: float, y: np.ndarray, wet: int, flex: int, lp: LoadParams, par: np.nd
 
 
 @numba.njit(cache=True)
-def rk4_step(s: float, y: np.ndarray, hs: float, wet: int, flex: int, lp: LoadParams, par: np.ndarray,
+def rk4_step(s: float, y: np.ndarray, hs: float, wet: int, flex: int | None, lp: LoadParams, par: np.ndarray,
              hk: np.ndarray, hc: np.ndarray, he: np.ndarray, work: np.ndarray, k: np.ndarray,
              out: np.ndarray, htab: np.ndarray, it: int) -> None:
     """One classical RK4 step of length hs from (s, y) into ``out``; k is (5, ny) scratch.
@@ -305,7 +306,7 @@ def free_tip_tangent(s: float, y: np.ndarray, lp: LoadParams, par: np.ndarray, h
 
 
 @numba.njit(cache=True, inline="always")
-def _start_medium(s: float, y: np.ndarray, flex: int, lp: LoadParams, par: np.ndarray, hk: np.ndarray,
+def _start_medium(s: float, y: np.ndarray, flex: int | None, lp: LoadParams, par: np.ndarray, hk: np.ndarray,
                   hc: np.ndarray, he: np.ndarray, work: np.ndarray, scratch: np.ndarray) -> int:
     """Medium at the start of an integration (1 water, 0 air); on z = 0 the side the cable heads to."""
     z = y[2]
@@ -318,7 +319,7 @@ def _start_medium(s: float, y: np.ndarray, flex: int, lp: LoadParams, par: np.nd
 
 
 @numba.njit(cache=True, inline="always")
-def _surface_step(s: float, y: np.ndarray, rem: float, h: float, wet: int, flex: int, lp: LoadParams,
+def _surface_step(s: float, y: np.ndarray, rem: float, h: float, wet: int, flex: int | None, lp: LoadParams,
                   par: np.ndarray, hk: np.ndarray, hc: np.ndarray, he: np.ndarray, work: np.ndarray,
                   k: np.ndarray, zn: float, ytry: np.ndarray, notab: np.ndarray) -> float:
     """Length x ∈ (0, rem) of the RK4 step from (s, y) that ends on z = 0; ytry holds its end state.
@@ -357,7 +358,7 @@ def _surface_step(s: float, y: np.ndarray, rem: float, h: float, wet: int, flex:
 
 
 @numba.njit(cache=True, inline="always")
-def _record_crossing(sc: float, y: np.ndarray, flex: int, record: int, cross: np.ndarray, xrec: np.ndarray) -> None:
+def _record_crossing(sc: float, y: np.ndarray, flex: int | None, record: int, cross: np.ndarray, xrec: np.ndarray) -> None:
     """Count a waterline crossing at s = sc with state y (and store it when ``record`` is 1)."""
     ny = y.shape[0]
     nc = int(cross[0])
@@ -367,7 +368,7 @@ def _record_crossing(sc: float, y: np.ndarray, flex: int, record: int, cross: np
             xrec[nc, 1 + j] = y[j]
     if cross[0] == 0.0:
         cross[1] = sc
-        if flex == 1:
+        if flex is not None:
             T = math.sqrt(y[3] ** 2 + y[4] ** 2 + y[5] ** 2)
             cross[2] = y[5] / T
         else:
@@ -376,7 +377,7 @@ def _record_crossing(sc: float, y: np.ndarray, flex: int, record: int, cross: np
 
 
 @numba.njit(cache=True)
-def integrate(y0: np.ndarray, i0: int, i1: int, h: float, flex: int, lp: LoadParams, par: np.ndarray,
+def integrate(y0: np.ndarray, i0: int, i1: int, h: float, flex: int | None, lp: LoadParams, par: np.ndarray,
               hk: np.ndarray, hc: np.ndarray, he: np.ndarray, brk: np.ndarray, rec: np.ndarray, record: int,
               cross: np.ndarray, xrec: np.ndarray, htab: np.ndarray) -> np.ndarray:
     """Integrate from grid node i0 to node i1 (s = i h) with the sharp waterline switch.
@@ -387,6 +388,9 @@ def integrate(y0: np.ndarray, i0: int, i1: int, h: float, flex: int, lp: LoadPar
         State at s = i0 h. In the flexible limit a free end (F = 0) must first be given its
         tip tangent by :func:`free_tip_tangent` (the caller does it, so that the rarely used
         series start is not compiled into this kernel).
+    flex : 1 or None
+        1 in the flexible limit (state r, F), None for a rod: the rod's run then compiles no
+        flexible branch (numba prunes ``flex is not None`` before typing).
     lp : LoadParams
         Cable and medium (:mod:`tetherlab.loads`).
     par : ndarray, shape (N_PAR,)

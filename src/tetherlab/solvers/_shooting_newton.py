@@ -79,7 +79,7 @@ class _Shooter:
             if not K.free_tip_tangent(i0 * pb.h, y0, pb.lp, pb.par, hk, hc, he, np.empty(24)):
                 self.cross[:] = (0.0, np.nan, np.nan, 0.0)
                 return y0
-        return K.integrate(y0, i0, i1, pb.h, 1 if pb.flexible else 0, pb.lp, pb.par, hk, hc, he, pb.breaks, buf, record,
+        return K.integrate(y0, i0, i1, pb.h, 1 if pb.flexible else None, pb.lp, pb.par, hk, hc, he, pb.breaks, buf, record,
                            self.cross, self.xrec, pb.htab)
 
     def _residual(self, lay: _Layout, x: FloatArray) -> tuple[FloatArray, list[FloatArray]]:
