@@ -115,19 +115,21 @@ def nodal_forces(
     seg_tension : ndarray, shape (cap − 1,)
         Output: segment tensions T_k, N.
     """
-    _nodal_forces(r, v, n, seg_len, top_rate, uc[0], uc[1], uc[2], lp, par, ipar, t_top, t_bot, work)
+    force, mass_axial, mass_added, node_tangent, seg_dir, seg_stretch, seg_tension, seg_strain, seg_wet, seg_inv = work
+    _forces_a(r, v, n, seg_len, top_rate, uc[0], uc[1], uc[2], lp, par, ipar, t_top, t_bot, force, mass_axial,
+              mass_added, node_tangent, seg_dir, seg_stretch, seg_tension, seg_strain, seg_wet, seg_inv)
 
 
 @numba.njit(cache=True, inline="always", error_model="numpy", fastmath=_FASTMATH)
-def _nodal_forces(
+def _forces_a(
     r: FloatArray, v: FloatArray, n: int, seg_len: FloatArray, top_rate: float, ux: float, uy: float, uz: float,
-    lp: LoadParams, par: FloatArray, ipar: IntArray, t_top: FloatArray, t_bot: FloatArray, work: tuple,
+    lp: LoadParams, par: FloatArray, ipar: IntArray, t_top: FloatArray, t_bot: FloatArray, force: FloatArray,
+    mass_axial: FloatArray, mass_added: FloatArray, node_tangent: FloatArray, seg_dir: FloatArray,
+    seg_stretch: FloatArray, seg_tension: FloatArray, seg_strain: FloatArray, seg_wet: FloatArray,
+    seg_inv: FloatArray,
 ) -> None:
-    """The body of :func:`nodal_forces` (its stages inlined), the current as three scalars. One
-    compiled copy of the force code: the RK4 stages call :func:`accelerations`, which calls
-    :func:`nodal_forces` (inlining them into the step loop cost 5 s of compilation, no speed)."""
-    force, mass_axial, mass_added, node_tangent, seg_dir, seg_stretch, seg_tension = work[:7]
-    seg_strain, seg_wet, seg_inv = work[7], work[8], work[9]
+    """The force code (its three stages inlined) on the arrays of :func:`make_work` one by one
+    (taking them out of the tuple at every RK4 stage cost reference counts, atomic, per array)."""
     _segment_tensions(r, v, n, seg_len, top_rate, par, ipar, seg_dir, seg_stretch, seg_tension, seg_strain, seg_wet,
                       seg_inv)
     _node_loads(r, v, n, seg_len, ux, uy, uz, lp, seg_dir, seg_tension, seg_strain, seg_wet, force, mass_axial,
@@ -364,10 +366,23 @@ def _accelerations(
     lp: LoadParams, par: FloatArray, ipar: IntArray, t_top: FloatArray, t_bot: FloatArray, acc: FloatArray,
     work: tuple,
 ) -> None:
-    """The body of :func:`accelerations`, inlined into the RK4 stages (a compiled call per stage
-    cost ≈ 0.4 µs of argument passing and reference counting, a third of a stage at N = 20)."""
-    _nodal_forces(r, v, n, seg_len, top_rate, ux, uy, uz, lp, par, ipar, t_top, t_bot, work)
-    force, mass_axial, mass_added, node_tangent = work[0], work[1], work[2], work[3]
+    """The body of :func:`accelerations` (``work`` unpacked, then :func:`_acc_a`)."""
+    force, mass_axial, mass_added, node_tangent, seg_dir, seg_stretch, seg_tension, seg_strain, seg_wet, seg_inv = work
+    _acc_a(r, v, n, seg_len, top_rate, ux, uy, uz, lp, par, ipar, t_top, t_bot, acc, force, mass_axial, mass_added,
+           node_tangent, seg_dir, seg_stretch, seg_tension, seg_strain, seg_wet, seg_inv)
+
+
+@numba.njit(cache=True, inline="always", error_model="numpy", fastmath=_FASTMATH)
+def _acc_a(
+    r: FloatArray, v: FloatArray, n: int, seg_len: FloatArray, top_rate: float, ux: float, uy: float, uz: float,
+    lp: LoadParams, par: FloatArray, ipar: IntArray, t_top: FloatArray, t_bot: FloatArray, acc: FloatArray,
+    force: FloatArray, mass_axial: FloatArray, mass_added: FloatArray, node_tangent: FloatArray, seg_dir: FloatArray,
+    seg_stretch: FloatArray, seg_tension: FloatArray, seg_strain: FloatArray, seg_wet: FloatArray,
+    seg_inv: FloatArray,
+) -> None:
+    """:func:`_forces_a`, then M⁻¹F into ``acc`` (see :func:`accelerations`)."""
+    _forces_a(r, v, n, seg_len, top_rate, ux, uy, uz, lp, par, ipar, t_top, t_bot, force, mass_axial, mass_added,
+              node_tangent, seg_dir, seg_stretch, seg_tension, seg_strain, seg_wet, seg_inv)
     first = 0 if ipar[I_FREE_BOTTOM] != 0 else 1
     for c in range(3):
         acc[n - 1, c] = 0.0
@@ -639,7 +654,7 @@ def integrate(
     return n, OK, -1
 
 
-@numba.njit(cache=True, inline="always", error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", fastmath=_FASTMATH)
 def _rk4_step(
     r: FloatArray, v: FloatArray, n: int, seg_len: FloatArray, fixed: float, dt: float, j0: int,
     tab_rb: FloatArray, tab_vb: FloatArray, tab_len: FloatArray, tab_rate: FloatArray, tab_uc: FloatArray,
@@ -650,30 +665,32 @@ def _rk4_step(
 
     y' = (v, M⁻¹F(r, v)); k1 at t, k2 and k3 at t + Δt/2, k4 at t + Δt; y += Δt/6 (k1 + 2k2 +
     2k3 + k4). The top segment's unstretched length follows ℓ(t) − (the others) at each stage;
-    a prescribed lower end is set from the tables at each stage and after the step.
+    a prescribed lower end is set from the tables at each stage and after the step. Not inlined:
+    the tuples are unpacked once per step (each array taken from a tuple costs reference counts).
     """
-    r1, v1 = scratch[0], scratch[1]
+    r1, v1, k1r, k1v, k2r, k2v, k3r, k3v, k4v = scratch
+    fo, ma, md, nt, sd, ss, st, se, sw, si = work
     for stage in range(4):
         j = j0 + (stage + 1) // 2  # stage times t, t + Δt/2, t + Δt/2, t + Δt
-        rs = r if stage == 0 else r1
-        vs = v if stage == 0 else v1
         seg_len[n - 2] = tab_len[j] - fixed
+        if stage == 0:
+            if not free_bottom:
+                for c in range(3):
+                    r[0, c] = tab_rb[j, c]
+                    v[0, c] = tab_vb[j, c]
+            _acc_a(r, v, n, seg_len, tab_rate[j], tab_uc[j, 0], tab_uc[j, 1], tab_uc[j, 2], lp, par, ipar, t_top,
+                   t_bot, k1v, fo, ma, md, nt, sd, ss, st, se, sw, si)
+            _stage_state(r, v, v, k1v, k1r, r1, v1, n, 0.5 * dt)
+            continue
         if not free_bottom:
             for c in range(3):
-                rs[0, c] = tab_rb[j, c]
-                vs[0, c] = tab_vb[j, c]
-        kv = scratch[3 + 2 * stage] if stage < 3 else scratch[8]
-        _accelerations(rs, vs, n, seg_len, tab_rate[j], tab_uc[j, 0], tab_uc[j, 1], tab_uc[j, 2], lp, par, ipar,
-                       t_top, t_bot, kv, work)
+                r1[0, c] = tab_rb[j, c]
+                v1[0, c] = tab_vb[j, c]
+        kv = k2v if stage == 1 else (k3v if stage == 2 else k4v)
+        _acc_a(r1, v1, n, seg_len, tab_rate[j], tab_uc[j, 0], tab_uc[j, 1], tab_uc[j, 2], lp, par, ipar, t_top,
+               t_bot, kv, fo, ma, md, nt, sd, ss, st, se, sw, si)
         if stage < 3:
-            kr = scratch[2 + 2 * stage]
-            h = 0.5 * dt if stage < 2 else dt
-            for i in range(n):
-                for c in range(3):
-                    kr[i, c] = vs[i, c]
-                    r1[i, c] = r[i, c] + h * vs[i, c]
-                    v1[i, c] = v[i, c] + h * kv[i, c]
-    k1r, k1v, k2r, k2v, k3r, k3v, k4v = scratch[2], scratch[3], scratch[4], scratch[5], scratch[6], scratch[7], scratch[8]
+            _stage_state(r, v, v1, kv, k2r if stage == 1 else k3r, r1, v1, n, 0.5 * dt if stage == 1 else dt)
     h6 = dt / 6.0
     for i in range(n):
         for c in range(3):
@@ -683,6 +700,20 @@ def _rk4_step(
         for c in range(3):
             r[0, c] = tab_rb[j0 + 2, c]
             v[0, c] = tab_vb[j0 + 2, c]
+
+
+@numba.njit(cache=True, inline="always", error_model="numpy")
+def _stage_state(
+    r: FloatArray, v: FloatArray, vs: FloatArray, kv: FloatArray, kr: FloatArray, r1: FloatArray, v1: FloatArray,
+    n: int, h: float,
+) -> None:
+    """Next stage's state r1 = r + h vs, v1 = v + h kv, the stage's velocity kept in ``kr`` (``vs``
+    may be ``v1``: each element is read before it is written)."""
+    for i in range(n):
+        for c in range(3):
+            kr[i, c] = vs[i, c]
+            r1[i, c] = r[i, c] + h * vs[i, c]
+            v1[i, c] = v[i, c] + h * kv[i, c]
 
 
 @numba.njit(cache=True, inline="always", error_model="numpy")
