@@ -234,7 +234,9 @@ def _node_loads(
         if lw == lt:
             # wholly wet (no division): the literal F = 1 lets the compiler drop the kernel's
             # partial-submergence branches from this copy (≈ 8 ns per node per stage)
-            fx, fy, fz, ma = point_load(lp, ux, uy, uz, 1.0, tx, ty, tz, v[i, 0], v[i, 1], v[i, 2], stretch, 0.0, 0.0, 0.0)
+            fx, fy, fz, ma = point_load(
+                lp, ux, uy, uz, 1.0, tx, ty, tz, v[i, 0], v[i, 1], v[i, 2], stretch, 0.0, 0.0, 0.0,
+            )
         else:
             fx, fy, fz, ma = point_load(
                 lp, ux, uy, uz, lw / lt, tx, ty, tz, v[i, 0], v[i, 1], v[i, 2], stretch, 0.0, 0.0, 0.0,
