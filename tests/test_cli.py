@@ -273,8 +273,12 @@ def _wait_for_line(stream, needle: str, timeout: float) -> list[str]:
 @pytest.mark.parametrize("sig, status", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
 def test_run_interrupted_while_solving(tmp_path, sig, status):
     out = tmp_path / "out" / "r.npz"
+    # paper_acceleration at a tenth of its step: 5,000 steps, tens of seconds even for M1 at
+    # its fastest, so the signal surely arrives while it solves
+    case = tmp_path / "long.toml"
+    case.write_text(f'base = "{scenario_path("paper_acceleration")}"\nname = "long"\n\n[simulation]\ndt = 0.01\n')
     proc = subprocess.Popen(
-        [sys.executable, "-m", "tetherlab.cli", "-v", "run", "paper_acceleration", "--method", "shooting", "-q", "--out", str(out)],
+        [sys.executable, "-m", "tetherlab.cli", "-v", "run", str(case), "--method", "shooting", "-q", "--out", str(out)],
         cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )
     try:
