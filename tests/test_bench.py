@@ -224,6 +224,9 @@ def test_tiny_bench_writes_json_table_plots_with_every_available_method(tmp_path
     assert labels == set(pairs), "every available method and variant appears in the sweep"
     for p in data["points"]:
         assert p["status"] == "ok" or p["error"], "a failed point carries its error message"
+        if p["status"] == "ok":  # the vehicle metrics against the closed form (a pinned vehicle: no offset)
+            assert set(p["vehicle"]) == set(evaluate.VEHICLE_METRICS)
+            assert p["vehicle"]["vehicle_position_error"] < 1e-9 and p["vehicle"]["thrust_error"] is None  # NaN -> null
     scaled = {r["method"] for r in data["scaling"]["rows"]}
     assert scaled == {m for m, _ in pairs}, "every available method appears in the scaling study"
     table = written["table"].read_text()

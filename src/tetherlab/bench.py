@@ -204,6 +204,8 @@ class Point:
     warnings: list[str] = field(default_factory=list)
     tolerance: float | None = None
     within: bool | None = None
+    #: the vehicle metrics of :data:`tetherlab.evaluate.VEHICLE_METRICS` (NaN where not modelled)
+    vehicle: dict[str, float] = field(default_factory=dict)
 
     @property
     def label(self) -> str:
@@ -244,6 +246,7 @@ def run_point(scenario: Scenario, method: str, variant: str | None, reference: R
         pt.tension_error, pt.shape_error = sc.tension_error, sc.shape_error
         pt.tolerance = tol if math.isfinite(tol) else None
         pt.within = sc.within
+        pt.vehicle = {m: float(getattr(sc, m)) for m in evaluate.VEHICLE_METRICS}
         if not math.isfinite(pt.tension_error):
             raise ValueError("the tension error is not finite")
     except Exception as exc:  # noqa: BLE001 -- a failing method is reported, the others still run
