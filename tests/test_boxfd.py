@@ -212,6 +212,24 @@ def test_run_statistics(load_named: Callable[[str], Scenario]) -> None:
     assert st.warnings == []  # the ends stay on their supports (boxfd._boundary_check)
 
 
+def test_rod_without_a_body_compiles_neither_the_body_nor_the_flexible_equations(
+        load_named: Callable[[str], Scenario]) -> None:
+    """Cold start (issue 10): a prescribed rod's run passes bp = fmark = None, so numba prunes the
+    body's rows and the flexible cell equations before typing (one specialisation per case)."""
+    import inspect
+
+    from numba.core import types
+
+    from tetherlab.solvers._boxfd_newton import newton_kernel
+
+    sc = load_named("paper_acceleration").override({"simulation": {"duration": 0.5, "segments": 10}})
+    run(sc, "boxfd")
+    names = list(inspect.signature(newton_kernel.py_func).parameters)
+    ib, iflex = names.index("bp"), names.index("fmark")
+    assert any(isinstance(sig[ib], types.NoneType) and isinstance(sig[iflex], types.NoneType)
+               for sig in newton_kernel.signatures)
+
+
 def test_two_point_cable_in_current(load_named: Callable[[str], Scenario]) -> None:
     """Flexible cable between two points across a uniform current (closed form §6.5).
 

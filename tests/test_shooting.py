@@ -244,6 +244,19 @@ def test_two_point_cable_in_current(load_named):
     assert abs(psi0 / cf.end_angle - 1.0) < CURRENT_TOL
 
 
+def test_rod_run_compiles_no_flexible_branch(load_named):
+    # cold start (issue 10): a rod integrates with flex = None, so numba prunes rhs's flexible
+    # branch before typing; the rarely used free-tip series start is not part of integrate
+    from numba.core import types
+
+    from tetherlab.solvers import _shooting_kernel as K
+
+    sc = load_named("tank_pinned")
+    assert sc.cable.EI > 0.0
+    shooting.static_solve(sc)
+    assert any(isinstance(sig[4], types.NoneType) for sig in K.integrate.signatures)
+
+
 def test_free_hanging_terminal_angle_in_current(load_named):
     sc = load_named("tank_pinned")
     res = run(sc, "shooting")
