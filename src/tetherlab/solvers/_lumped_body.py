@@ -87,7 +87,7 @@ def integrate_body(
         Step (0-based, within this call) of the failure, −1 if none.
     """
     cap = r.shape[0]
-    work = K.make_work(cap)
+    work = K.make_work(cap)  # (the kernels' 11 work arrays; the force code is compiled once, in K._acc_a)
     l0 = par[K.P_L0]
     fixed = 0.0
     for k in range(n - 2):

@@ -115,9 +115,10 @@ def nodal_forces(
     seg_tension : ndarray, shape (cap − 1,)
         Output: segment tensions T_k, N.
     """
-    force, mass_axial, mass_added, node_tangent, seg_dir, seg_stretch, seg_tension, seg_strain, seg_wet, seg_inv = work
-    _forces_a(r, v, n, seg_len, top_rate, uc[0], uc[1], uc[2], lp, par, ipar, t_top, t_bot, force, mass_axial,
-              mass_added, node_tangent, seg_dir, seg_stretch, seg_tension, seg_strain, seg_wet, seg_inv)
+    fo, ma, md, nt, sd, ss, st, se, sw, si, acc = work
+    # the accelerations (into the work array) come with it: the force code is compiled once, in _acc_a
+    _acc_a(r, v, n, seg_len, top_rate, uc[0], uc[1], uc[2], lp, par, ipar, t_top, t_bot, acc, fo, ma, md, nt, sd, ss,
+           st, se, sw, si)
 
 
 @numba.njit(cache=True, inline="always", error_model="numpy", fastmath=_FASTMATH)
@@ -129,7 +130,8 @@ def _forces_a(
     seg_inv: FloatArray,
 ) -> None:
     """The force code (its three stages inlined) on the arrays of :func:`make_work` one by one
-    (taking them out of the tuple at every RK4 stage cost reference counts, atomic, per array)."""
+    (taking them out of the tuple at every RK4 stage cost reference counts, atomic, per array).
+    Inlined only into :func:`_acc_a`: each compiled copy of it costs ≈ 6 s of a cold start."""
     _segment_tensions(r, v, n, seg_len, top_rate, par, ipar, seg_dir, seg_stretch, seg_tension, seg_strain, seg_wet,
                       seg_inv)
     _node_loads(r, v, n, seg_len, ux, uy, uz, lp, seg_dir, seg_tension, seg_strain, seg_wet, force, mass_axial,
@@ -369,12 +371,12 @@ def _accelerations(
     work: tuple,
 ) -> None:
     """The body of :func:`accelerations` (``work`` unpacked, then :func:`_acc_a`)."""
-    force, mass_axial, mass_added, node_tangent, seg_dir, seg_stretch, seg_tension, seg_strain, seg_wet, seg_inv = work
-    _acc_a(r, v, n, seg_len, top_rate, ux, uy, uz, lp, par, ipar, t_top, t_bot, acc, force, mass_axial, mass_added,
-           node_tangent, seg_dir, seg_stretch, seg_tension, seg_strain, seg_wet, seg_inv)
+    fo, ma, md, nt, sd, ss, st, se, sw, si = work[:10]
+    _acc_a(r, v, n, seg_len, top_rate, ux, uy, uz, lp, par, ipar, t_top, t_bot, acc, fo, ma, md, nt, sd, ss, st, se,
+           sw, si)
 
 
-@numba.njit(cache=True, inline="always", error_model="numpy", fastmath=_FASTMATH)
+@numba.njit(cache=True, error_model="numpy", fastmath=_FASTMATH)
 def _acc_a(
     r: FloatArray, v: FloatArray, n: int, seg_len: FloatArray, top_rate: float, ux: float, uy: float, uz: float,
     lp: LoadParams, par: FloatArray, ipar: IntArray, t_top: FloatArray, t_bot: FloatArray, acc: FloatArray,
@@ -382,7 +384,8 @@ def _acc_a(
     seg_stretch: FloatArray, seg_tension: FloatArray, seg_strain: FloatArray, seg_wet: FloatArray,
     seg_inv: FloatArray,
 ) -> None:
-    """:func:`_forces_a`, then M⁻¹F into ``acc`` (see :func:`accelerations`)."""
+    """:func:`_forces_a`, then M⁻¹F into ``acc`` (see :func:`accelerations`): the one compiled
+    copy of the force code, called by the RK4 stages, :func:`accelerations` and :func:`nodal_forces`."""
     _forces_a(r, v, n, seg_len, top_rate, ux, uy, uz, lp, par, ipar, t_top, t_bot, force, mass_axial, mass_added,
               node_tangent, seg_dir, seg_stretch, seg_tension, seg_strain, seg_wet, seg_inv)
     first = 0 if ipar[I_FREE_BOTTOM] != 0 else 1
@@ -405,7 +408,8 @@ def _acc_a(
 @numba.njit(cache=True, error_model="numpy")
 def make_work(cap: int) -> tuple:
     """The output arrays of :func:`nodal_forces` for ``cap`` nodes (preallocated once), then the
-    segment strains, wet fractions and inverse lengths 1/λ_k, shape (cap − 1,)."""
+    segment strains, wet fractions and inverse lengths 1/λ_k, shape (cap − 1,), then the
+    accelerations that :func:`nodal_forces` computes with them, shape (cap, 3)."""
     return (
         np.zeros((cap, 3)),
         np.zeros(cap),
@@ -417,6 +421,7 @@ def make_work(cap: int) -> tuple:
         np.zeros(cap - 1),
         np.zeros(cap - 1),
         np.ones(cap - 1),
+        np.zeros((cap, 3)),
     )
 
 
@@ -671,7 +676,7 @@ def _rk4_step(
     the tuples are unpacked once per step (each array taken from a tuple costs reference counts).
     """
     r1, v1, k1r, k1v, k2r, k2v, k3r, k3v, k4v = scratch
-    fo, ma, md, nt, sd, ss, st, se, sw, si = work
+    fo, ma, md, nt, sd, ss, st, se, sw, si = work[:10]
     for stage in range(4):
         j = j0 + (stage + 1) // 2  # stage times t, t + Δt/2, t + Δt/2, t + Δt
         seg_len[n - 2] = tab_len[j] - fixed
