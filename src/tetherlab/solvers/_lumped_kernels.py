@@ -43,6 +43,10 @@ I_CLAMP_BOTTOM = 3
 I_FREE_BOTTOM = 4
 N_IPAR = 5
 
+# rows of the two packed work arrays of make_work (w3: (4, cap, 3); w1: (7, cap))
+W_FORCE, W_TANGENT, W_DIR, W_ACC = 0, 1, 2, 3
+W_MASS, W_ADDED, W_STRETCH, W_TENSION, W_STRAIN, W_WET, W_INV = 0, 1, 2, 3, 4, 5, 6
+
 # status codes of integrate()
 OK = 0
 NOT_FINITE = 1
@@ -115,36 +119,31 @@ def nodal_forces(
     seg_tension : ndarray, shape (cap − 1,)
         Output: segment tensions T_k, N.
     """
-    fo, ma, md, nt, sd, ss, st, se, sw, si, acc = work
+    w3 = work[11]
     # the accelerations (into the work array) come with it: the force code is compiled once, in _acc_a
-    _acc_a(r, v, n, seg_len, top_rate, uc[0], uc[1], uc[2], lp, par, ipar, t_top, t_bot, acc, fo, ma, md, nt, sd, ss,
-           st, se, sw, si)
+    _acc_a(r, v, n, seg_len, top_rate, uc[0], uc[1], uc[2], lp, par, ipar, t_top, t_bot, w3[W_ACC], w3, work[12])
 
 
 @numba.njit(cache=True, inline="always", error_model="numpy", fastmath=_FASTMATH)
 def _forces_a(
     r: FloatArray, v: FloatArray, n: int, seg_len: FloatArray, top_rate: float, ux: float, uy: float, uz: float,
-    lp: LoadParams, par: FloatArray, ipar: IntArray, t_top: FloatArray, t_bot: FloatArray, force: FloatArray,
-    mass_axial: FloatArray, mass_added: FloatArray, node_tangent: FloatArray, seg_dir: FloatArray,
-    seg_stretch: FloatArray, seg_tension: FloatArray, seg_strain: FloatArray, seg_wet: FloatArray,
-    seg_inv: FloatArray,
+    lp: LoadParams, par: FloatArray, ipar: IntArray, t_top: FloatArray, t_bot: FloatArray, w3: FloatArray,
+    w1: FloatArray,
 ) -> None:
-    """The force code (its three stages inlined) on the arrays of :func:`make_work` one by one
-    (taking them out of the tuple at every RK4 stage cost reference counts, atomic, per array).
-    Inlined only into :func:`_acc_a`: each compiled copy of it costs ≈ 6 s of a cold start."""
-    _segment_tensions(r, v, n, seg_len, top_rate, par, ipar, seg_dir, seg_stretch, seg_tension, seg_strain, seg_wet,
-                      seg_inv)
-    _node_loads(r, v, n, seg_len, ux, uy, uz, lp, seg_dir, seg_tension, seg_strain, seg_wet, force, mass_axial,
-                mass_added, node_tangent)
+    """The force code (its three stages inlined) on the two packed work arrays of :func:`make_work`,
+    indexed by row (no views: every array handed to a call, or taken from a tuple, costs atomic
+    reference counts at every RK4 stage). Inlined only into :func:`_acc_a`: each compiled copy of
+    it costs ≈ 6 s of a cold start."""
+    _segment_tensions(r, v, n, seg_len, top_rate, par, ipar, w3, w1)
+    _node_loads(r, v, n, seg_len, ux, uy, uz, lp, w3, w1)
     if ipar[I_BENDING] != 0:
-        _bending_forces(force, seg_dir, seg_inv, seg_len, n, lp.bending_stiffness, par, ipar, t_top, t_bot)
+        _bending_forces(w3, w1, seg_len, n, lp.bending_stiffness, par, ipar, t_top, t_bot)
 
 
 @numba.njit(cache=True, inline="always", error_model="numpy", fastmath=_FASTMATH)
 def _segment_tensions(
     r: FloatArray, v: FloatArray, n: int, seg_len: FloatArray, top_rate: float, par: FloatArray, ipar: IntArray,
-    seg_dir: FloatArray, seg_stretch: FloatArray, seg_tension: FloatArray, seg_strain: FloatArray,
-    seg_wet: FloatArray, seg_inv: FloatArray,
+    w3: FloatArray, w1: FloatArray,
 ) -> None:
     """Stage 1 of :func:`nodal_forces`: segment directions q_k, lengths λ_k (and 1/λ_k), strains
     ε_k = λ_k/l_k − 1, wet fractions (:func:`tetherlab.loads.segment_wet_fraction_at`) and
@@ -159,18 +158,18 @@ def _segment_tensions(
         dz = r[k + 1, 2] - r[k, 2]
         lam = math.sqrt(dx * dx + dy * dy + dz * dz)
         inv = 1.0 / lam
-        seg_stretch[k] = lam
-        seg_inv[k] = inv
+        w1[W_STRETCH, k] = lam
+        w1[W_INV, k] = inv
         qx = dx * inv
         qy = dy * inv
         qz = dz * inv
-        seg_dir[k, 0] = qx
-        seg_dir[k, 1] = qy
-        seg_dir[k, 2] = qz
+        w3[W_DIR, k, 0] = qx
+        w3[W_DIR, k, 1] = qy
+        w3[W_DIR, k, 2] = qz
         lk = seg_len[k]
         ilk = 1.0 / lk
         eps = lam * ilk - 1.0
-        seg_strain[k] = eps
+        w1[W_STRAIN, k] = eps
         deps = (qx * (v[k + 1, 0] - v[k, 0]) + qy * (v[k + 1, 1] - v[k, 1]) + qz * (v[k + 1, 2] - v[k, 2])) * ilk
         if k == ns - 1:
             deps -= lam * top_rate * ilk * ilk
@@ -178,15 +177,14 @@ def _segment_tensions(
             tens = EA * eps
         else:
             tens = 0.0
-        seg_tension[k] = tens + damp * lk * deps
-        seg_wet[k] = segment_wet_fraction_at(r[k, 2], r[k + 1, 2])
+        w1[W_TENSION, k] = tens + damp * lk * deps
+        w1[W_WET, k] = segment_wet_fraction_at(r[k, 2], r[k + 1, 2])
 
 
 @numba.njit(cache=True, inline="always", error_model="numpy", fastmath=_FASTMATH)
 def _node_loads(
     r: FloatArray, v: FloatArray, n: int, seg_len: FloatArray, ux: float, uy: float, uz: float, lp: LoadParams,
-    seg_dir: FloatArray, seg_tension: FloatArray, seg_strain: FloatArray, seg_wet: FloatArray, force: FloatArray,
-    mass_axial: FloatArray, mass_added: FloatArray, node_tangent: FloatArray,
+    w3: FloatArray, w1: FloatArray,
 ) -> None:
     """Stage 2 of :func:`nodal_forces`: external loads, nodal masses and the axial forces.
 
@@ -207,29 +205,29 @@ def _node_loads(
         cnt = 0.0
         if i > 0:
             lt += 0.5 * seg_len[i - 1]
-            lw += 0.5 * seg_wet[i - 1] * seg_len[i - 1]
-            es += seg_strain[i - 1]
+            lw += 0.5 * w1[W_WET, i - 1] * seg_len[i - 1]
+            es += w1[W_STRAIN, i - 1]
             cnt += 1.0
         if i < ns:
             lt += 0.5 * seg_len[i]
-            lw += 0.5 * seg_wet[i] * seg_len[i]
-            es += seg_strain[i]
+            lw += 0.5 * w1[W_WET, i] * seg_len[i]
+            es += w1[W_STRAIN, i]
             cnt += 1.0
         strain = max(es if cnt == 1.0 else 0.5 * es, -0.99)  # the mean (× 0.5 is exact, no division)
         # nodal tangent
         if i == 0:
-            tx, ty, tz = seg_dir[0, 0], seg_dir[0, 1], seg_dir[0, 2]
+            tx, ty, tz = w3[W_DIR, 0, 0], w3[W_DIR, 0, 1], w3[W_DIR, 0, 2]
         elif i == ns:
-            tx, ty, tz = seg_dir[ns - 1, 0], seg_dir[ns - 1, 1], seg_dir[ns - 1, 2]
+            tx, ty, tz = w3[W_DIR, ns - 1, 0], w3[W_DIR, ns - 1, 1], w3[W_DIR, ns - 1, 2]
         else:
             ax = r[i + 1, 0] - r[i - 1, 0]
             ay = r[i + 1, 1] - r[i - 1, 1]
             az = r[i + 1, 2] - r[i - 1, 2]
             ia = 1.0 / math.sqrt(ax * ax + ay * ay + az * az)
             tx, ty, tz = ax * ia, ay * ia, az * ia
-        node_tangent[i, 0] = tx
-        node_tangent[i, 1] = ty
-        node_tangent[i, 2] = tz
+        w3[W_TANGENT, i, 0] = tx
+        w3[W_TANGENT, i, 1] = ty
+        w3[W_TANGENT, i, 2] = tz
         # weight, buoyancy, drag (wet share in water relative to the current, dry share in
         # still air) and added mass per unit length: the shared kernel, times Λ_i
         stretch = math.sqrt(1.0 + strain)
@@ -243,25 +241,25 @@ def _node_loads(
             fx, fy, fz, ma = point_load(
                 lp, ux, uy, uz, lw / lt, tx, ty, tz, v[i, 0], v[i, 1], v[i, 2], stretch, 0.0, 0.0, 0.0,
             )
-        mass_axial[i] = lp.mass_per_length * lt
-        mass_added[i] = ma * lt
+        w1[W_MASS, i] = lp.mass_per_length * lt
+        w1[W_ADDED, i] = ma * lt
         fx *= lt
         fy *= lt
         fz *= lt
         # axial forces of the adjacent segments
         if i > 0:
-            tk = seg_tension[i - 1]
-            fx -= tk * seg_dir[i - 1, 0]
-            fy -= tk * seg_dir[i - 1, 1]
-            fz -= tk * seg_dir[i - 1, 2]
+            tk = w1[W_TENSION, i - 1]
+            fx -= tk * w3[W_DIR, i - 1, 0]
+            fy -= tk * w3[W_DIR, i - 1, 1]
+            fz -= tk * w3[W_DIR, i - 1, 2]
         if i < ns:
-            tk = seg_tension[i]
-            fx += tk * seg_dir[i, 0]
-            fy += tk * seg_dir[i, 1]
-            fz += tk * seg_dir[i, 2]
-        force[i, 0] = fx
-        force[i, 1] = fy
-        force[i, 2] = fz
+            tk = w1[W_TENSION, i]
+            fx += tk * w3[W_DIR, i, 0]
+            fy += tk * w3[W_DIR, i, 1]
+            fz += tk * w3[W_DIR, i, 2]
+        w3[W_FORCE, i, 0] = fx
+        w3[W_FORCE, i, 1] = fy
+        w3[W_FORCE, i, 2] = fz
 
 
 @numba.njit(cache=True, inline="always", error_model="numpy", fastmath=_FASTMATH)
@@ -279,15 +277,15 @@ def _isotropic(lp: LoadParams) -> LoadParams:
 
 @numba.njit(cache=True, inline="always", error_model="numpy", fastmath=_FASTMATH)
 def _bending_forces(
-    force: FloatArray, seg_dir: FloatArray, seg_inv: FloatArray, seg_len: FloatArray, n: int, EI: float,
-    par: FloatArray, ipar: IntArray, t_top: FloatArray, t_bot: FloatArray,
+    w3: FloatArray, w1: FloatArray, seg_len: FloatArray, n: int, EI: float, par: FloatArray, ipar: IntArray,
+    t_top: FloatArray, t_bot: FloatArray,
 ) -> None:
     """Stage 3 of :func:`nodal_forces`: bending forces −∇ Σ EI/l̄ (1 − q_{i−1}·q_i), with virtual
     segments along the clamp tangents at clamped ends (added to ``force``; ``seg_inv`` = 1/λ_k)."""
     ns = n - 1
     for i in range(1, ns):
         kb = EI / joint_length(seg_len, i, ns, par[P_L0])
-        _joint(force, seg_dir, seg_inv, i, kb)
+        _joint(w3, w1, i, kb)
     if ipar[I_CLAMP_TOP] != 0:
         # l̄ = l_top/2 (physics.md §4 has l0/2): the top segment's length varies in
         # [0.5, 1.5) l0 and the joint angle to the clamp scales with it, so a fixed l̄ would
@@ -295,18 +293,18 @@ def _bending_forces(
         kb = EI / (0.5 * seg_len[ns - 1])
         k = ns - 1
         # E = kb (1 − q_k · t_top); force on node k: −kb P_k t_top / λ_k, node k+1 the opposite
-        dot = seg_dir[k, 0] * t_top[0] + seg_dir[k, 1] * t_top[1] + seg_dir[k, 2] * t_top[2]
+        dot = w3[W_DIR, k, 0] * t_top[0] + w3[W_DIR, k, 1] * t_top[1] + w3[W_DIR, k, 2] * t_top[2]
         for c in range(3):
-            f = kb * (t_top[c] - dot * seg_dir[k, c]) * seg_inv[k]
-            force[k, c] -= f
-            force[k + 1, c] += f
+            f = kb * (t_top[c] - dot * w3[W_DIR, k, c]) * w1[W_INV, k]
+            w3[W_FORCE, k, c] -= f
+            w3[W_FORCE, k + 1, c] += f
     if ipar[I_CLAMP_BOTTOM] != 0:
         kb = EI / par[P_LBAR_CLAMP]
-        dot = seg_dir[0, 0] * t_bot[0] + seg_dir[0, 1] * t_bot[1] + seg_dir[0, 2] * t_bot[2]
+        dot = w3[W_DIR, 0, 0] * t_bot[0] + w3[W_DIR, 0, 1] * t_bot[1] + w3[W_DIR, 0, 2] * t_bot[2]
         for c in range(3):
-            f = kb * (t_bot[c] - dot * seg_dir[0, c]) * seg_inv[0]
-            force[1, c] += f
-            force[0, c] -= f
+            f = kb * (t_bot[c] - dot * w3[W_DIR, 0, c]) * w1[W_INV, 0]
+            w3[W_FORCE, 1, c] += f
+            w3[W_FORCE, 0, c] -= f
 
 
 @numba.njit(cache=True, error_model="numpy", fastmath=_FASTMATH)
@@ -325,18 +323,18 @@ def joint_length(seg_len: FloatArray, i: int, ns: int, l0: float) -> float:
 
 
 @numba.njit(cache=True, inline="always", error_model="numpy", fastmath=_FASTMATH)
-def _joint(force: FloatArray, q: FloatArray, inv: FloatArray, i: int, kb: float) -> None:
+def _joint(w3: FloatArray, w1: FloatArray, i: int, kb: float) -> None:
     """Bending forces of joint i (between segments i−1 and i) with stiffness kb = EI/l̄_i
-    (``inv`` = 1/λ_k)."""
-    dot = q[i - 1, 0] * q[i, 0] + q[i - 1, 1] * q[i, 1] + q[i - 1, 2] * q[i, 2]
-    kp = kb * inv[i]
-    km = kb * inv[i - 1]
+    (w1[W_INV] = 1/λ_k)."""
+    dot = w3[W_DIR, i - 1, 0] * w3[W_DIR, i, 0] + w3[W_DIR, i - 1, 1] * w3[W_DIR, i, 1] + w3[W_DIR, i - 1, 2] * w3[W_DIR, i, 2]
+    kp = kb * w1[W_INV, i]
+    km = kb * w1[W_INV, i - 1]
     for c in range(3):
-        fp = kp * (q[i - 1, c] - dot * q[i, c])  # on node i+1
-        fm = -km * (q[i, c] - dot * q[i - 1, c])  # on node i−1
-        force[i + 1, c] += fp
-        force[i - 1, c] += fm
-        force[i, c] -= fp + fm
+        fp = kp * (w3[W_DIR, i - 1, c] - dot * w3[W_DIR, i, c])  # on node i+1
+        fm = -km * (w3[W_DIR, i, c] - dot * w3[W_DIR, i - 1, c])  # on node i−1
+        w3[W_FORCE, i + 1, c] += fp
+        w3[W_FORCE, i - 1, c] += fm
+        w3[W_FORCE, i, c] -= fp + fm
 
 
 @numba.njit(cache=True, error_model="numpy", fastmath=_FASTMATH)
@@ -371,58 +369,49 @@ def _accelerations(
     work: tuple,
 ) -> None:
     """The body of :func:`accelerations` (``work`` unpacked, then :func:`_acc_a`)."""
-    fo, ma, md, nt, sd, ss, st, se, sw, si = work[:10]
-    _acc_a(r, v, n, seg_len, top_rate, ux, uy, uz, lp, par, ipar, t_top, t_bot, acc, fo, ma, md, nt, sd, ss, st, se,
-           sw, si)
+    _acc_a(r, v, n, seg_len, top_rate, ux, uy, uz, lp, par, ipar, t_top, t_bot, acc, work[11], work[12])
 
 
 @numba.njit(cache=True, error_model="numpy", fastmath=_FASTMATH)
 def _acc_a(
     r: FloatArray, v: FloatArray, n: int, seg_len: FloatArray, top_rate: float, ux: float, uy: float, uz: float,
     lp: LoadParams, par: FloatArray, ipar: IntArray, t_top: FloatArray, t_bot: FloatArray, acc: FloatArray,
-    force: FloatArray, mass_axial: FloatArray, mass_added: FloatArray, node_tangent: FloatArray, seg_dir: FloatArray,
-    seg_stretch: FloatArray, seg_tension: FloatArray, seg_strain: FloatArray, seg_wet: FloatArray,
-    seg_inv: FloatArray,
+    w3: FloatArray, w1: FloatArray,
 ) -> None:
     """:func:`_forces_a`, then M⁻¹F into ``acc`` (see :func:`accelerations`): the one compiled
     copy of the force code, called by the RK4 stages, :func:`accelerations` and :func:`nodal_forces`."""
-    _forces_a(r, v, n, seg_len, top_rate, ux, uy, uz, lp, par, ipar, t_top, t_bot, force, mass_axial, mass_added,
-              node_tangent, seg_dir, seg_stretch, seg_tension, seg_strain, seg_wet, seg_inv)
+    _forces_a(r, v, n, seg_len, top_rate, ux, uy, uz, lp, par, ipar, t_top, t_bot, w3, w1)
     first = 0 if ipar[I_FREE_BOTTOM] != 0 else 1
     for c in range(3):
         acc[n - 1, c] = 0.0
         if first == 1:
             acc[0, c] = 0.0
     for i in range(first, n - 1):
-        qx = node_tangent[i, 0]
-        qy = node_tangent[i, 1]
-        qz = node_tangent[i, 2]
-        fq = force[i, 0] * qx + force[i, 1] * qy + force[i, 2] * qz
-        ia = 1.0 / mass_axial[i]
-        it = 1.0 / (mass_axial[i] + mass_added[i])
-        acc[i, 0] = fq * qx * ia + (force[i, 0] - fq * qx) * it
-        acc[i, 1] = fq * qy * ia + (force[i, 1] - fq * qy) * it
-        acc[i, 2] = fq * qz * ia + (force[i, 2] - fq * qz) * it
+        qx = w3[W_TANGENT, i, 0]
+        qy = w3[W_TANGENT, i, 1]
+        qz = w3[W_TANGENT, i, 2]
+        fq = w3[W_FORCE, i, 0] * qx + w3[W_FORCE, i, 1] * qy + w3[W_FORCE, i, 2] * qz
+        ia = 1.0 / w1[W_MASS, i]
+        it = 1.0 / (w1[W_MASS, i] + w1[W_ADDED, i])
+        acc[i, 0] = fq * qx * ia + (w3[W_FORCE, i, 0] - fq * qx) * it
+        acc[i, 1] = fq * qy * ia + (w3[W_FORCE, i, 1] - fq * qy) * it
+        acc[i, 2] = fq * qz * ia + (w3[W_FORCE, i, 2] - fq * qz) * it
 
 
 @numba.njit(cache=True, error_model="numpy")
 def make_work(cap: int) -> tuple:
-    """The output arrays of :func:`nodal_forces` for ``cap`` nodes (preallocated once), then the
-    segment strains, wet fractions and inverse lengths 1/λ_k, shape (cap − 1,), then the
-    accelerations that :func:`nodal_forces` computes with them, shape (cap, 3)."""
-    return (
-        np.zeros((cap, 3)),
-        np.zeros(cap),
-        np.zeros(cap),
-        np.zeros((cap, 3)),
-        np.zeros((cap - 1, 3)),
-        np.ones(cap - 1),
-        np.zeros(cap - 1),
-        np.zeros(cap - 1),
-        np.zeros(cap - 1),
-        np.ones(cap - 1),
-        np.zeros((cap, 3)),
-    )
+    """The work arrays of the kernels for ``cap`` nodes (preallocated once): views 0-10 for the
+    Python users (force, mass_axial, mass_added, node_tangent, seg_dir, seg_stretch, seg_tension,
+    then the segment strains, wet fractions and inverse lengths 1/λ_k, shape (cap − 1,), then the
+    accelerations that :func:`nodal_forces` computes, shape (cap, 3)), then the two packed arrays
+    they view, w3 (4, cap, 3) and w1 (7, cap) (rows W_*), which the compiled code indexes."""
+    w3 = np.zeros((4, cap, 3))
+    w1 = np.zeros((7, cap))
+    w1[W_STRETCH] = 1.0
+    w1[W_INV] = 1.0
+    m = cap - 1
+    return (w3[W_FORCE], w1[W_MASS], w1[W_ADDED], w3[W_TANGENT], w3[W_DIR, :m], w1[W_STRETCH, :m],
+            w1[W_TENSION, :m], w1[W_STRAIN, :m], w1[W_WET, :m], w1[W_INV, :m], w3[W_ACC], w3, w1)
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -676,7 +665,7 @@ def _rk4_step(
     the tuples are unpacked once per step (each array taken from a tuple costs reference counts).
     """
     r1, v1, k1r, k1v, k2r, k2v, k3r, k3v, k4v = scratch
-    fo, ma, md, nt, sd, ss, st, se, sw, si = work[:10]
+    w3, w1 = work[11], work[12]
     for stage in range(4):
         j = j0 + (stage + 1) // 2  # stage times t, t + Δt/2, t + Δt/2, t + Δt
         seg_len[n - 2] = tab_len[j] - fixed
@@ -686,7 +675,7 @@ def _rk4_step(
                     r[0, c] = tab_rb[j, c]
                     v[0, c] = tab_vb[j, c]
             _acc_a(r, v, n, seg_len, tab_rate[j], tab_uc[j, 0], tab_uc[j, 1], tab_uc[j, 2], lp, par, ipar, t_top,
-                   t_bot, k1v, fo, ma, md, nt, sd, ss, st, se, sw, si)
+                   t_bot, k1v, w3, w1)
             _stage_state(r, v, v, k1v, k1r, r1, v1, n, 0.5 * dt)
             continue
         if not free_bottom:
@@ -695,7 +684,7 @@ def _rk4_step(
                 v1[0, c] = tab_vb[j, c]
         kv = k2v if stage == 1 else (k3v if stage == 2 else k4v)
         _acc_a(r1, v1, n, seg_len, tab_rate[j], tab_uc[j, 0], tab_uc[j, 1], tab_uc[j, 2], lp, par, ipar, t_top,
-               t_bot, kv, fo, ma, md, nt, sd, ss, st, se, sw, si)
+               t_bot, kv, w3, w1)
         if stage < 3:
             _stage_state(r, v, v1, kv, k2r if stage == 1 else k3r, r1, v1, n, 0.5 * dt if stage == 1 else dt)
     h6 = dt / 6.0
