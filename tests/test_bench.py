@@ -257,3 +257,13 @@ def test_bench_cli_quick_on_one_method(tmp_path: Path, monkeypatch: pytest.Monke
     assert {p["method"] for p in data["points"]} == {method}
     assert rc == (0 if any(p["status"] == "ok" for p in data["points"]) else 1)
     assert (out / "table.md").exists() and (out / "scaling.png").exists()
+
+
+def test_scaling_exponent_is_fitted_per_time_step() -> None:
+    """cost ∝ N^p on log–log: an explicit method whose step shrinks as 1/N costs N² per simulated
+    second at a linear cost per step; the target (issue #10) is the per-step exponent."""
+    assert bench.exponent([(20, 1.0), (40, 2.0), (80, 4.0), (160, 8.0)]) == pytest.approx(1.0, abs=1e-12)
+    assert bench.exponent([(20, 3.0), (40, 3.0)]) == pytest.approx(0.0, abs=1e-12)
+    assert math.isnan(bench.exponent([(20, 1.0), (40, float("nan")), (80, None)]))
+    row = bench.ScalingRow("m", None, 40, 2.0, 1.0, 2.0, 0.5, 0.5, time_steps=1000)
+    assert row.per_step_s == pytest.approx(0.5 * 2.0 / 1000)  # cost per simulated second × d / steps

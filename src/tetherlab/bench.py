@@ -407,14 +407,17 @@ def _scaling_row(runner: Runner, base: Scenario, method: str, variant: str | Non
 def scaling(methods: Sequence[tuple[str, str | None]], *, scenario: Scenario | None = None,
             segments: Sequence[int] = SCALING_SEGMENTS, duration: float = QUICK_SCALING_DURATION, repeats: int = 1,
             runner: Runner | None = None) -> tuple[list[ScalingRow], dict[str, float]]:
-    """Stepping cost per simulated second against N for each method (:class:`ScalingRow`), and
-    the fitted exponent p in cost ∝ N^p (least squares on log–log).
+    """Stepping cost against N for each method (:class:`ScalingRow`), and the fitted exponent p
+    of the **cost per time step** ∝ N^p (least squares on log–log; issue #10 target 7 asks
+    p ≤ 1.1). The cost per simulated second also grows with an explicit method's step, which
+    shrinks with N (M2: Δt ∝ 1/N); the report gives that exponent beside it
+    (:func:`exponent`).
 
     Returns
     -------
     rows : list of ScalingRow
     exponents : dict
-        ``"method[variant]" -> p`` (NaN with fewer than two successful points).
+        ``"method[variant]" -> p`` per time step (NaN with fewer than two successful points).
     """
     runner = runner or _default_runner()
     base = scenario if scenario is not None else scenario_by_name(SCALING_SCENARIO)
@@ -428,10 +431,17 @@ def scaling(methods: Sequence[tuple[str, str | None]], *, scenario: Scenario | N
             pass
         mrows = [_scaling_row(runner, base, method, variant, n, duration, repeats) for n in segments]
         rows.extend(mrows)
-        good = [r for r in mrows if r.status == "ok" and math.isfinite(r.cost_per_sim_s)]
-        exps[label] = (float(np.polyfit(np.log([r.segments for r in good]), np.log([r.cost_per_sim_s for r in good]), 1)[0])
-                       if len(good) >= 2 else float("nan"))
+        exps[label] = exponent([(r.segments, r.per_step_s) for r in mrows if r.status == "ok"])
     return rows, exps
+
+
+def exponent(points: Iterable[tuple[int, float | None]]) -> float:
+    """p of cost ∝ N^p by least squares on log–log over the finite, positive (N, cost) pairs
+    (NaN with fewer than two)."""
+    good = [(n, c) for n, c in points if c is not None and math.isfinite(c) and c > 0.0]
+    if len(good) < 2:
+        return float("nan")
+    return float(np.polyfit(np.log([n for n, _ in good]), np.log([c for _, c in good]), 1)[0])
 
 
 # ---------------------------------------------------------------------------------------

@@ -148,8 +148,13 @@ def _scaling_lines(sc: dict[str, Any]) -> list[str]:
                 continue
             ms = r.get("per_step_s")
             cells.append(f"{fmt(r['cost_per_sim_s'], 3)} / {fmt(r.get('real_time_factor'), 3)} / {fmt(None if ms is None else 1e3 * ms, 3)}")
-        body.append([lab] + cells + [fmt(sc["exponents"].get(lab), 3)])
-    out.append(markdown_table(["method"] + [f"N = {n}" for n in ns] + ["exponent p (cost ∝ N^p)"], body))
+        from tetherlab.bench import exponent
+
+        mine = [r for r in sc["rows"] if r["method"] == method and r["variant"] == variant and r["status"] == "ok"]
+        per_sim = exponent((r["segments"], r["cost_per_sim_s"]) for r in mine)
+        body.append([lab] + cells + [fmt(sc["exponents"].get(lab), 3), fmt(per_sim, 3)])
+    out.append(markdown_table(["method"] + [f"N = {n}" for n in ns]
+                              + ["exponent p, cost per step ∝ N^p", "p, cost per simulated second"], body))
     return out
 
 
