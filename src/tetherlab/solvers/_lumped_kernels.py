@@ -372,14 +372,17 @@ def _accelerations(
     _acc_a(r, v, n, seg_len, top_rate, ux, uy, uz, lp, par, ipar, t_top, t_bot, acc, work[11], work[12])
 
 
-@numba.njit(cache=True, error_model="numpy", fastmath=_FASTMATH)
+@numba.njit(cache=True, error_model="numpy", fastmath=_FASTMATH, _nrt=False)
 def _acc_a(
     r: FloatArray, v: FloatArray, n: int, seg_len: FloatArray, top_rate: float, ux: float, uy: float, uz: float,
     lp: LoadParams, par: FloatArray, ipar: IntArray, t_top: FloatArray, t_bot: FloatArray, acc: FloatArray,
     w3: FloatArray, w1: FloatArray,
 ) -> None:
     """:func:`_forces_a`, then M⁻¹F into ``acc`` (see :func:`accelerations`): the one compiled
-    copy of the force code, called by the RK4 stages, :func:`accelerations` and :func:`nodal_forces`."""
+    copy of the force code, called by the RK4 stages, :func:`accelerations` and :func:`nodal_forces`.
+    Compiled without reference counting (``_nrt=False``): it allocates nothing and keeps no array
+    beyond the call, whose caller holds every reference, so the ~34 NRT_incref/NRT_decref calls
+    (each an atomic update) that the inlined stages made per call were pure overhead."""
     _forces_a(r, v, n, seg_len, top_rate, ux, uy, uz, lp, par, ipar, t_top, t_bot, w3, w1)
     first = 0 if ipar[I_FREE_BOTTOM] != 0 else 1
     for c in range(3):
@@ -650,7 +653,7 @@ def integrate(
     return n, OK, -1
 
 
-@numba.njit(cache=True, error_model="numpy", fastmath=_FASTMATH)
+@numba.njit(cache=True, error_model="numpy", fastmath=_FASTMATH, _nrt=False)
 def _rk4_step(
     r: FloatArray, v: FloatArray, n: int, seg_len: FloatArray, fixed: float, dt: float, j0: int,
     tab_rb: FloatArray, tab_vb: FloatArray, tab_len: FloatArray, tab_rate: FloatArray, tab_uc: FloatArray,
@@ -663,6 +666,7 @@ def _rk4_step(
     2k3 + k4). The top segment's unstretched length follows ℓ(t) − (the others) at each stage;
     a prescribed lower end is set from the tables at each stage and after the step. Not inlined:
     the tuples are unpacked once per step (each array taken from a tuple costs reference counts).
+    No reference counting (``_nrt=False``, as :func:`_acc_a`): it allocates nothing.
     """
     r1, v1, k1r, k1v, k2r, k2v, k3r, k3v, k4v = scratch
     w3, w1 = work[11], work[12]
