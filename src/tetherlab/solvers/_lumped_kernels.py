@@ -668,33 +668,29 @@ def _rk4_step(
     the tuples are unpacked once per step (each array taken from a tuple costs reference counts).
     No reference counting (``_nrt=False``, as :func:`_acc_a`): it allocates nothing.
     """
+    # the stage states' velocities stay in their own buffers (k2r, k3r, v1; the first is v), so the
+    # velocity parts of k1..k4 are those buffers and need no copy
     r1, v1, k1r, k1v, k2r, k2v, k3r, k3v, k4v = scratch
     w3, w1 = work[11], work[12]
     for stage in range(4):
         j = j0 + (stage + 1) // 2  # stage times t, t + Δt/2, t + Δt/2, t + Δt
         seg_len[n - 2] = tab_len[j] - fixed
-        if stage == 0:
-            if not free_bottom:
-                for c in range(3):
-                    r[0, c] = tab_rb[j, c]
-                    v[0, c] = tab_vb[j, c]
-            _acc_a(r, v, n, seg_len, tab_rate[j], tab_uc[j, 0], tab_uc[j, 1], tab_uc[j, 2], lp, par, ipar, t_top,
-                   t_bot, k1v, w3, w1)
-            _stage_state(r, v, v, k1v, k1r, r1, v1, n, 0.5 * dt)
-            continue
+        rs = r if stage == 0 else r1
+        vs = v if stage == 0 else (k2r if stage == 1 else (k3r if stage == 2 else v1))
         if not free_bottom:
             for c in range(3):
-                r1[0, c] = tab_rb[j, c]
-                v1[0, c] = tab_vb[j, c]
-        kv = k2v if stage == 1 else (k3v if stage == 2 else k4v)
-        _acc_a(r1, v1, n, seg_len, tab_rate[j], tab_uc[j, 0], tab_uc[j, 1], tab_uc[j, 2], lp, par, ipar, t_top,
+                rs[0, c] = tab_rb[j, c]
+                vs[0, c] = tab_vb[j, c]
+        kv = k1v if stage == 0 else (k2v if stage == 1 else (k3v if stage == 2 else k4v))
+        _acc_a(rs, vs, n, seg_len, tab_rate[j], tab_uc[j, 0], tab_uc[j, 1], tab_uc[j, 2], lp, par, ipar, t_top,
                t_bot, kv, w3, w1)
         if stage < 3:
-            _stage_state(r, v, v1, kv, k2r if stage == 1 else k3r, r1, v1, n, 0.5 * dt if stage == 1 else dt)
+            vn = k2r if stage == 0 else (k3r if stage == 1 else v1)
+            _stage_state(r, v, vs, kv, r1, vn, n, 0.5 * dt if stage < 2 else dt)
     h6 = dt / 6.0
     for i in range(n):
         for c in range(3):
-            r[i, c] += h6 * (k1r[i, c] + 2.0 * k2r[i, c] + 2.0 * k3r[i, c] + v1[i, c])
+            r[i, c] += h6 * (v[i, c] + 2.0 * k2r[i, c] + 2.0 * k3r[i, c] + v1[i, c])
             v[i, c] += h6 * (k1v[i, c] + 2.0 * k2v[i, c] + 2.0 * k3v[i, c] + k4v[i, c])
     if not free_bottom:
         for c in range(3):
@@ -704,16 +700,13 @@ def _rk4_step(
 
 @numba.njit(cache=True, inline="always", error_model="numpy")
 def _stage_state(
-    r: FloatArray, v: FloatArray, vs: FloatArray, kv: FloatArray, kr: FloatArray, r1: FloatArray, v1: FloatArray,
-    n: int, h: float,
+    r: FloatArray, v: FloatArray, vs: FloatArray, kv: FloatArray, r1: FloatArray, vn: FloatArray, n: int, h: float,
 ) -> None:
-    """Next stage's state r1 = r + h vs, v1 = v + h kv, the stage's velocity kept in ``kr`` (``vs``
-    may be ``v1``: each element is read before it is written)."""
+    """Next stage's state r1 = r + h vs, vn = v + h kv (``vs`` is not ``vn``)."""
     for i in range(n):
         for c in range(3):
-            kr[i, c] = vs[i, c]
             r1[i, c] = r[i, c] + h * vs[i, c]
-            v1[i, c] = v[i, c] + h * kv[i, c]
+            vn[i, c] = v[i, c] + h * kv[i, c]
 
 
 @numba.njit(cache=True, inline="always", error_model="numpy")
