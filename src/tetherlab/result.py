@@ -78,6 +78,13 @@ class RunStats:
         Wall time of the time stepping, s.
     warnings : list of str
         E.g. ``"relaxation stopped at its cap"``.
+    static_residual : float
+        Achieved residual of the shared initial static state, relative to its own scale
+        (dimensionless: end-position residual / ℓ for a flexible line, the collocation's relative
+        residual for a rod; 0 for a closed form).
+    round_off_stalls : int
+        Newton solves (the static state's and the method's own) accepted at a round-off stall:
+        no decrease possible with a fresh Jacobian and a residual within 100 × the tolerance.
     """
 
     dt: float
@@ -91,6 +98,20 @@ class RunStats:
     setup_wall_time: float = 0.0
     stepping_wall_time: float = 0.0
     warnings: list[str] = field(default_factory=list)
+    static_residual: float = 0.0
+    round_off_stalls: int = 0
+
+    def note_static(self, info: dict[str, Any]) -> None:
+        """Take the static state's achieved residual and its round-off stall (not its warnings,
+        which each method merges with its own).
+
+        Parameters
+        ----------
+        info : dict
+            ``StaticState.info`` (keys ``achieved_residual``, ``round_off_stall``).
+        """
+        self.static_residual = float(info.get("achieved_residual", 0.0))
+        self.round_off_stalls += int(bool(info.get("round_off_stall", False)))
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready dict of every field."""
@@ -124,7 +145,7 @@ class RunStats:
                 kw[k] = [str(w) for w in v]
             elif k == "dt_rule":
                 kw[k] = str(v)
-            elif k in ("dt", "setup_wall_time", "stepping_wall_time"):
+            elif k in ("dt", "setup_wall_time", "stepping_wall_time", "static_residual"):
                 if isinstance(v, bool) or not isinstance(v, (int, float)):
                     raise ValueError(f"run statistics: {k} = {v!r}, expected a number")
                 kw[k] = float(v)

@@ -281,32 +281,95 @@ class _StaticProblem:
         return dy
 
 
-#: a Newton solve whose line search stalls below this × its tolerance has converged to round-off
+#: the shared statics' Newton converges when the end-position residual is below this × ℓ (the
+#: problem's own length scale; the s-integration runs at rtol 1e-10, and its global error in the
+#: end position reaches ~1e-8 ℓ on a slack or vertical line, so a tighter test would chase noise)
+STATIC_RTOL = 1e-9
+#: a Newton iteration whose line search finds no decrease, with a fresh Jacobian, has reached the
+#: round-off of its own residual when that residual is within this factor of the tolerance: it is
+#: accepted as converged (the achieved residual is recorded); above it, it is a real non-convergence
 ROUND_OFF_FACTOR = 100.0
 
 
-def _newton(
+@dataclass(frozen=True)
+class NewtonOutcome:
+    """How a Newton solve ended.
+
+    Attributes
+    ----------
+    x : ndarray, shape (n,)
+        The unknowns.
+    iterations : int
+        Newton iterations taken.
+    residual : float
+        Achieved residual (max norm), in the residual's units.
+    tolerance : float
+        The tolerance it was judged against, same units.
+    stalled : bool
+        True when it was accepted at a round-off stall (residual between the tolerance and
+        ``ROUND_OFF_FACTOR`` × the tolerance, no decrease possible).
+    """
+
+    x: FloatArray
+    iterations: int
+    residual: float
+    tolerance: float
+    stalled: bool
+
+
+def newton(
     residual: Callable[[FloatArray], FloatArray],
     p0: FloatArray,
     *,
-    tol: float,
+    rtol: float,
+    residual_scale: float,
     max_iter: int,
     scale: FloatArray,
     what: str,
     max_step: FloatArray | None = None,
-) -> tuple[FloatArray, int, float]:
+) -> NewtonOutcome:
     """Damped Newton with a forward-difference Jacobian, a step limit and backtracking.
 
-    ``max_step`` (same shape as p) caps each component of a Newton step, which keeps the
-    iteration on the branch it starts from (a pinned stiff cable also has compressed,
-    buckled equilibria).
+    Convergence is judged relative to the problem's own scale: the residual (max norm) must
+    fall below ``rtol × residual_scale``. A line search that finds no decrease means the
+    iteration has reached what its residual can resolve; that is accepted as converged when
+    the residual is within ``ROUND_OFF_FACTOR`` of the tolerance (``stalled`` = True) and is a
+    failure otherwise.
+
+    Parameters
+    ----------
+    residual : callable
+        ``residual(p) -> r``, r of shape (m,) in the units of ``residual_scale``.
+    p0 : ndarray, shape (n,)
+        Start.
+    rtol : float
+        Relative tolerance (dimensionless).
+    residual_scale : float
+        The residual's own scale (e.g. the cable length ℓ for an end-position residual, m).
+    max_iter : int
+    scale : ndarray, shape (n,)
+        Scales of the unknowns (difference steps).
+    what : str
+        Names the solve in an error.
+    max_step : ndarray, shape (n,), optional
+        Caps each component of a Newton step, which keeps the iteration on the branch it
+        starts from (a pinned stiff cable also has compressed, buckled equilibria).
+
+    Raises
+    ------
+    StaticsError
+        Singular Jacobian, no decrease above the round-off band, or no convergence in
+        ``max_iter`` iterations; the message gives the residual and the tolerance.
     """
+    if not (rtol > 0.0 and residual_scale > 0.0 and math.isfinite(rtol * residual_scale)):
+        raise ValueError(f"{what}: rtol ({rtol!r}) and residual_scale ({residual_scale!r}) must be positive")
+    tol = rtol * residual_scale
     p = np.asarray(p0, dtype=float).copy()
     r = residual(p)
     norm = float(np.max(np.abs(r)))
     for it in range(1, max_iter + 1):
         if norm < tol:
-            return p, it - 1, norm
+            return NewtonOutcome(p, it - 1, norm, tol, False)
         J = np.empty((r.size, p.size))
         for k in range(p.size):
             h = 1e-7 * max(abs(p[k]), scale[k])
@@ -316,7 +379,8 @@ def _newton(
         try:
             step = np.linalg.solve(J, -r)
         except np.linalg.LinAlgError:
-            raise StaticsError(f"{what}: singular Jacobian at iteration {it} (residual {norm:.3e})") from None
+            raise StaticsError(f"{what}: singular Jacobian at iteration {it} (residual {norm:.3e}, "
+                               f"tolerance {tol:.1e})") from None
         if max_step is not None:
             ratio = float(np.max(np.abs(step) / max_step))
             if ratio > 1.0:
@@ -332,16 +396,17 @@ def _newton(
                 break
             lam *= 0.5
         else:
-            if norm < ROUND_OFF_FACTOR * tol:
-                # converged to round-off: at a zero end force (a line hanging straight down to a
-                # neutral body) r(ℓ) has a kink in F(0) and the difference Jacobian can go no further
-                return p, it, norm
-            raise StaticsError(f"{what}: line search failed at iteration {it} (residual {norm:.3e})")
+            if norm <= ROUND_OFF_FACTOR * tol:
+                # round-off: e.g. at a zero end force (a line hanging straight down to a neutral
+                # body) r(ℓ) has a kink in F(0) and the difference Jacobian can go no further
+                return NewtonOutcome(p, it, norm, tol, True)
+            raise StaticsError(f"{what}: line search failed at iteration {it} (residual {norm:.3e}, "
+                               f"{norm / tol:.3g} × the tolerance {tol:.1e})")
         p = p + lam * step
         r, norm = r_new, n_new
     if norm < tol:
-        return p, max_iter, norm
-    raise StaticsError(f"{what}: no convergence in {max_iter} iterations (residual {norm:.3e})")
+        return NewtonOutcome(p, max_iter, norm, tol, False)
+    raise StaticsError(f"{what}: no convergence in {max_iter} iterations (residual {norm:.3e}, tolerance {tol:.1e})")
 
 
 def catenary_guess(
@@ -446,7 +511,6 @@ def _solve(scenario: Scenario, n_samples: int) -> StaticState:
     if np.linalg.norm(w_mid) < 1e-9:
         w_mid = np.array([0.0, 0.0, -1e-3])
     F0 = catenary_guess(chord, ell, w_mid)
-    tol = 1e-10 * max(1.0, ell)
 
     def res_flex(p: FloatArray) -> FloatArray:
         y0 = np.concatenate([rv, p])
@@ -454,8 +518,11 @@ def _solve(scenario: Scenario, n_samples: int) -> StaticState:
         return yend[0:3] - rw
 
     scale_f = np.full(3, max(1.0, float(np.linalg.norm(F0))))
-    F0, it_flex, res = _newton(res_flex, F0, tol=tol, max_iter=60, scale=scale_f, what=f"{scenario.name}: flexible statics")
-    info: dict[str, Any] = {"flexible_iterations": it_flex, "residual_m": res}
+    out = newton(res_flex, F0, rtol=STATIC_RTOL, residual_scale=ell, max_iter=60, scale=scale_f,
+                 what=f"{scenario.name}: flexible statics")
+    F0 = out.x
+    info: dict[str, Any] = {"flexible_iterations": out.iterations, "residual_m": out.residual,
+                            "residual_relative": out.residual / ell, "round_off_stall": out.stalled}
 
     if scenario.cable.EI == 0.0:
         y0 = np.concatenate([rv, F0])
@@ -740,5 +807,8 @@ def _state(
         entry = float("nan")
     info["crossings"] = list(crossings)
     info.setdefault("warnings", [])
+    # the residual the state was accepted at, relative to its own scale: the collocation's (a rod),
+    # else the flexible Newton's end-position residual over ℓ; 0 for the closed form
+    info.setdefault("achieved_residual", float(info.get("residual", info.get("residual_relative", 0.0))))
     return StaticState(s=s, position=pos, tangent=tangent, force=force, moment=moment,
                        wet_length=float(wet_length), entry_angle=entry, length=ell, info=info)

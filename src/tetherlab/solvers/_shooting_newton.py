@@ -10,6 +10,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from tetherlab.frames import unit
+from tetherlab.statics import ROUND_OFF_FACTOR
 from tetherlab.solvers import _shooting_kernel as K
 from tetherlab.solvers._shooting_node import NodeProblem, NodeSolution, _NewtonFailure, _twist_of, segment_nodes
 
@@ -61,6 +62,8 @@ class _Shooter:
         self.shots = 0
         #: Newton iterations of every solve, failed tries included
         self.iterations = 0
+        #: solves accepted at a round-off stall (no decrease with a fresh Jacobian, max |R|/tol ≤ 100)
+        self.stalls = 0
         #: one line per step that needed a retry with more segments
         self.retries: list[str] = []
         #: the last residual evaluation: (x, recorded nodes, per segment (cross, crossings))
@@ -195,7 +198,12 @@ class _Shooter:
                 if not fresh:
                     J = None  # stale Jacobian: recompute here and retry
                     continue
-                raise _NewtonFailure(f"line search failed at Newton iteration {it}", norm)
+                if norm <= ROUND_OFF_FACTOR:
+                    # the residual's round-off: within 100 × the tolerances, no decrease is possible
+                    self.stalls += 1
+                    break
+                raise _NewtonFailure(f"line search failed at Newton iteration {it} "
+                                     f"(max |R| = {norm:.3g} × the tolerance)", norm)
             dx = lam * step
             x = x + dx
             r, ends, norm = r_new, ends_new, n_new

@@ -708,6 +708,7 @@ def solve(
     t2 = _time.perf_counter()
     stats = _run_stats(pb, m, scenario, variant, t1 - t0, t2 - t1)
     stats.warnings.extend(str(w) for w in st.info.get("warnings", []))  # e.g. the relaxation fallback
+    stats.note_static(st.info)
     stats.warnings.extend(_boundary_check(pb, m))
     meta = _meta(pb, m, variant, opts, info)
     log.info("%s[%s] %s: %d steps, %d Newton iterations, %d Jacobians, %d nodes inserted, %d removed",
@@ -732,6 +733,7 @@ def _run_stats(
         setup_wall_time=setup_wall,
         stepping_wall_time=stepping_wall,
         warnings=[],  # every Newton solve converges or raises SolverError; nothing of M3's stops at a cap
+        round_off_stalls=int(pb.counts["floor"]),  # line searches accepted at the residual floor
     )
 
 

@@ -699,6 +699,8 @@ def solve(
         stepping_wall_time=t2 - t1,
         warnings=warnings,
     )
+    if model.static is not None:
+        stats.note_static(model.static.info)
     meta: dict[str, Any] = {
         "method": NAME,
         "variant": st.variant,

@@ -406,6 +406,7 @@ def solve(scenario: Scenario, *, variant: str | None = None, options: dict[str, 
         stepping_wall_time=step_wall,
         warnings=_warnings(scene),
     )
+    stats.note_static(scene.static.info)
     steps = max(n_steps, 1)
     meta = {
         "method": NAME,

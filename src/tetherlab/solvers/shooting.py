@@ -328,7 +328,9 @@ def solve(scenario: Scenario, *, variant: str | None = None, options: dict[str, 
         nonlinear_iterations=start_shooter.iterations + march.shooter.iterations,
         function_evaluations=start_shooter.shots + march.shooter.shots,
         setup_wall_time=wall1 - wall0, stepping_wall_time=wall2 - wall1, warnings=warnings,
+        round_off_stalls=start_shooter.stalls + march.shooter.stalls,
     )
+    stats.note_static(static_state(scenario).info)
     st = march.stats
     meta = {
         "method": NAME,
