@@ -60,25 +60,46 @@ def _free_port() -> int:
         return int(s.getsockname()[1])
 
 
+def _probe_recording(path: Path) -> Path:
+    """Two points in a recording of their own: what any working viewer can draw."""
+    import rerun as rr
+
+    rec = rr.RecordingStream("tetherlab_viewer_probe")
+    rec.save(str(path))
+    rec.log("probe", rr.Points3D([[0.0, 0.0, 0.0], [1.0, 1.0, 1.0]]))
+    rec.flush()
+    rec.disconnect()
+    return path
+
+
 @pytest.fixture(scope="module")
-def viewer() -> Iterator[object]:
-    """A headless rerun viewer; skips with the reason when it cannot start."""
+def viewer(tmp_path_factory: pytest.TempPathFactory) -> Iterator[object]:
+    """A headless rerun viewer; skips with the reason when it cannot start or cannot render.
+
+    Without a Vulkan driver the viewer falls back to a GL software rasterizer and panics at its
+    first frame ("Failed to get render context"), which may come after it has answered a first
+    request: so it must render a probe recording of its own (two points, not ours) before the
+    tests use it. A failure on our recordings after that is the tests' to report.
+    """
     if shutil.which("rerun") is None:
         pytest.skip("the rerun CLI (installed with rerun-sdk) is not on PATH")
     import rerun.experimental as rx
 
+    hint = "no Vulkan adapter? Debian: apt-get install mesa-vulkan-drivers (.ci/run does)"
     try:
         client = rx.ViewerClient.spawn(headless=True, port=_free_port(), hide_welcome_screen=True)
     except Exception as exc:  # noqa: BLE001 - cannot start: skip with its reason
-        pytest.skip(f"the headless rerun viewer cannot start: {type(exc).__name__}: {exc}")
+        pytest.skip(f"the headless rerun viewer cannot start ({hint}): {type(exc).__name__}: {exc}")
     try:
-        client.get_state()
+        views = _open(client, _probe_recording(tmp_path_factory.mktemp("probe") / "probe.rrd"), 0.0)
+        client.take_screenshot(next(iter(views.values())))
+        client.close("all")
     except Exception as exc:  # noqa: BLE001
         try:
             client.quit()
-        finally:
-            pytest.skip(f"the headless rerun viewer cannot start (no Vulkan adapter? install mesa-vulkan-drivers): "
-                        f"{type(exc).__name__}: {exc}")
+        except Exception:  # noqa: BLE001 - it has died already
+            pass
+        pytest.skip(f"the headless rerun viewer cannot render a probe recording ({hint}): {type(exc).__name__}: {exc}")
     try:
         yield client
     finally:
