@@ -66,6 +66,7 @@ def _probe_recording(path: Path) -> Path:
 
     rec = rr.RecordingStream("tetherlab_viewer_probe")
     rec.save(str(path))
+    rec.set_time("sim_time", duration=0.0)
     rec.log("probe", rr.Points3D([[0.0, 0.0, 0.0], [1.0, 1.0, 1.0]]))
     rec.flush()
     rec.disconnect()
