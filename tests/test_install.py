@@ -2,16 +2,23 @@
 every method on a shipped scenario from an unrelated folder, finds its MJCF models and
 scenario files as package data, and writes only under that folder's ``logs/``.
 
-The wheel is built from a copy of the sources (nothing is written into the checkout); the
-venv reuses this interpreter's site-packages for the dependencies (``--system-site-packages``)
-and installs only tetherlab itself (``--no-deps --no-index``), so no network is needed beyond
-the build back-end (taken from this environment when it is recent enough).
+The wheel is built from a copy of the sources (nothing is written into the checkout). The venv
+is made without ``--system-site-packages`` (that would give the *base* interpreter's
+site-packages, not those of the venv the tests may run in) and installs only tetherlab itself
+(``--no-deps --no-index``); a ``.pth`` file in its site-packages then appends the site-packages of
+the environment the tests run in (a venv or a system Python), so it sees the same dependencies.
+That environment has the checkout installed editable: its editable-install ``.pth`` files are
+skipped, and the wheel's own site-packages comes first on ``sys.path`` anyway, so ``import
+tetherlab`` is the wheel (asserted). No network is needed beyond the build back-end, taken from
+this environment when it is recent enough, else fetched by pip's build isolation.
 """
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
+import site
 import subprocess
 import sys
 import tomllib
@@ -37,11 +44,44 @@ def _tree(root: Path, skip_caches: bool = False) -> set[str]:
 
 
 def _setuptools_recent() -> bool:
+    """Whether this environment's setuptools can build the wheel without build isolation
+    (pyproject.toml asks for setuptools>=77; a fresh venv has an older one, or none)."""
+    from importlib.metadata import PackageNotFoundError, version
+
     try:
-        import setuptools
-    except ImportError:
+        return int(version("setuptools").split(".")[0]) >= 77
+    except (PackageNotFoundError, ValueError):
         return False
-    return int(setuptools.__version__.split(".")[0]) >= 77
+
+
+def _parent_site_dirs() -> list[str]:
+    """The site-packages folders of the environment the tests run in, in its own order (user
+    site first, where it is enabled and on ``sys.path``, as ``site`` puts it)."""
+    dirs = []
+    if site.ENABLE_USER_SITE and site.getusersitepackages() in sys.path:
+        dirs.append(site.getusersitepackages())
+    dirs += site.getsitepackages()
+    return [d for d in dict.fromkeys(dirs) if Path(d).is_dir()]
+
+
+#: the module that the wheel venv's ``.pth`` file imports: appends the parent environment's site
+#: folders after the wheel venv's own and runs their ``.pth`` files, except tetherlab's editable
+#: install (``__editable__.tetherlab-*.pth``, whose finder would map ``tetherlab`` to the checkout)
+_PARENT_SITE = '''"""Written by tetherlab's tests/test_install.py: this venv sees the test environment's packages."""
+import os
+import site
+import sys
+
+for _d in {dirs!r}:
+    _known = {{os.path.normcase(os.path.abspath(p)) for p in sys.path if p}}
+    if os.path.normcase(_d) in _known:
+        continue
+    sys.path.append(_d)
+    _known.add(os.path.normcase(_d))
+    for _name in sorted(os.listdir(_d)):
+        if _name.endswith(".pth") and not _name.startswith(("__editable__.tetherlab-", "__editable___tetherlab_")):
+            site.addpackage(_d, _name, _known)
+'''
 
 
 def _copy_sources(dest: Path) -> Path:
@@ -67,11 +107,16 @@ def venv(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     assert len(wheels) == 1, wheels
     env_dir = tmp_path_factory.mktemp("venv")
     # no pip inside the venv (ensurepip costs seconds): this interpreter's pip installs into it
-    subprocess.run([sys.executable, "-m", "venv", "--system-site-packages", "--without-pip", str(env_dir)], check=True)
+    subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(env_dir)], check=True)
     bindir = env_dir / ("Scripts" if os.name == "nt" else "bin")
     subprocess.run([sys.executable, "-m", "pip", "--python", str(bindir / "python"), "install", "--no-deps", "--no-index",
                     "--quiet", str(wheels[0])], check=True, capture_output=True, text=True)
-    return {"root": env_dir, "bin": bindir, "source": src, "wheel": wheels[0]}
+    purelib = Path(subprocess.run([str(bindir / "python"), "-c", "import sysconfig; print(sysconfig.get_path('purelib'))"],
+                                  check=True, capture_output=True, text=True).stdout.strip())
+    # the dependencies: those of the environment the tests run in, after the wheel's own folder
+    (purelib / "_tetherlab_test_parent_site.py").write_text(_PARENT_SITE.format(dirs=_parent_site_dirs()))
+    (purelib / "_tetherlab_test_parent_site.pth").write_text("import _tetherlab_test_parent_site\n")
+    return {"root": env_dir, "bin": bindir, "source": src, "wheel": wheels[0], "site": purelib}
 
 
 def _clean_env(home: Path) -> dict[str, str]:
@@ -102,8 +147,25 @@ def test_installed_package_is_the_wheel_not_the_checkout(venv, tmp_path):
             "print(r.model_path('pool')); print(r.scenario_path('paper_acceleration'))")
     out = subprocess.run([str(venv["bin"] / "python"), "-c", code], cwd=tmp_path, env=_clean_env(tmp_path),
                          check=True, capture_output=True, text=True).stdout.split()
-    root = str(venv["root"].resolve())
-    assert all(str(Path(p).resolve()).startswith(root) for p in out), out
+    site_dir = venv["site"].resolve()
+    assert len(out) == 3 and all(Path(p).resolve().is_relative_to(site_dir) for p in out), out
+    assert not any(Path(p).resolve().is_relative_to(REPO) for p in out), out
+
+
+def test_wheel_venv_sees_this_environments_dependencies(venv, tmp_path):
+    """The dependencies come from the environment the tests run in (a venv or not), through the
+    ``.pth`` file, after the wheel's own site-packages; the editable install's finder is not loaded."""
+    code = ("import json, sys, numba, mujoco; print(json.dumps({'deps': [numba.__file__, mujoco.__file__], "
+            "'path': sys.path, 'finders': [getattr(f, '__module__', '') for f in sys.meta_path]}))")
+    out = json.loads(subprocess.run([str(venv["bin"] / "python"), "-c", code], cwd=tmp_path, env=_clean_env(tmp_path),
+                                    check=True, capture_output=True, text=True).stdout)
+    parents = [Path(d).resolve() for d in _parent_site_dirs()]
+    for mod in out["deps"]:
+        assert any(Path(mod).resolve().is_relative_to(d) for d in parents), (mod, parents)
+    assert not any("__editable__" in m for m in out["finders"]), out["finders"]
+    path = [Path(p).resolve() for p in out["path"] if p]
+    own = path.index(venv["site"].resolve())
+    assert all(path.index(d) > own for d in parents), out["path"]
 
 
 @pytest.mark.parametrize("method", METHODS)
@@ -153,7 +215,8 @@ def test_compare_from_anywhere_writes_only_under_cwd(venv, tmp_path):
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert _tree(work) and all(p.startswith("logs/") for p in _tree(work))
     assert _tree(venv["root"], skip_caches=True) == before_venv
-    assert _tree(home) == set()
+    # matplotlib's own font cache (~/.cache/matplotlib, made on its first use in a new home) is not tetherlab's
+    assert {p for p in _tree(home) if not p.startswith(".cache/matplotlib/")} == set(), _tree(home)
 
 
 def test_resources_in_this_install():
