@@ -93,7 +93,13 @@ def viewer(tmp_path_factory: pytest.TempPathFactory) -> Iterator[object]:
         pytest.skip(f"the headless rerun viewer cannot start ({hint}): {type(exc).__name__}: {exc}")
     try:
         views = _open(client, _probe_recording(tmp_path_factory.mktemp("probe") / "probe.rrd"), 0.0)
-        client.take_screenshot(next(iter(views.values())))
+        for _ in range(20):  # the first blueprint may still be replaced (view ids change): retry
+            try:
+                client.take_screenshot(next(iter(views.values())))
+                break
+            except Exception:  # noqa: BLE001 - retried; a dead viewer fails get_state below
+                time.sleep(0.25)
+                views = {v.name: v.view_id for v in client.get_state().views} or views
         client.close("all")
     except Exception as exc:  # noqa: BLE001
         try:
