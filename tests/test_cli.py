@@ -270,30 +270,45 @@ def _wait_for_line(stream, needle: str, timeout: float) -> list[str]:
     return lines
 
 
+#: longest wait for ``tetherlab run`` to reach its time march, s; catches a hang before it. Nominal
+#: (2 cores at load ~3, warm numba cache): the progress bar 4.9 s after the start (6.0 s with a
+#: CPU hog on its core); a cold cache adds M1's compilation (~7-10 s). 120 s is >= 7x that
+RUN_START_LIMIT = 120.0
+#: ``tetherlab run`` must have exited this long after the signal, s. Nominal (2 cores at load ~3):
+#: 0.7-0.9 s wall (1.0 s with a CPU hog on its core), 0.4-0.5 s of CPU (mostly the interpreter's
+#: exit); 15 s is >= 15x that. Catches a solve that goes on instead of stopping: the time march
+#: has ~70 s of CPU left at the signal
+RUN_STOP_LIMIT = 15.0
+
+
 @pytest.mark.parametrize("sig, status", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
 def test_run_interrupted_while_solving(tmp_path, sig, status):
     out = tmp_path / "out" / "r.npz"
-    # paper_acceleration at a tenth of its step: 5,000 steps, tens of seconds even for M1 at
-    # its fastest, so the signal surely arrives while it solves
+    # paper_acceleration at a tenth of its step: 5,000 steps, ~70 s of CPU for M1, so the signal
+    # surely arrives while it solves
     case = tmp_path / "long.toml"
     case.write_text(f'base = "{scenario_path("paper_acceleration")}"\nname = "long"\n\n[simulation]\ndt = 0.01\n')
+    # not -q: M1's time-march progress bar (tqdm on stderr, also when it is a pipe) is the event
+    # that the solve is stepping; the signal follows it at once, never a fixed sleep
     proc = subprocess.Popen(
-        [sys.executable, "-m", "tetherlab.cli", "-v", "run", str(case), "--method", "shooting", "-q", "--out", str(out)],
+        [sys.executable, "-m", "tetherlab.cli", "-v", "run", str(case), "--method", "shooting", "--out", str(out)],
         cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )
     try:
-        _wait_for_line(proc.stderr, "solving shooting", timeout=120)
-        time.sleep(0.5)
+        _wait_for_line(proc.stderr, "shooting long", timeout=RUN_START_LIMIT)
         t0 = time.perf_counter()
         proc.send_signal(sig)
-        proc.wait(timeout=30)
+        try:
+            proc.wait(timeout=RUN_STOP_LIMIT + 10)
+        except subprocess.TimeoutExpired:
+            pytest.fail(f"still running {RUN_STOP_LIMIT + 10:g} s after {signal.Signals(sig).name}")
         stopped = time.perf_counter() - t0
         rest = proc.stderr.read()
     finally:
         proc.kill()
         proc.wait()
     assert proc.returncode == status, rest
-    assert stopped < 5.0
+    assert stopped < RUN_STOP_LIMIT, f"took {stopped:.1f} s to stop after {signal.Signals(sig).name}"
     assert "Traceback" not in rest
     last = rest.strip().splitlines()[-1]
     assert f"interrupted by {signal.Signals(sig).name}" in last and "nothing was written" in last, last
@@ -315,10 +330,18 @@ def test_signal_while_writing_leaves_no_temporary_file(tmp_path, sig, status):
         "    sys.exit(128 + getattr(exc, 'signum', 2))\n"
     )
     proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
-    tmp = Path(proc.stdout.readline().strip())
-    assert tmp.exists() and tmp.parent == tmp_path
-    proc.send_signal(sig)
-    assert proc.wait(timeout=10) == status
+    try:
+        # the temporary file's path on stdout is the event (nominal 1.0-1.6 s at load ~3: the
+        # imports); 60 s catches a hang before it
+        tmp = Path(_wait_for_line(proc.stdout, str(tmp_path), timeout=60)[-1].strip())
+        assert tmp.exists() and tmp.parent == tmp_path
+        proc.send_signal(sig)
+        # nominal 0.3-0.5 s to exit at load ~3; 10 s is >= 20x that and catches the 60-s sleep
+        # going on uninterrupted
+        assert proc.wait(timeout=10) == status
+    finally:
+        proc.kill()
+        proc.wait()
     assert list(tmp_path.iterdir()) == []
 
 

@@ -276,10 +276,13 @@ def test_serial_interrupt_keeps_finished_runs(standin, tmp_path, monkeypatch):
     def interrupting(scenario, *, variant=None, options=None, progress=False):
         if variant == "perturbed":
             os.kill(os.getpid(), signal.SIGINT)
-            time.sleep(5.0)  # the handler interrupts this at once
+            time.sleep(5.0)  # a long solve: the handler interrupts it at once (one that only noted the signal would let it end "ok")
         return solve(scenario, variant=variant, options=options, progress=progress)
 
     standin.solve = interrupting
+    # this process's own handlers, whatever it inherited (SIGINT is ignored when pytest, and so its
+    # xdist workers, started as a background job; else Python's default handler): compare puts them back
+    before = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
     cmp = compare.compare(_scenario("catenary_two_media"), methods=["standin"], out_dir=tmp_path, parallel=False)
     assert cmp.interrupted == signal.SIGINT and cmp.exit_status == 130
     assert cmp.run("standin[exact]").ok
@@ -289,7 +292,7 @@ def test_serial_interrupt_keeps_finished_runs(standin, tmp_path, monkeypatch):
     assert "| standin[broken] | INTERRUPTED" in md
     assert (tmp_path / "results" / "standin_exact.npz").is_file()
     assert not (tmp_path / "end_loads.png").exists() and not list(tmp_path.rglob("*.tmp"))
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler, "handlers restored"
+    assert all(signal.getsignal(s) is h for s, h in before.items()), "handlers restored"
 
 
 def test_converged_reference_is_cached_on_disk(tmp_path, monkeypatch):
@@ -358,7 +361,7 @@ def test_a_dead_worker_fails_its_own_job(target, args, why):
     proc = ctx.Process(target=target, args=args)
     proc.start()
     send.close()
-    proc.join(30)
+    proc.join(30)  # nominal 0.05-0.2 s (a spawned interpreter that dies at once); 30 s catches a worker that never dies
     out = runner._collect(proc, recv, time.perf_counter(), runner._Caught())
     assert out is not None and out["result"] is None and why in out["error"]
     # the same death while the parent is being interrupted is the interrupt's, not a failure

@@ -124,6 +124,7 @@ def test_rrd_vehicle_scenario_and_verify(tmp_path):
     assert not any(p.startswith("/loads/tension/s") for p in chunks)  # no observation points for a vehicle
     exe = shutil.which("rerun") or str(Path(sys.executable).with_name("rerun"))
     assert Path(exe).exists(), "the rerun CLI (installed with rerun-sdk) is missing"
+    # nominal 0.11-0.14 s at load ~3; the timeout catches a verifier that hangs
     proc = subprocess.run([exe, "rrd", "verify", str(path)], check=False, capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
 
@@ -348,6 +349,7 @@ def test_rrd_vehicle_bodies_arrows_and_scalars(tmp_path):
     assert any("/vehicle/lumped_published/**" in " ".join(v.get("query", [])) for v in views if v.get("class") == "3D")
     assert "/vehicle_series/dz" not in series_views  # the difference reference is a closed form here: no Result to subtract
     exe = shutil.which("rerun") or str(Path(sys.executable).with_name("rerun"))
+    # nominal 0.11-0.14 s at load ~3; the timeout catches a verifier that hangs
     proc = subprocess.run([exe, "rrd", "verify", str(path)], check=False, capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
     # against a Result (M1): z − z_ref of the others, none for the reference itself
