@@ -14,9 +14,9 @@ from __future__ import annotations
 import json
 import math
 import os
-import shutil
 import signal
 import subprocess
+import sys
 import threading
 import time
 from pathlib import Path
@@ -34,6 +34,11 @@ from tetherlab.sweep_store import ROW, Store, toml_text
 ROOT = Path(__file__).resolve().parents[1]
 SCEN = ROOT / "comparisons" / "scenarios"
 EXAMPLE = ROOT / "comparisons" / "sweeps" / "tank_current.toml"
+#: the ``tetherlab`` console script's own entry point, run by this interpreter: no dependence on
+#: PATH (it has no ``tetherlab`` when the venv is not activated), and not ``python -m
+#: tetherlab.cli``, which imports the CLI a second time (as ``__main__``): the sweep's "tasks
+#: stored" would then go to the copy the interrupt line does not print
+TETHERLAB = [sys.executable, "-c", "import sys; from tetherlab.cli import main; sys.exit(main())"]
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -82,9 +87,28 @@ def _same(a: float, b: float) -> bool:
     return (math.isnan(a) and math.isnan(b)) or a == b
 
 
+#: a result computed in another process (a Dask worker: one BLAS thread, its own environment)
+#: agrees with this process's to round-off, not always to the last bit (1-ulp differences in boxfd's
+#: tensions were seen from external workers); far tighter than any physical difference
+CROSS_PROCESS_RTOL = 1e-12
+
+
 def _deterministic(rows: list[dict]) -> list[tuple]:
     return sorted((r["key"], r["status"], *[r.get(m) if r.get(m) == r.get(m) else "nan" for m in DETERMINISTIC_METRICS if m in r])
                   for r in rows)
+
+
+def _assert_same_rows(a: list[dict], b: list[dict]) -> None:
+    """The same cases, statuses and metrics, each within CROSS_PROCESS_RTOL (NaN equal to NaN)."""
+    da, db = _deterministic(a), _deterministic(b)
+    assert [r[:2] for r in da] == [r[:2] for r in db]
+    for ra, rb in zip(da, db):
+        assert len(ra) == len(rb), (ra, rb)
+        for x, y in zip(ra[2:], rb[2:]):
+            if isinstance(x, str) or isinstance(y, str):
+                assert x == y, (ra, rb)
+            else:
+                assert x == pytest.approx(y, rel=CROSS_PROCESS_RTOL, abs=0.0), (ra, rb)
 
 
 @pytest.fixture(scope="module")
@@ -147,7 +171,7 @@ def test_d_resume_recomputes_exactly_the_deleted(six: dict, local) -> None:
     resumed = run_sweep(six["spec"], out, executor=local, progress=False, figures=False)
     assert sorted(resumed.computed) == sorted(gone)
     assert {k: store.folder(k).joinpath(ROW).stat().st_mtime_ns for k in kept} == kept
-    assert _deterministic(read_table(out / "table.parquet")) == _deterministic(six["rows"])
+    _assert_same_rows(read_table(out / "table.parquet"), six["rows"])
 
 
 @pytest.fixture(scope="module")
@@ -156,21 +180,25 @@ def external(tmp_path_factory: pytest.TempPathFactory):
     folder = tmp_path_factory.mktemp("cluster")
     sched_file = folder / "scheduler.json"
     env = {**os.environ, "DASK_DISTRIBUTED__ADMIN__TICK__LIMIT": "60s"}
-    procs = [subprocess.Popen(["dask", "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
+    # this interpreter's dask (python -m dask), not whatever `dask` is on PATH (none when the venv is not activated)
+    procs = [subprocess.Popen([sys.executable, "-m", "dask", "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
                                "--scheduler-file", str(sched_file)], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
     try:
+        # the scheduler file: nominal 0.7 s at load ~3; 60 s catches a scheduler that never starts
         deadline = time.monotonic() + 60
         while not sched_file.is_file() and time.monotonic() < deadline:
             time.sleep(0.2)
+        assert sched_file.is_file(), "the dask scheduler wrote no scheduler file within 60 s"
         address = json.loads(sched_file.read_text())["address"]
         assert address.startswith("tcp://127.0.0.1:")
         for _ in range(2):
-            procs.append(subprocess.Popen(["dask", "worker", address, "--nthreads", "1", "--nworkers", "1", "--host", "127.0.0.1",
-                                           "--no-dashboard"], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+            procs.append(subprocess.Popen([sys.executable, "-m", "dask", "worker", address, "--nthreads", "1", "--nworkers", "1",
+                                           "--host", "127.0.0.1", "--no-dashboard"], env=env, stdout=subprocess.DEVNULL,
+                                          stderr=subprocess.DEVNULL))
         from distributed import Client
 
         with Client(address, timeout="30s") as client:
-            client.wait_for_workers(2, timeout=60)
+            client.wait_for_workers(2, timeout=60)  # nominal 3.4 s at load ~3; 60 s catches workers that never connect
         yield address
     finally:
         for p in reversed(procs):
@@ -187,7 +215,7 @@ def test_b_external_scheduler(six: dict, external: str, tmp_path: Path, capsys: 
     assert cli.main(["sweep", str(sweep), "--scheduler", external, "--out", str(tmp_path / "out"), "-q"]) == 0
     printed = capsys.readouterr().out
     assert "6 tasks: 6 computed, 0 from the store" in printed
-    assert _deterministic(read_table(tmp_path / "out" / "table.parquet")) == _deterministic(six["rows"])
+    _assert_same_rows(read_table(tmp_path / "out" / "table.parquet"), six["rows"])
 
 
 def test_c_worker_killed_mid_task(external: str, tmp_path: Path) -> None:
@@ -201,7 +229,7 @@ def test_c_worker_killed_mid_task(external: str, tmp_path: Path) -> None:
     with Client(external, timeout="30s") as client:
         pids = client.run(os.getpid)
         thread.start()
-        deadline = time.monotonic() + 120
+        deadline = time.monotonic() + 120  # a task running: nominal 3.3 s at load ~3; 120 s catches a sweep that never starts one
         while killed is None and thread.is_alive() and time.monotonic() < deadline:
             for worker, keys in client.processing().items():
                 if any(str(k).startswith("tetherlab-") for k in keys) and worker in pids:
@@ -209,8 +237,9 @@ def test_c_worker_killed_mid_task(external: str, tmp_path: Path) -> None:
                     killed = worker
                     break
             time.sleep(0.05)
-        thread.join(180)
-        client.wait_for_workers(2, timeout=60)  # the nanny starts the killed worker again
+        thread.join(180)  # nominal 4.2 s after the kill at load ~3; 180 s catches a sweep that waits forever for the lost task
+        assert not thread.is_alive(), "the sweep did not finish within 180 s of the kill"
+        client.wait_for_workers(2, timeout=60)  # the nanny starts the killed worker again (done by then: nominal < 0.01 s)
     assert killed is not None, "no task was seen running"
     run = box["run"]
     rows = read_table(tmp_path / "out" / "table.parquet")
@@ -222,22 +251,29 @@ def test_c_worker_killed_mid_task(external: str, tmp_path: Path) -> None:
 def test_e_ctrl_c_stops_the_cluster_and_leaves_the_store_consistent(tmp_path: Path) -> None:
     sweep = _sweep_file(tmp_path, _tank(5.0, "[0.05, 0.1, 0.15, 0.2, 0.25, 0.3, 0.35, 0.4, 0.45, 0.5]"))
     out = tmp_path / "out"
-    proc = subprocess.Popen([shutil.which("tetherlab") or "tetherlab", "sweep", str(sweep), "--workers", "2", "--out", str(out), "-q"],
+    proc = subprocess.Popen([*TETHERLAB, "sweep", str(sweep), "--workers", "2", "--out", str(out), "-q"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True, cwd=tmp_path)
     store = Store(out / "store")
+    # the first task stored is the event to signal at: nominal 5.2-6.6 s at load ~3 (the whole sweep
+    # ~48 s); 120 s catches a sweep that stores nothing
     deadline = time.monotonic() + 120
     while not store.keys() and proc.poll() is None and time.monotonic() < deadline:
         time.sleep(0.1)
     assert proc.poll() is None, proc.communicate()
     os.killpg(proc.pid, signal.SIGINT)  # Ctrl-C reaches the whole group: client and workers
     t0 = time.monotonic()
-    _, err = proc.communicate(timeout=60)
+    _, err = proc.communicate(timeout=60)  # a hang while stopping
     stopped = time.monotonic() - t0
     assert proc.returncode == 130, err
     assert "interrupted by SIGINT" in err and "Traceback" not in err, err
-    assert stopped < 30
-    deadline = time.monotonic() + 15
-    while time.monotonic() < deadline:  # no worker process of the group is left (reaped within seconds)
+    # nominal 2.3-3.0 s at load ~3 (closing the local cluster); 30 s is >= 10x that and catches a
+    # client that stops slowly, waiting out its timeouts (a sweep that goes on to its end, ~40 s
+    # more, is caught by the store count below)
+    assert stopped < 30, f"took {stopped:.1f} s to stop after SIGINT"
+    # the group empty: nominal 3.6-4.8 s after the signal at load ~3; 30 s is >= 6x that and
+    # catches a worker process left behind (it would live on)
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline:  # no worker process of the group is left
         try:
             os.killpg(proc.pid, 0)
         except ProcessLookupError:
@@ -263,12 +299,18 @@ def test_e_ctrl_c_stops_the_cluster_and_leaves_the_store_consistent(tmp_path: Pa
      ("cable.length.x=1", "cable.length.x"),
      ("simulation.segments=ten", "ten")],
 )
-def test_f_bad_grid_key_or_value_exits_2(grid: str, named: str, tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
-    t0 = time.monotonic()
+def test_f_bad_grid_key_or_value_exits_2(grid: str, named: str, tmp_path: Path, capsys: pytest.CaptureFixture,
+                                         monkeypatch: pytest.MonkeyPatch) -> None:
+    from tetherlab.executor import Executor
+
+    def no_cluster(self):  # refused before anything ran: no cluster started, no task run (not a timing)
+        raise AssertionError("a Dask cluster was started before the grid was checked")
+
+    monkeypatch.setattr(Executor, "start", no_cluster)
     code = cli.main(["sweep", str(SCEN / "tank_pinned.toml"), "--grid", grid, "--methods", "boxfd", "--out", str(tmp_path / "o")])
     err = capsys.readouterr().err
     assert code == 2 and named in err and err.count("\n") == 1, err
-    assert not (tmp_path / "o").exists() and time.monotonic() - t0 < 10  # refused before anything ran
+    assert not (tmp_path / "o").exists()
 
 
 def test_f_bad_sweep_file_names_file_key_and_value(tmp_path: Path) -> None:
@@ -311,13 +353,16 @@ def test_compare_and_bench_on_the_same_executor(external: str) -> None:
     there = compare(scenario, methods=["boxfd"], write=False, scheduler=external)
     assert there.interrupted is None and [r.label for r in there.runs] == [r.label for r in here.runs] and len(here.runs) == 2
     for a, b in zip(here.runs, there.runs):
-        assert a.ok and b.ok and np.array_equal(a.result.tension, b.result.tension) and np.array_equal(a.result.position, b.result.position)
-        assert here.scores[a.label].tension_error == there.scores[b.label].tension_error
+        assert a.ok and b.ok
+        np.testing.assert_allclose(b.result.tension, a.result.tension, rtol=CROSS_PROCESS_RTOL, atol=0.0)
+        np.testing.assert_allclose(b.result.position, a.result.position, rtol=CROSS_PROCESS_RTOL, atol=1e-12)
+        assert there.scores[b.label].tension_error == pytest.approx(here.scores[a.label].tension_error, rel=1e-9)
     ref = closed_form_reference(scenario)
     with Executor(external) as ex:
         on_cluster = bench.run_point(scenario, "boxfd", "published", ref, sweep="space", h=1.0, runner=ClusterRunner(ex))
     local = bench.run_point(scenario, "boxfd", "published", ref, sweep="space", h=1.0)
-    assert on_cluster.status == local.status == "ok" and on_cluster.tension_error == local.tension_error
+    assert on_cluster.status == local.status == "ok"
+    assert on_cluster.tension_error == pytest.approx(local.tension_error, rel=1e-9)
     assert on_cluster.steps == local.steps
 
 
@@ -331,18 +376,24 @@ def test_e_ctrl_c_on_a_remote_cluster_stops_its_busy_workers(external: str, tmp_
     store = Store(tmp_path / "out" / "store")
     with Client(external, timeout="30s") as client:
         before = client.run(os.getpid)
-        proc = subprocess.Popen([shutil.which("tetherlab") or "tetherlab", "sweep", str(sweep), "--scheduler", external,
+        proc = subprocess.Popen([*TETHERLAB, "sweep", str(sweep), "--scheduler", external,
                                  "--out", str(tmp_path / "out"), "-q"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                 text=True, start_new_session=True)
+        # the first task stored: nominal 3.7 s at load ~3; 120 s catches a sweep that stores nothing
         deadline = time.monotonic() + 120
         while not store.keys() and proc.poll() is None and time.monotonic() < deadline:
             time.sleep(0.1)
         busy = {w for w, ks in client.processing().items() if any(str(k).startswith("tetherlab-") for k in ks)}
         os.kill(proc.pid, signal.SIGINT)  # the client alone: the workers are not in its group
-        _, err = proc.communicate(timeout=60)
+        _, err = proc.communicate(timeout=60)  # nominal 4.7 s at load ~3 (restarting the busy workers); 60 s catches a hang
         assert proc.returncode == 130, err
-        client.wait_for_workers(2, timeout=60)
-        time.sleep(0.5)
+        client.wait_for_workers(2, timeout=60)  # restarted before the client exits: nominal < 0.01 s
+        # no tetherlab task left on the cluster: polled, never a fixed sleep (nominal: already so at
+        # the first look); 30 s catches a task left running after the client stopped
+        deadline = time.monotonic() + 30
+        while (time.monotonic() < deadline
+               and any(str(k).startswith("tetherlab-") for ks in client.processing().values() for k in ks)):
+            time.sleep(0.1)
         assert not any(str(k).startswith("tetherlab-") for ks in client.processing().values() for k in ks)
         after = client.run(os.getpid)
     # the workers busy at the interrupt were restarted by their nannies: a new process (a new pid,

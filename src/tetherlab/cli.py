@@ -552,4 +552,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    # `python -m tetherlab.cli`: run the package's copy of this module, not a second one (__main__),
+    # whose module state (e.g. what an interrupted sweep had stored) the handlers would not see
+    from tetherlab.cli import main as _package_main
+
+    sys.exit(_package_main())
