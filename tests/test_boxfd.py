@@ -380,7 +380,9 @@ def test_one_stiffness_zero_is_refused_up_front(load_named: Callable[[str], Scen
     with pytest.raises(SolverError, match="EI > 0 and GJ > 0") as info:
         boxfd.solve(sc, variant="like-for-like")
     assert info.value.step is None  # before any solving
-    res = boxfd.solve(sc.override({"simulation": {"duration": 1.0, "output_interval": 0.5}}), variant="published")
+    # the published variant takes it (flexible equations); no pre-run needed for that (30 s in the file)
+    res = boxfd.solve(sc.override({"simulation": {"duration": 1.0, "output_interval": 0.5, "prerun": 0.0}}),
+                      variant="published")
     assert res.meta["equations"] == "flexible"
 
 
