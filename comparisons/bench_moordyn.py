@@ -39,7 +39,8 @@ def alternate(segments: list[int], dt_step: float, span: float, repeats: int, ei
     import moordyn
 
     from tetherlab.peers import moordyn_peer as mp
-    from tetherlab.solvers.lumped import LumpedModel
+    from tetherlab.solvers.lumped.model import LumpedModel
+    from tetherlab.solvers.lumped.relax import relax
 
     base = bench.scenario_by_name(bench.MOORDYN_SCENARIO)
     rows = []
@@ -47,7 +48,7 @@ def alternate(segments: list[int], dt_step: float, span: float, repeats: int, ei
         sc = base.override({"simulation": {"segments": n, "duration": 1.0e3}})
         sc_m2 = sc.override({"cable": {"bending_stiffness": ei}}) if ei > 0 else sc
         model = LumpedModel.from_scenario(sc_m2, "like-for-like", {"dt": dt_step})
-        model.relax()
+        relax(model)
         model.advance(model.t + 0.01)  # compiled kernels loaded outside the timing
         folder = Path(tempfile.mkdtemp(prefix="moordyn_alt_"))
         deck = mp.write_deck(sc, folder / "tether.txt", segments=n, dt=dt_step,

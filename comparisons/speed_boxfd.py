@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from tetherlab.scenario import load_scenario
-from tetherlab.solvers import boxfd
+from tetherlab.solvers.boxfd import method as boxfd
 
 HERE = Path(__file__).resolve().parent
 #: (scenario, variants) timed by default

@@ -24,7 +24,8 @@ import time
 from pathlib import Path
 
 from tetherlab.scenario import load_scenario
-from tetherlab.solvers.lumped import LumpedModel
+from tetherlab.solvers.lumped.model import LumpedModel
+from tetherlab.solvers.lumped.relax import relax
 
 SCENARIO = Path(__file__).resolve().parent / "scenarios" / "paper_acceleration.toml"
 
@@ -36,7 +37,7 @@ def measure(segments: int, span: float, ea: float | None, variant: str, repeats:
     if ea is not None:
         opts["EA_numerical"] = ea
     model = LumpedModel.from_scenario(sc, variant, opts)
-    model.relax()
+    relax(model)
     warm = min(0.01, span / 10.0)
     model.advance(warm)  # compile / load the cached kernels outside the timing
     wall = cpu = float("inf")

@@ -7,7 +7,7 @@ Usage::
                                        [--dts 0.002 0.005 0.01 0.02] [--out logs/speed_mujoco.json]
 
 For each vertex count the scene is stepped along the scenario exactly as
-:func:`tetherlab.solvers.mujoco_scene.solve` steps it (pay-out, target, loads with the compiled
+:func:`tetherlab.solvers.mujoco.method.solve` steps it (pay-out, target, loads with the compiled
 callback, rest lengths, strain guard, measuring and recording at the output times), in chunks
 of ``--chunk`` steps;
 after every chunk the same compiled model is stepped ``--chunk`` times by a bare ``mj_step``
@@ -48,8 +48,8 @@ import numpy as np
 from tetherlab.result import ResultRecorder
 from tetherlab.scenario import Scenario, load_scenario
 from tetherlab.solvers import SolverError, run
-from tetherlab.solvers.mujoco_scene import TetherScene, _check_step, _settle, passive_callback, record_scene
-from tetherlab.solvers._mujoco_ccallback import compiled_loads
+from tetherlab.solvers.mujoco.method import TetherScene, _check_step, _settle, passive_callback, record_scene
+from tetherlab.solvers.mujoco.ccallback import compiled_loads
 
 HERE = Path(__file__).resolve().parent
 SCENARIO = HERE / "scenarios" / "paper_acceleration.toml"

@@ -1,4 +1,4 @@
-"""Tests of M3, the Ablow–Schechter box scheme (``tetherlab.solvers.boxfd``).
+"""Tests of M3, the Ablow–Schechter box scheme (``tetherlab.solvers.boxfd.method``).
 
 Closed forms come from :mod:`tetherlab.reference`; the scenarios are the committed ones in
 ``comparisons/scenarios``. Every tolerance is a named constant below.
@@ -17,8 +17,8 @@ from tetherlab.result import PROFILE_FIELDS, Result, ResultRecorder
 from tetherlab.scenario import Scenario, ScenarioError
 from tetherlab.scenario import load_scenario as load_scenario_file
 from tetherlab.solvers import SolverError, method_spec, run, validate_options
-from tetherlab.solvers import _boxfd_geometry as G
-from tetherlab.solvers import boxfd
+from tetherlab.solvers.boxfd import geometry as G
+from tetherlab.solvers.boxfd import method as boxfd
 from tetherlab.statics import StaticState, static_state
 
 #: relative error of the tension, point by point, and of the shape / ℓ against the elastic
@@ -220,7 +220,7 @@ def test_rod_without_a_body_compiles_neither_the_body_nor_the_flexible_equations
 
     from numba.core import types
 
-    from tetherlab.solvers._boxfd_newton import newton_kernel
+    from tetherlab.solvers.boxfd.newton import newton_kernel
 
     sc = load_named("paper_acceleration").override({"simulation": {"duration": 0.5, "segments": 10}})
     run(sc, "boxfd")
@@ -505,7 +505,7 @@ def test_compiled_banded_lu_solves_like_lapack() -> None:
     random banded system with small diagonal entries (so that rows are swapped) as scipy does."""
     from scipy.linalg import solve_banded
 
-    from tetherlab.solvers import _boxfd_newton as NW
+    from tetherlab.solvers.boxfd import newton as NW
 
     rng = np.random.default_rng(7)
     n, kl, ku = 60, 5, 4

@@ -16,7 +16,9 @@ from tetherlab import reference as R
 from tetherlab import vehicle as V
 from tetherlab.loads import load_params
 from tetherlab.solvers import SolverError, run
-from tetherlab.solvers.lumped import LumpedModel, fixed_boundary, resolve_settings
+from tetherlab.solvers.lumped.model import LumpedModel
+from tetherlab.solvers.lumped.relax import relax
+from tetherlab.solvers.lumped.settings import fixed_boundary, resolve_settings
 
 CATENARY_TOL = 5e-3  # relative, tension and H (physics.md §6.1, N ≥ 40)
 CATENARY_POSITION_TOL = 5e-3  # position error / span
@@ -32,7 +34,7 @@ CROSS_CHECK_TOL = 0.05  # end tensions against M1 on paper_acceleration
 
 def _relaxed(sc, variant="published", **opts):
     model = LumpedModel.from_scenario(sc, variant, opts)
-    info = model.relax()
+    info = relax(model)
     assert info["relax_converged"], info
     return model
 
@@ -129,7 +131,7 @@ def test_cantilever_elastica(load_named):
     r[:, 1] = root[1] - (L - s)
     model.set_state(r, np.zeros((N + 1, 3)), np.full(N, L / N))
     model.t_top = np.array([0.0, 1.0, 0.0])
-    info = model.relax()
+    info = relax(model)
     assert info["relax_converged"]
     tip = model.r[0] - root
     assert abs(-tip[1] / el.tip_x - 1.0) < CANTILEVER_TOL
@@ -263,7 +265,7 @@ def test_payout_and_retrieval_node_count(load_named):
          "simulation": {"duration": 22.0, "output_interval": 0.5}}
     )
     model = LumpedModel.from_scenario(sc, "published", {"segments": 30, "EA_numerical": 1e6})
-    model.relax()
+    relax(model)
     n0 = model.n
     counts = []
     for t in sc.output_times()[1:]:
@@ -413,9 +415,9 @@ def test_static_state_in_compression_is_refused(load_named):
 def test_relaxation_stopped_at_its_cap_is_a_warning(load_named, monkeypatch):
     """A static start that falls back to dynamic relaxation and stops at relax_time is reported in
     result.stats.warnings and meta, never only a log line (#11 item 6)."""
-    from tetherlab.solvers import _lumped_relax
+    from tetherlab.solvers.lumped import relax as relax_module
 
-    monkeypatch.setattr(_lumped_relax, "newton", lambda model, uc, max_iter=0: (False, 0))
+    monkeypatch.setattr(relax_module, "newton", lambda model, uc, max_iter=0: (False, 0))
     sc = load_named("catenary_air").override({"simulation": {"duration": 0.2, "output_interval": 0.2}})
     res = run(sc, "lumped", variant="published", options={"segments": 20, "EA_numerical": 1e4, "relax_time": 0.25})
     assert res.meta["relax_capped"] and not res.meta["relax_converged"]
@@ -428,7 +430,7 @@ def test_published_static_start_converges_by_newton(load_named):
     and its Newton solve converges (it used to stall and hit the 60-s relaxation cap, #10)."""
     sc = load_named("paper_acceleration")
     model = LumpedModel.from_scenario(sc, "published", {"segments": 30})
-    info = model.relax()
+    info = relax(model)
     assert info["relax_method"] == "newton" and info["relax_converged"], info
     assert info["relax_iterations"] <= 15
     assert info["relax_residual"] <= 1e3 * model.settings.relax_tolerance
@@ -451,7 +453,7 @@ def test_slack_segments_are_flagged(load_named):
 
 def test_band_solve_matches_dense_solve_and_refuses_a_singular_matrix():
     """The banded Gaussian elimination of the insertion smoothing against numpy's dense solve."""
-    from tetherlab.solvers import _lumped_kernels as K
+    from tetherlab.solvers.lumped import kernels as K
 
     rng = np.random.default_rng(3)
     m, kl = 45, 8
@@ -469,7 +471,7 @@ def test_band_solve_matches_dense_solve_and_refuses_a_singular_matrix():
 def test_an_acceleration_sees_only_the_nodes_within_reach(load_named):
     """The insertion smoothing differences nodes 2·REACH + 1 apart in one evaluation: that needs
     ∂a_k/∂r_j = 0 exactly for |k − j| > REACH (bending, clamped winch, partly wet line)."""
-    from tetherlab.solvers import _lumped_kernels as K
+    from tetherlab.solvers.lumped import kernels as K
 
     sc = load_named("paper_acceleration")
     model = _relaxed(sc, "like-for-like", segments=14)
@@ -492,7 +494,7 @@ def test_an_acceleration_sees_only_the_nodes_within_reach(load_named):
 def test_insertion_smoothing_matches_dense_least_squares(load_named):
     """The colored Jacobian and banded solve give the Newton steps of the dense column-by-column
     Jacobian and least squares (the former method) to round-off."""
-    from tetherlab.solvers import _lumped_kernels as K
+    from tetherlab.solvers.lumped import kernels as K
 
     sc = load_named("paper_acceleration")
     model = _relaxed(sc, "like-for-like", segments=14, EA_numerical=1e4)

@@ -16,7 +16,7 @@ import pytest
 from tetherlab import reference as ref
 from tetherlab.scenario import Scenario, load_scenario
 from tetherlab.solvers import SolverError, run, validate_options
-from tetherlab.solvers import mujoco_scene as ms
+from tetherlab.solvers.mujoco import method as ms
 from tetherlab.statics import StaticState
 
 SCENARIOS = Path(__file__).resolve().parents[1] / "comparisons" / "scenarios"
@@ -294,7 +294,7 @@ def test_compiled_target_has_the_bits_of_target_pose() -> None:
     from types import SimpleNamespace
 
     from tetherlab.motion import Motion, Roll, Trajectory
-    from tetherlab.solvers._mujoco_target import target_law, write_target
+    from tetherlab.solvers.mujoco.target import target_law, write_target
 
     base = load_scenario(SCENARIOS / "paper_acceleration.toml").motion
     axis = np.array([0.3, -0.2, 0.9])
@@ -330,7 +330,7 @@ def test_compiled_load_callback_has_the_bits_of_the_python_one() -> None:
     """The compiled mjcb_passive (no Python per mj_step) steps paper_acceleration to the same bits
     as the Python callback, counts its calls, leaves any other MjData alone and restores the
     previous callback."""
-    from tetherlab.solvers._mujoco_ccallback import _BLOCK, _ENABLED, compiled_loads
+    from tetherlab.solvers.mujoco.ccallback import _BLOCK, _ENABLED, compiled_loads
 
     sc = load_scenario(SCENARIOS / "paper_acceleration.toml")
     options, n_steps = {"vertices": 11, "settle": 0.1}, 300
@@ -361,7 +361,7 @@ def test_compiled_load_callback_has_the_bits_of_the_python_one() -> None:
 
 def test_numpy_order_sum_has_numpy_bits() -> None:
     """The compiled pay-out sum reproduces np.sum (pairwise, 8-way unrolled) bit for bit."""
-    from tetherlab.solvers._mujoco_rod import numpy_sum
+    from tetherlab.solvers.mujoco.rod import numpy_sum
 
     rng = np.random.default_rng(7)
     for n in (*range(0, 140), 255, 256, 257, 1000, 2001, 40000):

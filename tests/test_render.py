@@ -121,7 +121,7 @@ def test_view_without_display_exits_1(monkeypatch: pytest.MonkeyPatch, capsys: p
 
 
 def test_solver_module_holds_no_presentation() -> None:
-    from tetherlab.solvers import mujoco_scene
+    from tetherlab.solvers.mujoco import method as mujoco_scene
 
     for name in ("render_frames", "render_to", "render_cli", "view_cli"):
         assert not hasattr(mujoco_scene, name), name

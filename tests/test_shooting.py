@@ -16,7 +16,8 @@ import pytest
 from tetherlab import reference as ref
 from tetherlab.cli import main as cli_main
 from tetherlab.scenario import Scenario, ScenarioError
-from tetherlab.solvers import SolverError, resolve, run, shooting
+from tetherlab.solvers import SolverError, resolve, run
+from tetherlab.solvers.shooting import method as shooting
 from tetherlab.statics import static_state
 
 CATENARY_AIR_TOL = 1e-3  # level catenary in air: H, end tension, sag (issue 2)
@@ -249,7 +250,7 @@ def test_rod_run_compiles_no_flexible_branch(load_named):
     # branch before typing; the rarely used free-tip series start is not part of integrate
     from numba.core import types
 
-    from tetherlab.solvers import _shooting_kernel as K
+    from tetherlab.solvers.shooting import kernel as K
 
     sc = load_named("tank_pinned")
     assert sc.cable.EI > 0.0
@@ -461,8 +462,8 @@ BOUNDARY_KERNEL_TOL = 1e-12  # compiled lower_state / end_residual vs their nump
 @pytest.mark.parametrize("flexible", [False, True])
 def test_compiled_boundary_conditions_match_the_numpy_specification(lower, upper, flexible):
     from tetherlab.loads import load_params
-    from tetherlab.solvers._shooting_history import _NO_HISTORY
-    from tetherlab.solvers._shooting_node import NodeProblem
+    from tetherlab.solvers.shooting.history import _NO_HISTORY
+    from tetherlab.solvers.shooting.node import NodeProblem
     from tetherlab.scenario import load_scenario
 
     sc = load_scenario(Path(__file__).resolve().parents[1] / "comparisons" / "scenarios" / "paper_acceleration.toml")
@@ -533,8 +534,8 @@ def _body_problem(flexible: bool):
     from tetherlab import vehicle as V
     from tetherlab.loads import load_params
     from tetherlab.scenario import load_scenario
-    from tetherlab.solvers._shooting_history import _NO_HISTORY
-    from tetherlab.solvers._shooting_node import NodeProblem
+    from tetherlab.solvers.shooting.history import _NO_HISTORY
+    from tetherlab.solvers.shooting.node import NodeProblem
 
     sc = load_scenario(Path(__file__).resolve().parents[1] / "comparisons" / "scenarios"
                        / "paper_acceleration_free_depth.toml")
@@ -621,8 +622,8 @@ def test_vertical_lower_reference_has_a_continuous_material_normal():
     lower normal (projected from the reference frame) does not (the neutral body of #12 failed so)."""
     from tetherlab.loads import load_params
     from tetherlab.scenario import load_scenario
-    from tetherlab.solvers._shooting_history import _NO_HISTORY
-    from tetherlab.solvers._shooting_node import NodeProblem
+    from tetherlab.solvers.shooting.history import _NO_HISTORY
+    from tetherlab.solvers.shooting.node import NodeProblem
 
     sc = load_scenario(Path(__file__).resolve().parents[1] / "comparisons" / "scenarios" / "paper_acceleration.toml")
     pb = NodeProblem(length=10.0, n_steps=40, lower="pinned", upper_bending="pinned", upper_torsion="swivel",
@@ -630,7 +631,7 @@ def test_vertical_lower_reference_has_a_continuous_material_normal():
                      t_lower_ref=np.array([0.0, 0.0, 1.0]), t_upper=np.array([0.0, 0.0, 1.0]), twist_lower=0.4,
                      lp=load_params(sc), par=np.zeros(7), hist=_NO_HISTORY, breaks=np.zeros(0), EI=1.0, GJ=1.0,
                      force_scale=1.0, tol_position=1e-8, tol_angle=1e-9, tol_continuity=1e-10)
-    from tetherlab.solvers._shooting_kernel import geometric_frame_1
+    from tetherlab.solvers.shooting.kernel import geometric_frame_1
 
     assert pb.vertical_reference
     e2 = pb.e_lower[1]
@@ -647,7 +648,7 @@ def test_vertical_lower_reference_has_a_continuous_material_normal():
 def test_auto_mode_keeps_the_segments_of_a_retried_step_for_a_while(load_named):
     """Near kappa_l_max single shooting can fail at every step (case A after 40 s with κℓ ≈ 15):
     after a retry the next _STICKY_STEPS steps start with the retried segments, not single again."""
-    from tetherlab.solvers.shooting import _STICKY_STEPS
+    from tetherlab.solvers.shooting.method import _STICKY_STEPS
 
     sc = load_named("paper_acceleration").override({"simulation": {"duration": 42.0, "output_interval": 1.0}})
     res = run(sc, "shooting", options={"kappa_l_max": 17.0})

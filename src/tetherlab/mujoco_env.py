@@ -1,6 +1,6 @@
 """A dm_control environment of the tethered ROV, for people who develop ROV controllers.
 
-The scene is the M4 MuJoCo scene (:class:`tetherlab.solvers.mujoco_scene.TetherScene`) with a
+The scene is the M4 MuJoCo scene (:class:`tetherlab.solvers.mujoco.method.TetherScene`) with a
 **free** ROV (no prescribed path): the agent commands body-frame thrust and torque, the
 tether (rod, water/air loads from :mod:`tetherlab.loads`) pulls on the vehicle, and the winch
 pays out on its own law ℓ(t) = clip(ℓ0 + rate·t, ℓ_min, ℓ_max).
@@ -46,7 +46,7 @@ from numpy.typing import NDArray
 
 from tetherlab.loads import current_at, point_wet_fraction, rigid_body_hydro
 from tetherlab.scenario import Scenario, load_scenario
-from tetherlab.solvers.mujoco_scene import TetherScene
+from tetherlab.solvers.mujoco.method import TetherScene
 
 FloatArray = NDArray[np.float64]
 
@@ -215,7 +215,7 @@ def make_env(scenario: Scenario | str | Path, *, time_limit: float = 60.0, payou
     payout_rate : float
         Winch speed, m/s.
     options : dict, optional
-        TetherScene options (``vertices``, ``dt`` (the largest MuJoCo step), …; ``mujoco_scene.METHOD.options``).
+        TetherScene options (``vertices``, ``dt`` (the largest MuJoCo step), …; ``mujoco.method.METHOD.options``).
     """
     sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
     task = TetheredROVTask(sc, payout_rate=payout_rate, options=options, random=random, **task_kw)

@@ -1,6 +1,6 @@
 """Presentation of the MuJoCo scene: off-screen video (``tetherlab render``) and the viewer.
 
-Moved out of :mod:`tetherlab.solvers.mujoco_scene` (issue #9 item 5): the solver simulates,
+Moved out of :mod:`tetherlab.solvers.mujoco.method` (issue #9 item 5): the solver simulates,
 this module shows. Nothing here sets an environment variable; the MuJoCo GL back-end
 (``MUJOCO_GL=egl`` for headless use) is chosen before :mod:`mujoco` is first imported, by the
 CLI entry point or the test configuration.
@@ -210,7 +210,7 @@ def render_frames(scenario: Scenario, duration: float | None = None, fps: float 
     """
     import mujoco
 
-    from tetherlab.solvers.mujoco_scene import TetherScene, passive_callback
+    from tetherlab.solvers.mujoco.method import TetherScene, passive_callback
 
     scene = TetherScene(scenario, options)
     dt = float(scene.dt)  # the step the scene takes (scenario dt split into substeps)
@@ -342,7 +342,7 @@ def view_cli(args: Any) -> int:
     except Exception as exc:  # noqa: BLE001 - any back-end failure becomes a clear message
         sys.stderr.write(f"error: mujoco.viewer is not available ({exc})\n")
         return 1
-    from tetherlab.solvers.mujoco_scene import TetherScene, passive_callback
+    from tetherlab.solvers.mujoco.method import TetherScene, passive_callback
 
     sc = load_scenario(args.scenario)
     scene = TetherScene(sc)

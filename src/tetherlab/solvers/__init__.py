@@ -28,7 +28,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from types import ModuleType
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -37,10 +37,10 @@ from tetherlab.scenario import Scenario, ScenarioError
 
 #: method name -> module path
 METHODS: dict[str, str] = {
-    "shooting": "tetherlab.solvers.shooting",
-    "lumped": "tetherlab.solvers.lumped",
-    "boxfd": "tetherlab.solvers.boxfd",
-    "mujoco": "tetherlab.solvers.mujoco_scene",
+    "shooting": "tetherlab.solvers.shooting.method",
+    "lumped": "tetherlab.solvers.lumped.method",
+    "boxfd": "tetherlab.solvers.boxfd.method",
+    "mujoco": "tetherlab.solvers.mujoco.method",
 }
 
 #: Result fields a method may leave unmodelled (NaN by design, listed in meta["not_modelled"])
@@ -195,12 +195,24 @@ class MethodSpec:
         return {o.name: o.default for o in self.options}
 
 
-def validate_options(spec: MethodSpec, options: Mapping[str, Any] | None, source: str | Path | None) -> dict[str, Any]:
+class OptionSet(NamedTuple):
+    """A method's name and options schema: what :func:`validate_options` checks against.
+
+    A :class:`MethodSpec` has both too; a method's own modules that validate options before
+    its declaration exists (its set-up, its scene) use this, so they need not import it.
+    """
+
+    name: str
+    options: tuple[Option, ...]
+
+
+def validate_options(spec: MethodSpec | OptionSet, options: Mapping[str, Any] | None, source: str | Path | None) -> dict[str, Any]:
     """Check method options against the method's schema; the one shared validator.
 
     Parameters
     ----------
-    spec : MethodSpec
+    spec : MethodSpec or OptionSet
+        The method's name and options schema.
     options : mapping or None
         The options given (``[methods.<name>]`` and/or ``--options``).
     source : str or Path or None
@@ -217,7 +229,7 @@ def validate_options(spec: MethodSpec, options: Mapping[str, Any] | None, source
         ``ScenarioError(source, f"[methods.{name}] {key}", value, expected)`` for an unknown
         key, a wrong type, a value out of range or not among the choices.
     """
-    out = spec.defaults()
+    out = {o.name: o.default for o in spec.options}
     if options is None:
         return out
     if not isinstance(options, Mapping):

@@ -1,8 +1,8 @@
-"""M3's damped Newton iteration on the box equations of one time level (:mod:`tetherlab.solvers.boxfd`).
+"""M3's damped Newton iteration on the box equations of one time level (:mod:`tetherlab.solvers.boxfd.method`).
 
 The whole iteration is compiled (:func:`newton_kernel`): the Jacobian is banded
 (block-bidiagonal), built by forward differences with two-colour grouping
-(:func:`_boxfd_kernels.fd_jacobian`) and factorised by a banded LU with partial pivoting
+(:func:`kernels.fd_jacobian`) and factorised by a banded LU with partial pivoting
 (:func:`band_lu`, LAPACK's ``dgbtf2`` algorithm, the one ``dgbtrf`` uses at these bandwidths,
 on the transposed band so that columns are contiguous).
 With ``reuse_jacobian`` the factorisation is kept across iterations and time steps while the
@@ -24,11 +24,11 @@ from numpy.typing import NDArray
 
 from tetherlab.loads import LoadParams
 from tetherlab.solvers import SolverError
-from tetherlab.solvers import _boxfd_kernels as K
+from tetherlab.solvers.boxfd import kernels as K
 from tetherlab.vehicle import BodyParams
 
 if TYPE_CHECKING:
-    from tetherlab.solvers.boxfd import _Problem
+    from tetherlab.solvers.boxfd.problem import Problem
 
 FloatArray = NDArray[np.float64]
 
@@ -174,7 +174,7 @@ def newton_kernel(
     xsc : ndarray, shape (nc,)
         Scales of the unknowns (convergence test and difference steps).
     Xo ... bp, fmark
-        As :func:`_boxfd_kernels.residual`.
+        As :func:`kernels.residual`.
     lu : ndarray, shape (nn·nc, 2 kl + ku + 1); piv : ndarray of int64, shape (nn·nc,)
         The factorised Jacobian (kept between calls when ``reuse``); valid on entry when
         ``have_lu``, rewritten on every refresh.
@@ -277,7 +277,7 @@ def newton_kernel(
 
 
 def newton(
-    pb: "_Problem",
+    pb: "Problem",
     X0: FloatArray,
     args: tuple[Any, ...],
     *,
@@ -289,12 +289,12 @@ def newton(
 
     Parameters
     ----------
-    pb : _Problem
+    pb : Problem
         Options, counters and the kept factorisation ``pb.lu`` = (key, factors, pivots).
     X0 : ndarray, shape (nn, nc)
         Starting iterate.
     args : tuple
-        The arguments of :func:`_boxfd_kernels.residual` after X.
+        The arguments of :func:`kernels.residual` after X.
     static, step, time
         Which equations, and where (for the error messages).
 

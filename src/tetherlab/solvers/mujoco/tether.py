@@ -1,9 +1,9 @@
 """The MuJoCo scene of one scenario: model, state, loads and pay-out (private to M4).
 
-:class:`TetherScene` owns the compiled model (:mod:`tetherlab.solvers._mujoco_build`), its
-``MjData``, the load callback (:mod:`tetherlab.solvers._mujoco_loads`, one compiled call
+:class:`TetherScene` owns the compiled model (:mod:`tetherlab.solvers.mujoco.build`), its
+``MjData``, the load callback (:mod:`tetherlab.solvers.mujoco.loads`, one compiled call
 per step) and the bookkeeping of a variable deployed length (split/merge of the pay-out
-edge with a model rebuild, mujoco.md §4 approach 3). :mod:`tetherlab.solvers.mujoco_scene`
+edge with a model rebuild, mujoco.md §4 approach 3). :mod:`tetherlab.solvers.mujoco.method`
 drives it through a scenario; :mod:`tetherlab.mujoco_env` through dm_control.
 """
 
@@ -22,14 +22,14 @@ from numpy.typing import NDArray
 from tetherlab.frames import unit
 from tetherlab.loads import LoadParams, load_params
 from tetherlab.scenario import Scenario
-from tetherlab.solvers import SolverError, validate_options
-from tetherlab.solvers._mujoco_body import BodyCoupling, BodySceneMixin, body_loads
-from tetherlab.solvers._mujoco_ccallback import Registration, passive_callback
-from tetherlab.solvers._mujoco_build import CABLE, SceneSpec, build_model, initial_layout
-from tetherlab.solvers._mujoco_loads import load_vector, passive_loads, vertex_state
-from tetherlab.solvers._mujoco_options import NAME, substeps
-from tetherlab.solvers._mujoco_rod import after_step, before_step, rod_internal_loads, step_strain
-from tetherlab.solvers._mujoco_target import target_law, write_target
+from tetherlab.solvers import OptionSet, SolverError, validate_options
+from tetherlab.solvers.mujoco.body import BodyCoupling, BodySceneMixin, body_loads
+from tetherlab.solvers.mujoco.ccallback import Registration, passive_callback
+from tetherlab.solvers.mujoco.build import CABLE, SceneSpec, build_model, initial_layout
+from tetherlab.solvers.mujoco.loads import load_vector, passive_loads, vertex_state
+from tetherlab.solvers.mujoco.options import NAME, OPTIONS, substeps
+from tetherlab.solvers.mujoco.rod import after_step, before_step, rod_internal_loads, step_strain
+from tetherlab.solvers.mujoco.target import target_law, write_target
 from tetherlab.statics import StaticState, static_state
 
 FloatArray = NDArray[np.float64]
@@ -58,12 +58,12 @@ class TetherScene(BodySceneMixin):
     ----------
     scenario : Scenario
     options : dict, optional
-        Method options (``mujoco_scene.METHOD.options``), checked by the shared
+        Method options (``mujoco.method.METHOD.options``), checked by the shared
         :func:`tetherlab.solvers.validate_options`; missing ones take their defaults.
     with_target : bool
         Weld the ROV to the prescribed-motion target (False: a free ROV, for the dm_control
         environment). A ``[lower_end] kind = "body"`` scenario with ``with_target`` makes the
-        ROV the scenario's rigid body instead (:mod:`tetherlab.solvers._mujoco_body`;
+        ROV the scenario's rigid body instead (:mod:`tetherlab.solvers.mujoco.body`;
         :attr:`coupling`).
     static : StaticState, optional
         Initial shape (default: the shared :func:`tetherlab.statics.static_state`); tests use
@@ -72,9 +72,7 @@ class TetherScene(BodySceneMixin):
 
     def __init__(self, scenario: Scenario, options: dict[str, Any] | None = None, *, with_target: bool = True,
                  static: StaticState | None = None) -> None:
-        from tetherlab.solvers.mujoco_scene import METHOD  # the declaration (its module imports this one)
-
-        opts = validate_options(METHOD, options, scenario.source)
+        opts = validate_options(OptionSet(NAME, OPTIONS), options, scenario.source)
         self.opts = opts
         self.sc = scenario
         #: the MuJoCo time step used, s: the scenario dt split into substeps no longer than the option dt
@@ -161,7 +159,7 @@ class TetherScene(BodySceneMixin):
         self.settling = False       # True inside a settling step (extra damping in the load callback)
         self.cb_time = 0.0
         self.cb_calls = 0
-        #: set while the compiled load callback is installed (_mujoco_ccallback.compiled_loads)
+        #: set while the compiled load callback is installed (ccallback.compiled_loads)
         self.compiled_registration: Registration | None = None
         self.time = float(scenario.t_start)
         self.external_rov_wrench: FloatArray | None = None  # (6,) world force and torque on the ROV, N, N m
@@ -249,7 +247,7 @@ class TetherScene(BodySceneMixin):
             self.hold_id = m.equality("rov_hold").id
         self.rov_vertices = np.array([i for i, b in enumerate(vb) if b == "rov_hull"], dtype=np.int64)
         n = lay.n_vertices
-        # vertex bodies and body-frame coordinates for the compiled state gather (_mujoco_loads.vertex_state)
+        # vertex bodies and body-frame coordinates for the compiled state gather (loads.vertex_state)
         self._vbody = np.ascontiguousarray(m.flex_vertbodyid[self.vadr:self.vadr + n], dtype=np.int32)
         self._vloc = np.ascontiguousarray(m.flex_vert[self.vadr:self.vadr + n], dtype=np.float64)
         self._cb_X = np.empty((n, 3))

@@ -1,6 +1,6 @@
 """Geometry of M3's Euler angles: the parametrization frame and the twist offsets (physics.md §1.3).
 
-The box scheme (:mod:`tetherlab.solvers.boxfd`) measures the tangent's azimuth θ and
+The box scheme (:mod:`tetherlab.solvers.boxfd.method`) measures the tangent's azimuth θ and
 elevation φ and the twist γ in a constant frame P; these helpers choose P, turn angles into
 material frames and relate the twist in P to the global one (:mod:`tetherlab.frames`), and
 turn a time level's unknowns into the Result's profiles (:func:`snapshot`, :func:`closure`).

@@ -2,7 +2,7 @@
 
 :class:`NodeProblem` maps the unknowns at s = 0 to the kernel's initial state and the state
 at s = ℓ to scaled residuals; :class:`NodeSolution` holds one converged node. Both are
-pure data with small numpy helpers; the integration is :mod:`._shooting_kernel`.
+pure data with small numpy helpers; the integration is :mod:`.kernel`.
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ from numpy.typing import NDArray
 
 from tetherlab.frames import geometric_frame, project_loads, unit
 from tetherlab.loads import LoadParams
-from tetherlab.solvers import _shooting_kernel as K
+from tetherlab.solvers.shooting import kernel as K
 
 FloatArray = NDArray[np.float64]
 
@@ -82,13 +82,13 @@ class NodeProblem:
     lp : LoadParams
         Cable and medium (:func:`tetherlab.loads.load_params`).
     par : ndarray, shape (N_PAR,)
-        Numerical kernel parameters (BDF coefficients, time; :mod:`._shooting_kernel`).
+        Numerical kernel parameters (BDF coefficients, time; :mod:`.kernel`).
     hist : tuple of ndarray
         The two stored time levels (knots, coefficients, extension rows) for the kernel.
     breaks : ndarray, shape (nb,)
         Kinks of the history (its waterline crossings), where the RK4 steps are split.
     body : tuple, optional
-        A rigid-body lower end (:mod:`._shooting_body`): r(0) follows from F(0) by the body's
+        A rigid-body lower end (:mod:`.body`): r(0) follows from F(0) by the body's
         BDF step in every shot (``r_lower`` is then only its prediction).
     """
 
@@ -113,7 +113,7 @@ class NodeProblem:
     tol_position: float
     tol_angle: float
     tol_continuity: float
-    #: a body lower end: the arguments of :func:`._shooting_kernel.lower_state_body` after (bc, p)
+    #: a body lower end: the arguments of :func:`.kernel.lower_state_body` after (bc, p)
     body: tuple[Any, ...] | None = None
     e_lower: tuple[FloatArray, FloatArray] = field(init=False)
     e_upper: tuple[FloatArray, FloatArray] = field(init=False)
@@ -138,7 +138,7 @@ class NodeProblem:
     def htab(self) -> FloatArray:
         """The history at the RK4 stages of every grid step, shape (n_steps, 3, 6); (1, 3, 0) when static.
 
-        Computed once per node problem (:func:`._shooting_kernel.history_table`) and shared by
+        Computed once per node problem (:func:`.kernel.history_table`) and shared by
         every shot of the time step.
         """
         if self._htab is None:
@@ -168,7 +168,7 @@ class NodeProblem:
 
     @property
     def bc(self) -> FloatArray:
-        """The boundary record of the compiled :func:`._shooting_kernel.lower_state` and ``end_residual``."""
+        """The boundary record of the compiled :func:`.kernel.lower_state` and ``end_residual``."""
         if self._bc is None:
             bc = np.zeros(K.N_BC)
             bc[K.BC_LOWER] = K.LOWER_CODES[self.lower]
@@ -212,7 +212,7 @@ class NodeProblem:
         return unit(self.t_lower_ref + a * e1 + b * e2)
 
     def lower_state(self, p: FloatArray) -> FloatArray:
-        """The state at s = 0 from the unknowns p; shape (ny,) (compiled: :func:`._shooting_kernel.lower_state`)."""
+        """The state at s = 0 from the unknowns p; shape (ny,) (compiled: :func:`.kernel.lower_state`)."""
         out = np.empty(self.ny)
         if self.body is not None:
             K.lower_state_body(self.bc, np.ascontiguousarray(p, dtype=float), *self.body, out, self._body_rv)
@@ -310,7 +310,7 @@ class NodeSolution:
     s : ndarray, shape (n,)
         Node arc lengths, m.
     y : ndarray, shape (n, ny)
-        States at the nodes (see :mod:`tetherlab.solvers._shooting_kernel`).
+        States at the nodes (see :mod:`tetherlab.solvers.shooting.kernel`).
     p : ndarray
         Unknowns at s = 0.
     wet_length : float

@@ -686,7 +686,7 @@ def end_residual(bc: np.ndarray, y: np.ndarray, out: np.ndarray) -> None:
 
 
 # ---------------------------------------------------------------------------------------
-# a rigid-body lower end (docs/vehicle.md §M1; here, not in _shooting_body, so that its numba
+# a rigid-body lower end (docs/vehicle.md §M1; here, not in body, so that its numba
 # cache follows lower_state's source)
 # ---------------------------------------------------------------------------------------
 

@@ -1,7 +1,7 @@
 """M3's rigid-body lower end (``[lower_end] kind = "body"``, docs/vehicle.md §M3): the Python side.
 
 The body's equation is part of the Newton system of every time level
-(:func:`_boxfd_kernels._body_rows`: the body block condensed onto node 0, whose velocity and
+(:func:`kernels._body_rows`: the body block condensed onto node 0, whose velocity and
 position are the body's); this module holds what lives between the time levels:
 
 * the start (:func:`start`): :func:`tetherlab.vehicle.body_start` from the static tether force
@@ -11,7 +11,7 @@ position are the body's); this module holds what lives between the time levels:
   :func:`tetherlab.vehicle.controller_update` from the body's state at t_k; the thrust is held
   (a constant of the Newton system) until the next instant;
 * the Result's vehicle series (:func:`series`): the body's position and velocity, the held thrust
-  and F_teth, computed by the same compiled function (:func:`_boxfd_kernels.body_state`) from
+  and F_teth, computed by the same compiled function (:func:`kernels.body_state`) from
   the same node-0 unknowns as the force that entered the body's equation.
 """
 
@@ -24,12 +24,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from tetherlab import vehicle
-from tetherlab.solvers import _boxfd_kernels as K
+from tetherlab.solvers.boxfd import kernels as K
 from tetherlab.vehicle import BodyParams
 
 if TYPE_CHECKING:  # pragma: no cover
     from tetherlab.scenario import Scenario
-    from tetherlab.solvers.boxfd import _Problem
+    from tetherlab.solvers.boxfd.problem import Problem
 
 FloatArray = NDArray[np.float64]
 
@@ -60,7 +60,7 @@ def start(scenario: "Scenario", st: Any) -> BodyRun | None:
                    integrator=np.array(bs.integrator, dtype=float), static_force=f0)
 
 
-def state(pb: "_Problem", X: FloatArray, r: FloatArray) -> FloatArray:
+def state(pb: "Problem", X: FloatArray, r: FloatArray) -> FloatArray:
     """The body's (r_v, v_v, F_teth) at a time level, world frame, shape (3, 3) (rows m, m/s, N).
 
     ``X`` (nn, nc) the unknowns and ``r`` (nn, 3) the node positions (P components) of the level.
@@ -73,7 +73,7 @@ def state(pb: "_Problem", X: FloatArray, r: FloatArray) -> FloatArray:
     return out
 
 
-def sample(pb: "_Problem", X: FloatArray, r: FloatArray, times: FloatArray, k: int) -> None:
+def sample(pb: "Problem", X: FloatArray, r: FloatArray, times: FloatArray, k: int) -> None:
     """At a controller sample instant t = times[k] > t_start: the thrust for the coming period from the
     state (X, r) at t; the reference track is evaluated once on the step times ``times`` (s)."""
     run = pb.body
@@ -88,7 +88,7 @@ def sample(pb: "_Problem", X: FloatArray, r: FloatArray, times: FloatArray, k: i
     run.updates += 1
 
 
-def series(pb: "_Problem", X: FloatArray, r: FloatArray) -> dict[str, FloatArray]:
+def series(pb: "Problem", X: FloatArray, r: FloatArray) -> dict[str, FloatArray]:
     """The four vehicle series of the Result at a time level (``ResultRecorder.record(vehicle=…)``)."""
     assert pb.body is not None
     s = state(pb, X, r)
@@ -96,7 +96,7 @@ def series(pb: "_Problem", X: FloatArray, r: FloatArray) -> dict[str, FloatArray
             "tether_force_on_vehicle": s[2]}
 
 
-def start_steps(pb: "_Problem") -> int:
+def start_steps(pb: "Problem") -> int:
     """Backward-Euler steps (θ_t = 1) at the start: ``restart_steps`` for a body, 0 otherwise.
 
     A body released out of equilibrium (a held body off its equilibrium, a sinking body) gives
@@ -106,13 +106,13 @@ def start_steps(pb: "_Problem") -> int:
     return 0 if pb.body is None else int(pb.opts["restart_steps"])
 
 
-def begin(pb: "_Problem", X: FloatArray, r: FloatArray) -> None:
+def begin(pb: "Problem", X: FloatArray, r: FloatArray) -> None:
     """Note F_teth of the initial level (M3's refined static state; it enters the first step)."""
     if pb.body is not None:
         pb.body.start_force = state(pb, X, r)[2]
 
 
-def meta(pb: "_Problem") -> dict[str, Any]:
+def meta(pb: "Problem") -> dict[str, Any]:
     """The body's entries of ``result.meta`` (empty without a body)."""
     run = pb.body
     if run is None:

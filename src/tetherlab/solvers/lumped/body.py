@@ -34,7 +34,7 @@ by 24.7 N, so that body starts to rise at t_start (docs/vehicle.md: use a pre-ru
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numba
 import numpy as np
@@ -42,11 +42,11 @@ from numpy.typing import NDArray
 
 from tetherlab import vehicle as V
 from tetherlab.loads import LoadParams
-from tetherlab.solvers import _lumped_kernels as K
+from tetherlab.solvers.lumped import kernels as K
+from tetherlab.solvers.lumped.model import LumpedModel
+from tetherlab.solvers.lumped.settings import output_step
 from tetherlab.vehicle import BodyParams
 
-if TYPE_CHECKING:  # pragma: no cover
-    from tetherlab.solvers.lumped import LumpedModel
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -64,7 +64,7 @@ def integrate_body(
     Parameters
     ----------
     r, v, seg_len, n, nsteps, dt, tab_len, tab_rate, tab_uc, lp, par, ipar, t_top, t_bot,
-    variable_length, counters, smooth_insertion : see :func:`._lumped_kernels.integrate`
+    variable_length, counters, smooth_insertion : see :func:`.kernels.integrate`
         (``ipar[I_FREE_BOTTOM]`` is 0: the cable kernels leave node 0 to this function).
     t0 : float
         Time of the state at the call, s.
@@ -82,7 +82,7 @@ def integrate_body(
     n : int
         Nodes in use at the end.
     status : int
-        OK or a failure code of :mod:`._lumped_kernels`.
+        OK or a failure code of :mod:`.kernels`.
     bad_step : int
         Step (0-based, within this call) of the failure, −1 if none.
     """
@@ -139,7 +139,7 @@ def _rk4_body_step(
     tab_len: FloatArray, tab_rate: FloatArray, tab_uc: FloatArray, lp: LoadParams, par: FloatArray, ipar: IntArray,
     t_top: FloatArray, t_bot: FloatArray, b: BodyParams, thrust: FloatArray, scratch: tuple, work: tuple, body: tuple,
 ) -> None:
-    """One RK4 step as :func:`._lumped_kernels._rk4_step`, node 0 moving with the body's equation."""
+    """One RK4 step as :func:`.kernels._rk4_step`, node 0 moving with the body's equation."""
     r1, v1 = scratch[0], scratch[1]
     f0, a0 = body
     for stage in range(4):
@@ -202,7 +202,6 @@ class LumpedBody:
         self.t_start = float(model.scenario.t_start)
         model.r[0] = start.position
         model.v[0] = start.velocity
-        from tetherlab.solvers.lumped import output_step
 
         #: the RK4 step, s: the largest ≤ the method's step that fits [simulation] dt a whole number of times
         self.dt = output_step(model.scenario, model.settings.dt)

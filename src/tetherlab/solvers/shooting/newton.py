@@ -11,8 +11,8 @@ from numpy.typing import NDArray
 
 from tetherlab.frames import unit
 from tetherlab.statics import ROUND_OFF_FACTOR
-from tetherlab.solvers import _shooting_kernel as K
-from tetherlab.solvers._shooting_node import NodeProblem, NodeSolution, _NewtonFailure, _twist_of, segment_nodes
+from tetherlab.solvers.shooting import kernel as K
+from tetherlab.solvers.shooting.node import NodeProblem, NodeSolution, _NewtonFailure, _twist_of, segment_nodes
 
 FloatArray = NDArray[np.float64]
 log = logging.getLogger(__name__)

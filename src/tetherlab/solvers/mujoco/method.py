@@ -1,13 +1,13 @@
 """M4: the tether as a MuJoCo 4 discrete elastic rod, with the ROV, the winch and the pool.
 
 The scene (``models/*.xml`` plus a cable generated with :class:`mujoco.MjSpec`, see
-:mod:`tetherlab.solvers._mujoco_build`) is integrated with ``integrator="discrete"`` and the
+:mod:`tetherlab.solvers.mujoco.build`) is integrated with ``integrator="discrete"`` and the
 Newton solver. This module declares the method (:data:`METHOD`) and drives the scene
-(:class:`~tetherlab.solvers._mujoco_tether.TetherScene`) through a scenario. Everything else
+(:class:`~tetherlab.solvers.mujoco.tether.TetherScene`) through a scenario. Everything else
 follows the common ground:
 
 * **Time step**: ``[simulation] dt`` split into equal substeps no longer than the option
-  ``dt`` (0.005 s; :mod:`tetherlab.solvers._mujoco_options` says why), a smaller
+  ``dt`` (0.005 s; :mod:`tetherlab.solvers.mujoco.options` says why), a smaller
   scenario dt honoured as it is; ``result.stats`` says which step was used and why.
 
 * **Initial state**: :func:`tetherlab.statics.static_state` sampled at the vertices, put into
@@ -15,21 +15,21 @@ follows the common ground:
 * **Loads**: weight, buoyancy and Morison drag from :func:`tetherlab.loads.distributed_load`
   with the scenario's :class:`~tetherlab.loads.LoadParams`, per edge, with the MoorDyn wet
   fraction of each edge (continuous across z = 0), half to each vertex, in one compiled call
-  per step (:mod:`tetherlab.solvers._mujoco_loads`) inside ``mjcb_passive``
+  per step (:mod:`tetherlab.solvers.mujoco.loads`) inside ``mjcb_passive``
   (:func:`passive_callback` restores the previous callback always); while a prescribed scene
   steps, that callback is a compiled C function with no Python at all
-  (:mod:`tetherlab.solvers._mujoco_ccallback`, bit-identical to the Python one). MuJoCo's own gravity on the vertex bodies is cancelled by ``gravcomp`` so the net
+  (:mod:`tetherlab.solvers.mujoco.ccallback`, bit-identical to the Python one). MuJoCo's own gravity on the vertex bodies is cancelled by ``gravcomp`` so the net
   weight comes from ``loads.py`` alone. Added mass is lumped into the vertex masses
   (isotropic approximation of C_a ρ A, normal-only in the continuum model).
 * **Axial elasticity**: the edge equality is (nearly) inextensible; each step the edge rest
   lengths are set to l0·(1 + T/EA) from the last tension, which gives the cable's EA.
 * **Per-step bookkeeping** (pay-out edge, tension filter, rest lengths, vertex masses, the
   constraint rows' tension, the strain guard) is compiled: two calls per step around
-  ``mj_step`` (:func:`~tetherlab.solvers._mujoco_rod.before_step`,
-  :func:`~tetherlab.solvers._mujoco_rod.after_step`), bit-identical to the Python path that
+  ``mj_step`` (:func:`~tetherlab.solvers.mujoco.rod.before_step`,
+  :func:`~tetherlab.solvers.mujoco.rod.after_step`), bit-identical to the Python path that
   the dm_control environment and the settling phase use; the pay-out law is evaluated once
   for all step times, and the weld target of each step in one compiled call
-  (:mod:`tetherlab.solvers._mujoco_target`). ``comparisons/speed_mujoco.py`` measures the full step against a bare
+  (:mod:`tetherlab.solvers.mujoco.target`). ``comparisons/speed_mujoco.py`` measures the full step against a bare
   ``mj_step`` on the same model.
 * **Pay-out**: the edge next to the winch (below the winch stub when clamped) has a variable
   rest length ℓ(t) − Σ others; at 1.5 l it is split (new vertex inserted, model rebuilt with
@@ -37,7 +37,7 @@ follows the common ground:
 * **Motion**: the ROV is a free body welded to a mocap target that follows
   ``scenario.motion`` (path and roll about the static lower tangent).
 * **Rigid-body vehicle** (``[lower_end] kind = "body"``, docs/vehicle.md §M4,
-  :mod:`tetherlab.solvers._mujoco_body`): the ROV has three world-axis slides (mass m plus the
+  :mod:`tetherlab.solvers.mujoco.body`): the ROV has three world-axis slides (mass m plus the
   held half segment, armature = the added-mass diagonal) and a prescribed attitude; its
   ``external_load`` and held thrust enter in the load callback's one compiled call; the
   controller runs at its sample instants on the MuJoCo clock; it is held while the scene
@@ -92,11 +92,11 @@ from tetherlab.frames import project_loads
 from tetherlab.result import PROFILE_FIELDS, Result, ResultRecorder, RunStats
 from tetherlab.scenario import Scenario, ScenarioError
 from tetherlab.solvers import MethodSpec, SolverError
-from tetherlab.solvers._mujoco_build import FLEXIBLE_FLOOR
-from tetherlab.solvers._mujoco_ccallback import compiled_loads
-from tetherlab.solvers._mujoco_options import NAME, OPTIONS, time_step
-from tetherlab.solvers._mujoco_rod import extrapolated, rod_internal_loads
-from tetherlab.solvers._mujoco_tether import TetherScene, passive_callback
+from tetherlab.solvers.mujoco.build import FLEXIBLE_FLOOR
+from tetherlab.solvers.mujoco.ccallback import compiled_loads
+from tetherlab.solvers.mujoco.options import NAME, OPTIONS, time_step
+from tetherlab.solvers.mujoco.rod import extrapolated, rod_internal_loads
+from tetherlab.solvers.mujoco.tether import TetherScene, passive_callback
 
 __all__ = ["METHOD", "TetherScene", "passive_callback", "record_scene", "rod_internal_loads", "solve"]
 

@@ -1,4 +1,4 @@
-"""Scene construction for the MuJoCo method (private to :mod:`tetherlab.solvers.mujoco_scene`).
+"""Scene construction for the MuJoCo method (private to :mod:`tetherlab.solvers.mujoco.method`).
 
 The cable is a raw 1D flex (a discrete elastic rod) built with :class:`mujoco.MjSpec`:
 one body with three world-axis slide joints per free vertex, one twist body with a hinge per
@@ -21,7 +21,7 @@ Ends (mujoco.md §1):
   world-axis slide joints (``rov_x``, ``rov_y``, ``rov_z``; mass m, armature the diagonal of
   the added mass) instead of a free joint and a weld, plus a ball joint ``rov_ball`` with a
   large armature when its end is clamped (its orientation is prescribed, see
-  :mod:`tetherlab.solvers._mujoco_body`), and a connect equality ``rov_hold`` to the world
+  :mod:`tetherlab.solvers.mujoco.body`), and a connect equality ``rov_hold`` to the world
   that holds it while the scene settles.
 """
 

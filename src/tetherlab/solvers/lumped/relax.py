@@ -23,31 +23,24 @@ from __future__ import annotations
 
 import logging
 import math
-from dataclasses import replace
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numba
 import numpy as np
 from numpy.typing import NDArray
 
-from tetherlab.loads import LoadParams, load_params
-from tetherlab.scenario import Scenario
+from tetherlab.loads import LoadParams
 from tetherlab.solvers import SolverError
-from tetherlab.statics import StaticsError, static_state
-from tetherlab.solvers import _lumped_kernels as K
+from tetherlab.solvers.lumped import kernels as K
+from tetherlab.solvers.lumped.model import LumpedModel
+from tetherlab.solvers.lumped.settings import fixed_boundary
 
-if TYPE_CHECKING:  # pragma: no cover
-    from tetherlab.solvers.lumped import LumpedModel, LumpedSettings
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 log = logging.getLogger(__name__)
 
 NAME = "lumped"
-#: a static state whose smallest tension is below −COMPRESSION_TOL × (largest |T| or weight × ℓ)
-#: carries compression, which the no-compression chain cannot represent
-COMPRESSION_TOL = 1e-6
-
 #: s of pseudo-time between residual checks of the dynamic relaxation
 RELAX_CHUNK = 0.25
 #: a Newton correction below this fraction of a segment counts as converged (round-off floor of EA·ε)
@@ -60,67 +53,6 @@ NEWTON_MAX_ITER = 60
 NEWTON_MIN_DAMPING = 1e-4
 #: finite-difference step of the Jacobian, as a fraction of a segment
 JACOBIAN_STEP = 1e-6
-
-
-def initial_static_state(
-    scenario: Scenario, settings: LumpedSettings, notes: list[str] | None = None,
-) -> tuple[Any, LumpedSettings]:
-    """The shared static state the nodes start on, checked for what the chain can represent.
-
-    The flexible variant starts on the flexible static state (EI = GJ = 0): the bent one of a
-    stiff cable is metres away from the flexible equilibrium, too far for the Newton solve.
-
-    A body lower end whose bent static state carries compression (a buckled rod, e.g.
-    like-for-like vehicle_drop) is not refused: the body is released at t_start, so the run
-    must start, and a chain whose segments cannot push collapses (the Du chain with bending has
-    no equilibrium there: its segments shorten to −70 % strain). The run then carries
-    compression (``no_compression`` off), so the chain represents the rod the other methods
-    solve and starts on the shared static state; this is appended to ``notes`` (the run's
-    warnings). The published variant starts on the flexible static state, in tension.
-
-    Returns
-    -------
-    state : StaticState
-    settings : LumpedSettings
-        ``settings``, with ``no_compression`` off in the first body case above.
-
-    Raises
-    ------
-    SolverError
-        No static state, or one that carries compression while ``no_compression`` is on (the
-        message says what to use instead), for a prescribed lower end.
-    """
-    sc = scenario
-    if not settings.bending and scenario.cable.EI > 0:
-        sc = scenario.override({"cable": {"bending_stiffness": 0.0, "torsional_stiffness": 0.0}})
-    try:
-        st = static_state(sc)
-    except StaticsError as exc:
-        raise SolverError(NAME, f"no initial static state: {exc}", time=scenario.t_start + 0.0, step=0) from None
-    tension = np.asarray(st.tension, dtype=float)
-    lp = load_params(scenario)
-    weight = lp.mass_per_length * max(lp.gravity, 1e-3) * st.length
-    floor = COMPRESSION_TOL * max(float(np.max(np.abs(tension))), weight)
-    if settings.no_compression and float(np.min(tension)) < -floor:
-        k = int(np.argmin(tension))
-        found = f"the static state carries compression (T_min = {tension[k]:.6g} N at s = {st.s[k]:.4g} m)"
-        if scenario.lower_end_body and sc is scenario and scenario.cable.EI > 0:
-            msg = (f"{found}: the body's segments carry compression in this run (no_compression off), so that the "
-                   "chain represents the rod of the shared static state (the published variant starts on the "
-                   "flexible static state instead)")
-            log.warning(msg)
-            if notes is not None:
-                notes.append(msg)
-            return st, replace(settings, no_compression=False)
-        raise SolverError(
-            NAME,
-            f"{found}: the "
-            "lumped chain's segments carry no compression ([methods.lumped] no_compression = true), so it cannot "
-            "represent this state; use shooting or boxfd (rod models), or no_compression = false",
-            time=scenario.t_start + 0.0,  # no "-0"
-            step=0,
-        )
-    return st, settings
 
 
 def free_slice(model: LumpedModel) -> slice:
@@ -269,7 +201,6 @@ def dynamic_relax(model: LumpedModel, uc: FloatArray) -> tuple[float, bool]:
     capped : bool
         It stopped at ``relax_time`` with the residual above ``relax_tolerance``.
     """
-    from tetherlab.solvers.lumped import fixed_boundary
 
     s = model.settings
     t0, steps0, dt0 = model.t, model.steps, model.dt_min
@@ -309,7 +240,7 @@ def static_jacobian(
 
     Parameters
     ----------
-    r, v, n, seg_len, uc, lp, par, ipar, t_top, t_bot, work : see :func:`._lumped_kernels.nodal_forces`
+    r, v, n, seg_len, uc, lp, par, ipar, t_top, t_bot, work : see :func:`.kernels.nodal_forces`
         (``r`` is perturbed and restored; the caller sets ``v`` to zero).
     first : int
         First free node (0 for a free lower end, else 1); the free nodes are first .. n−2.

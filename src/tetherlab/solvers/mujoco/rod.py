@@ -16,7 +16,7 @@ from numpy.typing import NDArray
 
 from tetherlab.frames import unit
 from tetherlab.loads import LoadParams
-from tetherlab.solvers._mujoco_loads import load_record, vertex_masses
+from tetherlab.solvers.mujoco.loads import load_record, vertex_masses
 
 FloatArray = NDArray[np.float64]
 
@@ -369,13 +369,13 @@ def before_step(p: LoadParams | FloatArray, rest: FloatArray, ev: int, can_merge
     """:meth:`TetherScene.prepare_step` without a rebuild, in one call: ℓ, rest lengths, masses.
 
     The pay-out edge takes ℓ − Σ others; then :func:`filter_tension` (when ``axial``),
-    :func:`rest_lengths` and :func:`~tetherlab.solvers._mujoco_loads.vertex_masses`, with the
+    :func:`rest_lengths` and :func:`~tetherlab.solvers.mujoco.loads.vertex_masses`, with the
     arguments those take (``lead`` = B/(K imp) ℓ̇, m; ``nominal`` = the nominal edge length, m;
     ``radius_squared`` = (d/2)², m²; ``frames``, ``left``, ``work`` (3, N) are work space, so that
     the compiled unit allocates nothing). The arguments that change every step come last;
     ``do_length``, ``do_rest``, ``do_masses`` select the stages (the Python path of
     :class:`TetherScene` calls them one at a time). ``p``: the load record or its
-    :func:`~tetherlab.solvers._mujoco_loads.load_vector` (cheaper to pass).
+    :func:`~tetherlab.solvers.mujoco.loads.load_vector` (cheaper to pass).
 
     Returns
     -------
@@ -420,7 +420,7 @@ def after_step(p: LoadParams | FloatArray, rest: FloatArray, ev: int, filtered: 
     with lead = B/(K imp)·ℓ̇ of the new reading, then :func:`step_strain` with the offset
     (dt + B/(K imp)) ℓ̇ (``length`` = ``data.flexedge_length`` of the cable). The arguments
     that change every step come last; ``do_rest`` = False reads the rows only. ``p``: the
-    load record or its :func:`~tetherlab.solvers._mujoco_loads.load_vector`.
+    load record or its :func:`~tetherlab.solvers.mujoco.loads.load_vector`.
 
     Returns
     -------

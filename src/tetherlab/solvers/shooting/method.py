@@ -5,7 +5,7 @@ positions are states, V^i = 𝒟r^i and a^i = 𝒟V^i with BDF1 on the first ste
 after, the history r^{i-1}, r^{i-2}, V^{i-1}, V^{i-2} interpolated in s by cubic splines split
 at each level's waterline crossings, where the curvature jumps).
 The ODE is integrated from the vehicle end (s = 0) to the winch (s = ℓ) by a compiled
-fixed-step RK4 (:mod:`tetherlab.solvers._shooting_kernel`) in global vectors (r, t, F, M and
+fixed-step RK4 (:mod:`tetherlab.solvers.shooting.kernel`) in global vectors (r, t, F, M and
 the material normal d), which avoids the Euler-angle gimbal lock at a vertical tangent; the
 medium switches sharply at z = 0 inside the step that crosses the surface.
 
@@ -22,7 +22,7 @@ per step by the κℓ rule (option ``shooting``); in ``auto`` mode a step that f
 with twice and four times the segments. The RK4 step in s keeps κ·ds ≤ 0.15: the implicit
 step makes the ODE in s stiff, and the RK4 error ∝ (κ ds)⁴ is fed back through 1/Δt².
 
-Start-up (:func:`._shooting_setup.static_start`): the pinned–pinned static state from
+Start-up (:func:`.setup.static_start`): the pinned–pinned static state from
 :func:`tetherlab.statics.static_state` is the initial guess of M1's own static solve (same
 shooting, ∂/∂t dropped), retried with more segments when it does not converge; failing that,
 the shared static state itself is the initial level (a warning in ``Result.stats``). The
@@ -33,16 +33,16 @@ Boundary conditions (physics.md §2.5): vehicle pinned (M⊥ = 0, tangent unknow
 (tangent fixed at the static one, moments unknown), twist γ(0) = γ_v(t); or a free lower
 end (F = M = 0, position and tangent unknown; M_t ≡ 0, so the twist is a rigid turn, set by
 γ(ℓ) = 0 after the solve); or a rigid body (``[lower_end] kind = "body"``, docs/vehicle.md §M1,
-:mod:`._shooting_body`): pinned or clamped as a vehicle, but each shot solves the body's
+:mod:`.body`): pinned or clamped as a vehicle, but each shot solves the body's
 BDF-discretised equation of motion for r(0) given the unknown F(0), with M1's BDF weights and
 the body's history; the controller updates its held thrust at the sample instants after a step
 is accepted. Winch clamped at the static tangent or pinned; torsion
 fixed (γ = 0) or swivel (M_t = 0). Flexible limit (EI = GJ = 0): state (r, F), t = F/|F|;
 with a free lower end F(0) = 0 and the tip tangent comes from the series F(s) = s g(t₀),
-t₀ = g(t₀)/|g(t₀)| (:func:`._shooting_kernel.free_tip_tangent`), the unknowns being the tip
+t₀ = g(t₀)/|g(t₀)| (:func:`.kernel.free_tip_tangent`), the unknowns being the tip
 position; the shears, moments and twist are then not modelled (NaN).
 
-The declaration :data:`METHOD` lists the options (:data:`._shooting_setup.OPTIONS`), the
+The declaration :data:`METHOD` lists the options (:data:`.setup.OPTIONS`), the
 time step (the scenario's ``[simulation] dt``; M1 outputs at its time nodes) and the
 documented tolerance; ``Result.stats`` counts Newton iterations over every solve and, as
 function evaluations, the shots (s-integrations of one segment, FD Jacobian columns included).
@@ -62,12 +62,12 @@ from tetherlab.loads import load_params
 from tetherlab.result import PROFILE_FIELDS, Result, ResultRecorder, RunStats
 from tetherlab.scenario import Scenario, ScenarioError
 from tetherlab.solvers import MethodSpec, SolverError
-from tetherlab.solvers import _shooting_kernel as K
-from tetherlab.solvers._shooting_body import BodyMarch
-from tetherlab.solvers._shooting_history import _History, _history_of, _hv_at, _pack
-from tetherlab.solvers._shooting_newton import _Shooter, _solve_with_fallback
-from tetherlab.solvers._shooting_node import NodeSolution, _NewtonFailure, kappa_length
-from tetherlab.solvers._shooting_setup import (
+from tetherlab.solvers.shooting import kernel as K
+from tetherlab.solvers.shooting.body import BodyMarch
+from tetherlab.solvers.shooting.history import _History, _history_of, _hv_at, _pack
+from tetherlab.solvers.shooting.newton import _Shooter, _solve_with_fallback
+from tetherlab.solvers.shooting.node import NodeSolution, _NewtonFailure, kappa_length
+from tetherlab.solvers.shooting.setup import (
     NAME,
     OPTIONS,
     check_options,

@@ -10,7 +10,7 @@ the cable's end twist as for a prescribed vehicle, through a ball joint reset ev
   callback: it applies from the next step); an off-diagonal part enters as −M_off a with the
   previous step's acceleration (zero for a heading that is a multiple of 90° without roll).
 * Loads: :func:`body_loads`, the load callback's one compiled call: the cable's loads
-  (:func:`~tetherlab.solvers._mujoco_loads.passive_loads`, i.e.
+  (:func:`~tetherlab.solvers.mujoco.loads.passive_loads`, i.e.
   :func:`tetherlab.loads.distributed_load`), those of the held vertices onto the slides, and
   :func:`tetherlab.vehicle.external_load` (weight, buoyancy, drag, wet fraction) + the held
   thrust on the slides.
@@ -39,8 +39,8 @@ from numpy.typing import NDArray
 
 from tetherlab import vehicle
 from tetherlab.loads import LoadParams, medium_density
-from tetherlab.solvers._mujoco_build import BodyBuild
-from tetherlab.solvers._mujoco_loads import passive_loads, vertex_added_mass
+from tetherlab.solvers.mujoco.build import BodyBuild
+from tetherlab.solvers.mujoco.loads import passive_loads, vertex_added_mass
 from tetherlab.vehicle import BodyParams
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -62,7 +62,7 @@ def body_loads(p: LoadParams, t: float, xpos: FloatArray, xmat: FloatArray, vert
     Parameters
     ----------
     p, t, xpos … vertex_force
-        As :func:`~tetherlab.solvers._mujoco_loads.passive_loads` (``held_velocity`` (6,) is
+        As :func:`~tetherlab.solvers.mujoco.loads.passive_loads` (``held_velocity`` (6,) is
         written here: the body translates only).
     out : ndarray, shape (nv,)
         ``qfrc_passive``, added to.
@@ -199,7 +199,7 @@ class BodyCoupling:
 
 
 class BodySceneMixin:
-    """:class:`~tetherlab.solvers._mujoco_tether.TetherScene`'s body methods (its attributes are
+    """:class:`~tetherlab.solvers.mujoco.tether.TetherScene`'s body methods (its attributes are
     that class's; ``coupling`` is None without a body)."""
 
     coupling: BodyCoupling | None
@@ -216,7 +216,7 @@ class BodySceneMixin:
                                    float(self.opts["weld_solref"]), lay.rov_clamped)
 
     def _body_args(self) -> tuple[tuple, tuple, tuple]:
-        """:func:`~tetherlab.solvers._mujoco_body.body_loads`' per-build arguments (cached)."""
+        """:func:`~tetherlab.solvers.mujoco.body.body_loads`' per-build arguments (cached)."""
         k = self._largs
         if k is not None and k[0] is self.model and k[1] is self.data and k[2] is self.layout.rest:
             return k[3]

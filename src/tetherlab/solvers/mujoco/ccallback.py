@@ -1,11 +1,11 @@
 """The load callback as a compiled C function: no Python per ``mj_step`` (private to the M4 scene).
 
-The Python ``mjcb_passive`` of :class:`~tetherlab.solvers._mujoco_tether.TetherScene` costs
+The Python ``mjcb_passive`` of :class:`~tetherlab.solvers.mujoco.tether.TetherScene` costs
 ~7 µs per ``mj_step`` at 21 vertices of which only ~1.3 µs is the loads' arithmetic: MuJoCo's
 trampoline (GIL, wrapping m and d, ~1.6 µs), the method calls, numba's argument unboxing and
 the Python wrappers of ``mj_objectVelocity``/``mj_applyFT``. :func:`compiled_loads` installs a
 numba ``cfunc`` instead that does the same operations in the same order, bit for bit:
-``mj_objectVelocity`` of the ROV, :func:`~tetherlab.solvers._mujoco_loads.passive_loads`
+``mj_objectVelocity`` of the ROV, :func:`~tetherlab.solvers.mujoco.loads.passive_loads`
 into ``qfrc_passive``, ``mj_applyFT`` of every ROV-held vertex's force (MuJoCo's own C
 functions). Measured on paper_acceleration: 10 µs less per mj_step at 21 and 41 vertices
 (full/bare 1.40 → 1.29 and 1.31 → 1.25 in one run, interleaved).
@@ -35,7 +35,7 @@ import glob
 import logging
 import os
 from collections.abc import Callable, Iterator
-from typing import TYPE_CHECKING, Any
+from typing import Any, Protocol
 
 import llvmlite.binding as llvm
 import mujoco
@@ -45,10 +45,27 @@ from llvmlite import ir
 from numba import types
 from numba.extending import intrinsic
 
-from tetherlab.solvers._mujoco_loads import passive_loads
+from tetherlab.solvers.mujoco.loads import passive_loads
 
-if TYPE_CHECKING:  # pragma: no cover
-    from tetherlab.solvers._mujoco_tether import TetherScene
+
+
+class TetherScene(Protocol):
+    """What this module reads and sets of :class:`tetherlab.solvers.mujoco.tether.TetherScene`
+    (a protocol, so this module, which the scene imports, does not import the scene)."""
+
+    model: Any
+    data: Any
+    time: float
+    load_damping: float
+    rov_id: int
+    coupling: Any
+    external_rov_wrench: Any
+    cb_calls: int
+    compiled_registration: Any
+    _largs: Any
+    _pvec: Any
+
+    def _load_args(self) -> Any: ...
 
 log = logging.getLogger(__name__)
 

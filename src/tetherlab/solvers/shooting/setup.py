@@ -19,11 +19,11 @@ from numpy.typing import NDArray
 from tetherlab.frames import geometric_frame, unit
 from tetherlab.loads import LoadParams, load_params
 from tetherlab.scenario import Scenario, ScenarioError
-from tetherlab.solvers import Option, SolverError
-from tetherlab.solvers import _shooting_kernel as K
-from tetherlab.solvers._shooting_history import _NO_HISTORY
-from tetherlab.solvers._shooting_newton import _Shooter
-from tetherlab.solvers._shooting_node import NodeProblem, NodeSolution, _NewtonFailure, kappa_length, segment_nodes
+from tetherlab.solvers import Option, OptionSet, SolverError, validate_options
+from tetherlab.solvers.shooting import kernel as K
+from tetherlab.solvers.shooting.history import _NO_HISTORY
+from tetherlab.solvers.shooting.newton import _Shooter
+from tetherlab.solvers.shooting.node import NodeProblem, NodeSolution, _NewtonFailure, kappa_length, segment_nodes
 from tetherlab.statics import StaticsError, StaticState, static_state
 
 FloatArray = NDArray[np.float64]
@@ -58,10 +58,7 @@ OPTIONS: tuple[Option, ...] = (
 
 def check_options(scenario: Scenario, options: dict[str, Any] | None) -> dict[str, Any]:
     """Defaults merged with ``options`` through the shared validator (ScenarioError on a bad one)."""
-    from tetherlab.solvers import validate_options
-    from tetherlab.solvers.shooting import METHOD
-
-    return validate_options(METHOD, options, scenario.source)
+    return validate_options(OptionSet(NAME, OPTIONS), options, scenario.source)
 
 
 def numerical_par(opts: dict[str, Any], t: float, dynamic: bool) -> FloatArray:

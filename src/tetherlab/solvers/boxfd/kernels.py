@@ -702,7 +702,7 @@ def fd_jacobian(
     ab : ndarray, shape (nn·nc, row0 + kl + ku + 1)
         The transposed band, written: ``ab[j, row0 + ku + i − j] = J[i, j]`` (row0 = 0: the
         transpose of ``scipy.linalg.solve_banded``'s layout; row0 = kl: of ``dgbtrf``'s, with
-        room for the fill-in, as :func:`_boxfd_newton.band_lu` takes it); everything else zeroed.
+        room for the fill-in, as :func:`newton.band_lu` takes it); everything else zeroed.
     row0 : int
     X : ndarray, shape (nn, nc)
     R0 : ndarray, shape (nn·nc,)

@@ -1,4 +1,4 @@
-"""Options and time-step rule of the MuJoCo method (private to :mod:`tetherlab.solvers.mujoco_scene`).
+"""Options and time-step rule of the MuJoCo method (private to :mod:`tetherlab.solvers.mujoco.method`).
 
 Time step. MuJoCo's ``integrator="discrete"`` (Newton) is stable at any step here, but its
 accuracy is that of backward Euler: mujoco.md §1 measured ROV position errors of 0.04–0.05 m

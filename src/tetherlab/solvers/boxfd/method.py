@@ -11,7 +11,7 @@ every space–time cell [s_{j−1}, s_j] × [t_{i−1}, t_i] with the box averag
 s). All nodes of one time level are solved together by Newton's method: the Jacobian is
 banded (block-bidiagonal), built by forward differences with two-colour grouping and
 factorised by a compiled banded LU with partial pivoting (LAPACK's ``dgbtf2`` algorithm; the
-whole iteration is one numba call, :mod:`._boxfd_newton`); the factorisation is reused across iterations
+whole iteration is one numba call, :mod:`.newton`); the factorisation is reused across iterations
 and time steps while the scaled Newton step contracts by at least ~3× per iteration (option
 ``reuse_jacobian``; it is refreshed otherwise, on a failed line search, and whenever Δt, θ_t
 or the node count change); predictor X⁰ = 2X^{i−1} − X^{i−2} (scaled for unequal
@@ -47,11 +47,11 @@ cell's frame and velocity to global components); outputs are turned back to the 
 through a constant offset at each end (exact for planar motion; for P ≠ I and
 out-of-plane motion the offset is frozen at the initial state).
 
-Rigid-body lower end (``[lower_end] kind = "body"``, docs/vehicle.md §M3; :mod:`._boxfd_body`):
+Rigid-body lower end (``[lower_end] kind = "body"``, docs/vehicle.md §M3; :mod:`.body`):
 the body block of the Newton system is condensed onto node 0 (v_v = V(0), r_v = r(0), both
 advanced by the scheme's trapezoidal rule), and the three lower-end velocity rows become the
 body's equation θ_t G^i + (1−θ_t) G^{i−1} = 0 (G = ``vehicle.residual`` with a = Δv/Δt and
-F_teth = T t + S_n n + S_b b of node 0; :func:`._boxfd_kernels._body_rows`), differentiated by
+F_teth = T t + S_n n + S_b b of node 0; :func:`.kernels._body_rows`), differentiated by
 the same forward differences as the cable; the thrust is held within a step
 (``vehicle.controller_update`` at each sample instant, from the state there). The first
 ``restart_steps`` steps are backward Euler (a released body's step load). The published
@@ -96,15 +96,16 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from tetherlab.loads import LoadParams, load_params
+from tetherlab.loads import load_params
 from tetherlab.result import PROFILE_FIELDS, Result, ResultRecorder, RunStats
 from tetherlab.scenario import Scenario, ScenarioError
 from tetherlab.solvers import MethodSpec, Option, SolverError, validate_options
-from tetherlab.solvers import _boxfd_body as B
-from tetherlab.solvers import _boxfd_geometry as G
-from tetherlab.solvers import _boxfd_kernels as K
-from tetherlab.solvers._boxfd_geometry import parametrization_frame
-from tetherlab.solvers._boxfd_newton import newton
+from tetherlab.solvers.boxfd import body as B
+from tetherlab.solvers.boxfd import geometry as G
+from tetherlab.solvers.boxfd import kernels as K
+from tetherlab.solvers.boxfd.geometry import parametrization_frame
+from tetherlab.solvers.boxfd.newton import newton
+from tetherlab.solvers.boxfd.problem import Problem
 from tetherlab.statics import StaticsError, static_state
 
 FloatArray = NDArray[np.float64]
@@ -173,81 +174,6 @@ def models(scenario: Scenario, variant: str) -> frozenset[str]:
 # ---------------------------------------------------------------------------------------
 
 
-@dataclass
-class _Problem:
-    """Everything fixed for one run (and the run's counters)."""
-
-    sc: Scenario
-    flex: bool
-    nc: int
-    P: FloatArray
-    lp: LoadParams
-    prm: FloatArray
-    flg: NDArray[np.int64]
-    vec: FloatArray
-    xsc: FloatArray
-    l0: float
-    vscale: float
-    opts: dict[str, Any]
-    twist_offset: tuple[float, float] = (0.0, 0.0)
-    #: Jacobians, residual evaluations, Newton iterations, line searches accepted at the floor
-    counts: dict[str, int] = field(default_factory=lambda: {"jacobians": 0, "residuals": 0, "newton": 0, "floor": 0})
-    #: the kept factorised Jacobian (key, factors, pivots) of :func:`_boxfd_newton.newton`
-    lu: tuple[Any, FloatArray, NDArray[np.int64]] | None = None
-    #: dynamic row scales by node count
-    rsc_cache: dict[int, FloatArray] = field(default_factory=dict)
-    #: the rigid-body lower end and its controller (docs/vehicle.md), None for other lower ends
-    body: B.BodyRun | None = None
-
-    @property
-    def bp(self) -> Any:
-        """The body record for the kernels; None without a body (numba then prunes the body's rows)."""
-        return None if self.body is None else self.body.params
-
-    @property
-    def fmark(self) -> bool | None:
-        """True in the flexible limit, None for a rod (numba then prunes the flexible equations)."""
-        return True if self.flex else None
-
-    @property
-    def nb0(self) -> int:
-        return 3 if self.flex else 6
-
-    @property
-    def band(self) -> tuple[int, int]:
-        return self.nb0 + self.nc - 1, 2 * self.nc - 1 - self.nb0
-
-    def row_scales(self, nn: int, static: bool) -> FloatArray:
-        """Row scales of the residual: each row divided by its natural size."""
-        F, M, V, ell = self.xsc[0], (self.xsc[3] if not self.flex else 1.0), self.vscale, self.sc.cable.length
-        l0 = self.l0
-        if self.flex:
-            cell = np.array([l0 / F, l0 / F, l0 / F] + ([1.0] * 3 if static else [l0 / V] * 3))
-            up = np.full(3, 1.0 / ell if static else 1.0 / V)
-            low = np.array([1.0 / F, l0 / F, l0 / F]) if self.flg[K.F_FREE] == 1 else up.copy()
-        else:
-            cell = np.array([l0 / F] * 3 + [l0 / M] * 3 + ([1.0] * 3 if static else [l0 / V] * 3) + [l0] * 3)
-            if self.flg[K.F_FREE] == 1:
-                low = np.array([1.0 / F] * 3 + [1.0 / M] * 3)
-            else:
-                low = np.array([1.0 / ell if static else 1.0 / V] * 3 + [1.0, 1.0 / M, 1.0 / M])
-                if self.flg[K.F_LCLAMP] == 1:
-                    low[4:6] = 1.0
-            up = np.array([1.0 / ell if static else 1.0 / V] * 3 + [1.0 / M if self.flg[K.F_SWIVEL] == 1 else 1.0, 1.0 / M, 1.0 / M])
-            if self.flg[K.F_UCLAMP] == 1:
-                up[4:6] = 1.0
-        if self.body is not None and not static:  # the body's equation of motion, N
-            low[:3] = 1.0 / F
-        return np.concatenate([low, np.tile(cell, nn - 1), up])
-
-    def static_xsc(self) -> FloatArray:
-        """Scales of the static unknowns (positions instead of velocities: the cable length)."""
-        x = self.xsc.copy()
-        ip = 1 if self.flex else 9  # the position unknowns
-        x[ip:ip + 3] = self.sc.cable.length
-        return x
-
-
 def _check_stiffness(scenario: Scenario, variant: str) -> None:
     """Refuse, before any solving, a cable the bending equations cannot take (one of EI, GJ zero)."""
     c = scenario.cable
@@ -275,7 +201,7 @@ def _scales(scenario: Scenario, st: Any, l0: float, flex: bool) -> tuple[FloatAr
     return np.array([Fsc, Fsc, Fsc, Msc, Msc, Msc, 1.0, 1.0, 1.0, vsc, vsc, vsc]), vsc
 
 
-def _setup(scenario: Scenario, variant: str, opts: dict[str, Any], st: Any = None) -> tuple[_Problem, Any]:
+def _setup(scenario: Scenario, variant: str, opts: dict[str, Any], st: Any = None) -> tuple[Problem, Any]:
     """The fixed data of a run and its static state.
 
     ``st`` defaults to the shared static state (:func:`tetherlab.statics.static_state`); a test
@@ -310,7 +236,7 @@ def _setup(scenario: Scenario, variant: str, opts: dict[str, Any], st: Any = Non
     ell0 = float(scenario.motion.length(scenario.t_start))
     l0 = ell0 / int(scenario.simulation.segments)
     xsc, vsc = _scales(scenario, st, l0, flex)
-    pb = _Problem(sc=scenario, flex=flex, nc=6 if flex else 12, P=P, lp=load_params(cable, scenario.environment),
+    pb = Problem(sc=scenario, flex=flex, nc=6 if flex else 12, P=P, lp=load_params(cable, scenario.environment),
                   prm=prm, flg=flg, vec=vec, xsc=xsc, l0=l0, vscale=vsc, opts=opts, body=B.start(scenario, st))
     return pb, st
 
@@ -319,14 +245,14 @@ def _setup(scenario: Scenario, variant: str, opts: dict[str, Any], st: Any = Non
 # initial state
 # ---------------------------------------------------------------------------------------
 
-def _nodal_state(pb: _Problem, st: Any) -> tuple[FloatArray, FloatArray]:
+def _nodal_state(pb: Problem, st: Any) -> tuple[FloatArray, FloatArray]:
     """A static state interpolated to the nodes, in the static layout (positions for velocities).
 
     Also fixes the twist offsets of the two ends (``pb.twist_offset``).
 
     Parameters
     ----------
-    pb : _Problem
+    pb : Problem
     st : StaticState
         :func:`tetherlab.statics.static_state` (or any state with ``interpolate``).
 
@@ -370,7 +296,7 @@ def _nodal_state(pb: _Problem, st: Any) -> tuple[FloatArray, FloatArray]:
     ]), np.diff(s)
 
 
-def _refine_static(pb: _Problem, Xs: FloatArray, ds: FloatArray) -> tuple[FloatArray, int, float]:
+def _refine_static(pb: Problem, Xs: FloatArray, ds: FloatArray) -> tuple[FloatArray, int, float]:
     """One Newton solve of the static box equations from Xs (pinned–pinned, ends at their supports).
 
     Returns the refined static-layout state, its Newton iterations and the final scaled residual.
@@ -402,7 +328,7 @@ def _refine_static(pb: _Problem, Xs: FloatArray, ds: FloatArray) -> tuple[FloatA
     return newton(pb, Xs, args, static=True, step=0, time=sc.t_start)
 
 
-def _dynamic_layout(pb: _Problem, Xs: FloatArray) -> tuple[FloatArray, FloatArray]:
+def _dynamic_layout(pb: Problem, Xs: FloatArray) -> tuple[FloatArray, FloatArray]:
     """(X, r): the dynamic unknowns at rest (velocities zero) and the positions of a static-layout
     state; the clamp angles become those of this state."""
     ip = 1 if pb.flex else 9
@@ -417,7 +343,7 @@ def _dynamic_layout(pb: _Problem, Xs: FloatArray) -> tuple[FloatArray, FloatArra
     return X, r
 
 
-def _initial_state(pb: _Problem, st: Any) -> tuple[FloatArray, FloatArray, FloatArray, dict[str, Any]]:
+def _initial_state(pb: Problem, st: Any) -> tuple[FloatArray, FloatArray, FloatArray, dict[str, Any]]:
     """The shared static state on the nodes, refined by the static box equations.
 
     Returns
@@ -505,7 +431,7 @@ class _March:
     closure: float = 0.0
     compat: float = 0.0
 
-    def record(self, pb: _Problem, t: float) -> None:
+    def record(self, pb: Problem, t: float) -> None:
         """Add the current level to the Result as output time t."""
         s_nodes = np.concatenate([[0.0], np.cumsum(self.ds)])
         pos, loads, gam = G.snapshot(pb.P, pb.flex, self.X1, self.r)
@@ -552,7 +478,7 @@ class _Drive:
                    np.asarray(motion.vehicle_velocity(times), dtype=float).reshape(times.size, 3), after)
 
 
-def _step(pb: _Problem, m: _March, drive: _Drive, k: int, t_old: float, t_new: float) -> float:
+def _step(pb: Problem, m: _March, drive: _Drive, k: int, t_old: float, t_new: float) -> float:
     """Advance ``m`` from t_old = times[k−1] to t_new = times[k] by one box step; returns the top
     cell's centre speed, m/s."""
     free = pb.sc.lower_end_free
@@ -596,7 +522,7 @@ def _step(pb: _Problem, m: _March, drive: _Drive, k: int, t_old: float, t_new: f
     return float(cmove[-1])
 
 
-def _remesh(pb: _Problem, m: _March, cmove_top: float, dt: float) -> None:
+def _remesh(pb: Problem, m: _March, cmove_top: float, dt: float) -> None:
     """Variable length: insert or remove a node below the winch (physics.md §3, as M2)."""
     l0 = pb.l0
     ds = m.ds
@@ -622,7 +548,7 @@ def _remesh(pb: _Problem, m: _March, cmove_top: float, dt: float) -> None:
     m.r = np.ascontiguousarray(m.r)
 
 
-def _march(pb: _Problem, m: _March, times: FloatArray, *, progress: bool, label: str) -> None:
+def _march(pb: Problem, m: _March, times: FloatArray, *, progress: bool, label: str) -> None:
     """Step through ``times``, recording every output time of the scenario."""
     outs = pb.sc.output_times()
     out_idx = 0
@@ -718,7 +644,7 @@ def solve(
 
 
 def _run_stats(
-    pb: _Problem, m: _March, scenario: Scenario, variant: str, setup_wall: float, stepping_wall: float,
+    pb: Problem, m: _March, scenario: Scenario, variant: str, setup_wall: float, stepping_wall: float,
 ) -> RunStats:
     """The run statistics; the Newton and residual counts include the static refinement of the initial state."""
     dt, rule = time_step(scenario, variant, pb.opts)
@@ -737,7 +663,7 @@ def _run_stats(
     )
 
 
-def _boundary_check(pb: _Problem, m: _March) -> list[str]:
+def _boundary_check(pb: Problem, m: _March) -> list[str]:
     """Warnings for ends off their supports or a shape that does not close (positions are
     integrated from the velocities, so they may drift); SolverError beyond the tolerance."""
     ell = float(np.max(pb.sc.motion.length(pb.sc.output_times())))
@@ -751,7 +677,7 @@ def _boundary_check(pb: _Problem, m: _March) -> list[str]:
     return out
 
 
-def _meta(pb: _Problem, m: _March, variant: str, opts: dict[str, Any], info: dict[str, Any]) -> dict[str, Any]:
+def _meta(pb: Problem, m: _March, variant: str, opts: dict[str, Any], info: dict[str, Any]) -> dict[str, Any]:
     """Method-specific diagnostics of the run (the counts are in ``result.stats``)."""
     meta: dict[str, Any] = {
         "method": NAME,

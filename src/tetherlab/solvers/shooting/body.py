@@ -2,11 +2,11 @@
 
 The force at s = 0 is already one of the shooting unknowns (F itself, global components, in
 both the rod and the flexible state). Each shot builds the state at s = 0 as for a pinned or
-clamped vehicle (:func:`._shooting_kernel.lower_state`), takes F_teth = F(0) from it and
+clamped vehicle (:func:`.kernel.lower_state`), takes F_teth = F(0) from it and
 solves the body's BDF-discretised equation of motion for its new position
 (:func:`tetherlab.vehicle.bdf_step`, with M1's own BDF weights and the body's history), which
 replaces r(0); the shooting residual at the winch is unchanged. All of this is one compiled
-call per shot (:func:`._shooting_kernel.lower_state_body`). The cable's velocity at s = 0, V = c_v r + h_v(0),
+call per shot (:func:`.kernel.lower_state_body`). The cable's velocity at s = 0, V = c_v r + h_v(0),
 is then the body's velocity: the cable's stored history at s = 0 is the body's.
 
 :class:`BodyMarch` keeps the body's side of the time march: its two history levels, the
@@ -59,7 +59,7 @@ class BodyMarch:
         self.iterations = 0
 
     def shot_data(self, t: float, dt: float, bdf2: bool) -> tuple[Any, ...]:
-        """The arguments of :func:`._shooting_kernel.lower_state_body` after (bc, p) for the step to t."""
+        """The arguments of :func:`.kernel.lower_state_body` after (bc, p) for the step to t."""
         alpha = np.array([1.5, -2.0, 0.5]) if bdf2 else np.array([1.0, -1.0, 0.0])
         return (self.b, self.lp, float(t), float(dt), alpha, self.r_hist.copy(), self.v_hist.copy(),
                 self.thrust.copy())

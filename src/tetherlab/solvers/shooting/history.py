@@ -10,8 +10,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from tetherlab.frames import unit
-from tetherlab.solvers import _shooting_kernel as K
-from tetherlab.solvers._shooting_node import NodeSolution
+from tetherlab.solvers.shooting import kernel as K
+from tetherlab.solvers.shooting.node import NodeSolution
 
 FloatArray = NDArray[np.float64]
 

@@ -1,0 +1,5 @@
+"""M4, the MuJoCo 4 rod scene.
+
+``method`` declares it (``METHOD``, ``solve``; the registry in :mod:`tetherlab.solvers` names it); the
+other modules of this package are its own and no other method imports them.
+"""
