@@ -362,10 +362,10 @@ def test_a_dead_worker_fails_its_own_job(target, args, why):
     proc.start()
     send.close()
     proc.join(30)  # nominal 0.05-0.2 s (a spawned interpreter that dies at once); 30 s catches a worker that never dies
-    out = runner._collect(proc, recv, time.perf_counter(), runner._Caught())
+    out = runner._collect(proc, recv, time.perf_counter(), runner.Caught())
     assert out is not None and out["result"] is None and why in out["error"]
     # the same death while the parent is being interrupted is the interrupt's, not a failure
-    caught = runner._Caught()
+    caught = runner.Caught()
     caught.signum = signal.SIGINT
     assert runner._collect(proc, recv, time.perf_counter(), caught) is None
 

@@ -20,6 +20,6 @@ class WorkerSetup(WorkerPlugin):  # type: ignore[misc]
     def setup(self, worker: Any) -> None:
         with contextlib.suppress(ValueError):  # only possible in the main thread
             signal.signal(signal.SIGINT, signal.SIG_IGN)
-        from tetherlab.runner import _die_with_parent
+        from tetherlab.jobs import die_with_parent
 
-        _die_with_parent()
+        die_with_parent()

@@ -650,7 +650,7 @@ def bench_cli(args: Any) -> int:
     """
     from tetherlab import regression
     from tetherlab.bench_report import report_points, write_report
-    from tetherlab.runner import Interrupted, catch_signals
+    from tetherlab.jobs import Interrupted, catch_signals
 
     methods = _split(getattr(args, "methods", None))
     scenarios = _split(getattr(args, "scenarios", None))

@@ -199,7 +199,7 @@ class Executor:
         """
         from tqdm.auto import tqdm
 
-        from tetherlab.runner import catch_signals
+        from tetherlab.jobs import catch_signals
 
         bar = tqdm(total=len(calls), desc=desc, unit="task", disable=None if progress else True)
         futures: dict[Any, int] = {}
@@ -264,9 +264,9 @@ def _dashboard_available() -> bool:
 
 
 def run_job(payload: tuple[dict[str, Any], str | None], job: Any, statics_cache: dict[str, Any]) -> dict[str, Any]:
-    """One :class:`tetherlab.runner.Job` in a worker: seed the parent's static state, run it
-    (one simulation per process at a time). Returns :func:`tetherlab.runner.execute`'s dict."""
-    from tetherlab.runner import execute
+    """One :class:`tetherlab.jobs.Job` in a worker: seed the parent's static state, run it
+    (one simulation per process at a time). Returns :func:`tetherlab.jobs.execute`'s dict."""
+    from tetherlab.jobs import execute
 
     with one_at_a_time():
         if statics_cache:

@@ -39,12 +39,10 @@ import os
 import signal
 import threading
 import time as _time
-import traceback
-from collections.abc import Iterator, Sequence
-from dataclasses import dataclass
+from collections.abc import Sequence
 from typing import Any
 
-from tetherlab.result import Result
+from tetherlab.jobs import Caught, Interrupted, Job, Run, RunList, catch_signals, die_with_parent, execute
 from tetherlab.scenario import Scenario
 
 log = logging.getLogger(__name__)
@@ -55,130 +53,16 @@ STOP_GRACE: float = 2.0
 POLL: float = 0.2
 
 
-class Interrupted(KeyboardInterrupt):
-    """Raised in-process when SIGINT or SIGTERM arrives during a serial run (a KeyboardInterrupt,
-    so code that cleans up on Ctrl-C cleans up on SIGTERM too).
-
-    Parameters
-    ----------
-    signum : int
-    """
-
-    def __init__(self, signum: int) -> None:
-        self.signum = signum
-        super().__init__(f"interrupted by {signal.Signals(signum).name}")
-
-
-@dataclass(frozen=True)
-class Job:
-    """One unit of work for :func:`run_methods`.
-
-    Attributes
-    ----------
-    method, variant : str
-    options : dict, optional
-        Method options (merged over the scenario's ``[methods.<name>]``).
-    overrides : dict, optional
-        Scenario overrides for this job (e.g. the converged reference's finer Δt).
-    reference : bool
-        True for the converged-reference run (scheduled first when untimed).
-    """
-
-    method: str
-    variant: str | None = None
-    options: dict[str, Any] | None = None
-    overrides: dict[str, Any] | None = None
-    reference: bool = False
-
-    @property
-    def label(self) -> str:
-        base = f"{self.method}[{self.variant}]" if self.variant else self.method
-        return base + (" (reference)" if self.reference else "")
-
-
-@dataclass
-class Run:
-    """One method × variant on one scenario: its Result, or why it has none.
-
-    Attributes
-    ----------
-    method, variant : str
-        ``variant`` is None for the method's only variant.
-    result : Result or None
-    error : str or None
-        The failure message (``SolverError`` text, or the exception type and message).
-    wall_time : float
-        Wall time including process start-up, s.
-    interrupted : bool
-        True when the run was stopped by an interrupt before it finished.
-    """
-
-    method: str
-    variant: str | None
-    result: Result | None = None
-    error: str | None = None
-    wall_time: float = float("nan")
-    interrupted: bool = False
-
-    @property
-    def label(self) -> str:
-        """``method`` or ``method[variant]``."""
-        return f"{self.method}[{self.variant}]" if self.variant else self.method
-
-    @property
-    def ok(self) -> bool:
-        return self.result is not None
-
-
-class RunList(list):  # type: ignore[type-arg]
-    """The Runs in job order; ``interrupted`` is the signal number that stopped them, or None."""
-
-    interrupted: int | None = None
-
-
 # ---------------------------------------------------------------------------------------
 # one job
 # ---------------------------------------------------------------------------------------
-
-
-def execute(payload: tuple[dict[str, Any], str | None], job: Job, progress: bool = False) -> dict[str, Any]:
-    """Run one job (in a worker process or in-process); never raises an Exception.
-
-    Returns
-    -------
-    dict
-        ``{"result": Result | None, "error": str | None, "wall_time": float}``.
-    """
-    from tetherlab import solvers
-
-    start = _time.perf_counter()
-    try:
-        scenario = Scenario.from_dict(payload[0], payload[1])
-        if job.overrides:
-            scenario = scenario.override(job.overrides)
-        result = solvers.run(scenario, job.method, variant=job.variant, options=job.options, progress=progress)
-        return {"result": result, "error": None, "wall_time": _time.perf_counter() - start}
-    except solvers.SolverError as exc:
-        msg = str(exc)
-    except Exception as exc:  # noqa: BLE001 -- reported in the table, the other methods still run
-        msg = f"{type(exc).__name__}: {exc}"
-        log.debug("method %s failed:\n%s", job.method, traceback.format_exc())
-    return {"result": None, "error": msg, "wall_time": _time.perf_counter() - start}
-
-
-def _die_with_parent() -> None:
-    """Linux: this process gets SIGTERM when its parent dies (best effort elsewhere)."""
-    with contextlib.suppress(Exception):
-        import ctypes
-
-        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
 
 
 def _worker(conn: Any, payload: tuple[dict[str, Any], str | None], job: Job, statics_cache: dict[str, Any]) -> None:
     """Worker process entry: seed the static state, run the job, send the outcome."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the group: the parent decides
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
-    _die_with_parent()
+    die_with_parent()
     if statics_cache:
         from tetherlab import statics
 
@@ -264,37 +148,6 @@ def _static_cache(scenario: Scenario) -> dict[str, Any]:
 # ---------------------------------------------------------------------------------------
 # signals
 # ---------------------------------------------------------------------------------------
-
-
-class _Caught:
-    """The first signal caught (``signum``); ``raise_now`` makes the handler raise :class:`Interrupted`."""
-
-    signum: int | None = None
-    raise_now: bool = False
-
-
-@contextlib.contextmanager
-def catch_signals(raise_in_main: bool) -> Iterator[_Caught]:
-    """Catch SIGINT and SIGTERM while the block runs: record the signal, or (``raise_in_main``)
-    raise :class:`Interrupted` in the main thread. Outside the main thread: no handlers."""
-    caught = _Caught()
-    caught.raise_now = raise_in_main
-    if threading.current_thread() is not threading.main_thread():
-        yield caught
-        return
-
-    def handler(signum: int, _frame: Any) -> None:
-        first = caught.signum is None
-        caught.signum = caught.signum or signum
-        if caught.raise_now and first:
-            raise Interrupted(signum)
-
-    old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
-    try:
-        yield caught
-    finally:
-        for s, h in old.items():
-            signal.signal(s, h)
 
 
 def _start_ignoring_sigint(proc: Any) -> None:
@@ -402,7 +255,7 @@ def _run_on_dask(scenario: Scenario, jobs: list[Job], scheduler: str | None, wor
     return outcomes, signum
 
 
-def _collect(proc: Any, conn: Any, t0: float, caught: _Caught) -> dict[str, Any] | None:
+def _collect(proc: Any, conn: Any, t0: float, caught: Caught) -> dict[str, Any] | None:
     """The outcome of a worker if it has one (or has died), else None."""
     if conn.poll():
         try:

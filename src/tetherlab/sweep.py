@@ -32,6 +32,7 @@ from typing import Any
 import numpy as np
 
 from tetherlab.scenario import Scenario, ScenarioError, _read_with_base
+from tetherlab.sweep_task import DETERMINISTIC_METRICS, METRICS  # noqa: F401  (the sweep API names them)
 from tetherlab.sweep_task import CODE_VERSION_ENV, _import_solvers, case_metrics, code_version, run_task
 
 __all__ = ["CODE_VERSION_ENV", "METRICS", "DETERMINISTIC_METRICS", "SweepSpec", "Case", "Task", "SweepRun", "load_sweep",
@@ -39,25 +40,6 @@ __all__ = ["CODE_VERSION_ENV", "METRICS", "DETERMINISTIC_METRICS", "SweepSpec", 
 
 log = logging.getLogger(__name__)
 
-#: the metrics a sweep can collect: name -> (unit, meaning)
-METRICS: dict[str, tuple[str, str]] = {
-    "tension_upper_max": ("N", "largest tension at the upper end (s = ℓ) over the output times"),
-    "tension_upper_min": ("N", "smallest tension at the upper end over the output times"),
-    "tension_upper_final": ("N", "tension at the upper end at the last output time"),
-    "tension_lower_max": ("N", "largest tension at the lower end (s = 0) over the output times"),
-    "tension_lower_min": ("N", "smallest tension at the lower end over the output times"),
-    "tension_lower_final": ("N", "tension at the lower end at the last output time"),
-    "tension_error": ("1", "end-tension error against the case's closed form (tetherlab.evaluate.score); "
-                           "NaN where the case has none"),
-    "excursion": ("m", "largest distance of the vehicle (lower end) from its position at t = 0; "
-                       "NaN for a free lower end (no body)"),
-    "wall_time": ("s", "wall time of the method's solve in its worker (tetherlab.solvers.run)"),
-    "steps": ("1", "time steps taken (Result.stats.time_steps)"),
-    "cpu_time": ("s", "CPU time of the worker process over the task (solve and metrics): the cost on a machine "
-                      "shared with other work, where the wall time also counts the waiting"),
-}
-#: metrics that are the same on every rerun of a task (wall time is not)
-DETERMINISTIC_METRICS: tuple[str, ...] = tuple(m for m in METRICS if m not in ("wall_time", "cpu_time"))
 REFERENCES: tuple[str, ...] = ("closed", "none")
 _TOP_KEYS = {"name", "description", "base", "methods", "variants", "metrics", "reference", "grid", "set", "options"}
 
@@ -624,11 +606,11 @@ def sweep_cli(args: Any) -> int:
     ------
     ScenarioError
         Bad input (exit 2), before any cluster is started.
-    tetherlab.runner.Interrupted
+    tetherlab.jobs.Interrupted
         When SIGINT/SIGTERM stopped the sweep (exit 130/143); the store is consistent.
     """
     from tetherlab.cli import CLI_SOURCE, resolve_scenario
-    from tetherlab.runner import Interrupted
+    from tetherlab.jobs import Interrupted
 
     spec = _spec_from_args(args, CLI_SOURCE, resolve_scenario)
     out = Path(args.out) if getattr(args, "out", None) else Path("logs") / "sweeps" / spec.name

@@ -98,7 +98,7 @@ def write_figures(rows: Sequence[dict[str, Any]], grid_keys: Sequence[str], metr
     matplotlib.use("Agg", force=False)
     import matplotlib.pyplot as plt
 
-    from tetherlab.sweep import METRICS
+    from tetherlab.sweep_task import METRICS
 
     ok = [r for r in rows if r.get("status") == "ok"]
     paths: list[Path] = []

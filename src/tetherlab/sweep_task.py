@@ -1,6 +1,6 @@
 """The work of one sweep task in a Dask worker, and the code version in every task key.
 
-:func:`run_task` runs one case × method (:func:`tetherlab.runner.execute`, under the
+:func:`run_task` runs one case × method (:func:`tetherlab.jobs.execute`, under the
 process-wide simulation lock of :mod:`tetherlab.executor`) and computes the sweep metrics
 (:func:`case_metrics`, the same function a test applies to a ``tetherlab run`` Result file).
 :func:`code_version` is tetherlab's version and the solver code hash, part of every key.
@@ -21,6 +21,26 @@ import numpy as np
 from tetherlab.scenario import Scenario
 
 log = logging.getLogger(__name__)
+
+#: the metrics a sweep can collect: name -> (unit, meaning)
+METRICS: dict[str, tuple[str, str]] = {
+    "tension_upper_max": ("N", "largest tension at the upper end (s = ℓ) over the output times"),
+    "tension_upper_min": ("N", "smallest tension at the upper end over the output times"),
+    "tension_upper_final": ("N", "tension at the upper end at the last output time"),
+    "tension_lower_max": ("N", "largest tension at the lower end (s = 0) over the output times"),
+    "tension_lower_min": ("N", "smallest tension at the lower end over the output times"),
+    "tension_lower_final": ("N", "tension at the lower end at the last output time"),
+    "tension_error": ("1", "end-tension error against the case's closed form (tetherlab.evaluate.score); "
+                           "NaN where the case has none"),
+    "excursion": ("m", "largest distance of the vehicle (lower end) from its position at t = 0; "
+                       "NaN for a free lower end (no body)"),
+    "wall_time": ("s", "wall time of the method's solve in its worker (tetherlab.solvers.run)"),
+    "steps": ("1", "time steps taken (Result.stats.time_steps)"),
+    "cpu_time": ("s", "CPU time of the worker process over the task (solve and metrics): the cost on a machine "
+                      "shared with other work, where the wall time also counts the waiting"),
+}
+#: metrics that are the same on every rerun of a task (wall time is not)
+DETERMINISTIC_METRICS: tuple[str, ...] = tuple(m for m in METRICS if m not in ("wall_time", "cpu_time"))
 
 #: environment variable pinning the code part of the task keys (see :func:`code_version`)
 CODE_VERSION_ENV: str = "TETHERLAB_CODE_VERSION"
@@ -61,7 +81,7 @@ def _source_hash() -> str:
 
 
 def case_metrics(scenario: Scenario, result: Any, metrics: tuple[str, ...], reference: str = "closed") -> dict[str, float]:
-    """The sweep metrics of one Result (definitions: :data:`tetherlab.sweep.METRICS`).
+    """The sweep metrics of one Result (definitions: :data:`METRICS`).
 
     Parameters
     ----------
@@ -127,7 +147,7 @@ def run_task(payload: tuple[dict[str, Any], str | None], method: str, variant: s
         for a failed case). Never raises for a method failure.
     """
     from tetherlab.executor import one_at_a_time
-    from tetherlab.runner import Job, execute
+    from tetherlab.jobs import Job, execute
 
     if code_version() != version:
         return {"result": None, "error": f"the worker runs other tetherlab code ({code_version()['code'][:12]}) than the client "
