@@ -76,3 +76,36 @@ def test_an_edit_of_a_called_module_recompiles_the_caller(tmp_path):
         got = _run(tmp_path, mode, cache)
         # numba alone keeps the stale machine code of outer(); the package stamp recompiles it
         assert got == ("1" if mode == "numba-only" else "2"), (mode, got)
+
+
+def test_two_writers_of_one_kernel_never_share_a_data_file(tmp_path):
+    """Two processes that compile two specialisations of one kernel at once both read the index
+    before either writes it. Numba alone numbers both data files ``.1.nbc``: if A writes its data
+    after B wrote the index, B's index entry names A's machine code, and every later run fails to
+    type the call ("Known signatures: …", seen here after interrupted test runs). With tetherlab's
+    save each key has its own file: a key reads back its own data, or nothing (a recompile)."""
+    import tetherlab  # noqa: F401  (installs the save)
+    from numba.core import caching
+
+    def writer():
+        return caching.IndexDataCacheFile(str(tmp_path), "kernel.f-1.py311", ("stamp", "pkg"))
+
+    a, b = writer(), writer()
+    before = a._load_index()  # both read the empty index
+    pending = []
+    a._save_data = lambda name, data: pending.append((name, data))  # A is slow to write its data
+    b._load_index = lambda: dict(before)  # B's view is from before A saved
+    a.save(("sig-none",), ("code for flex = None",))
+    b.save(("sig-int64",), ("code for flex = int64",))
+    for name, data in pending:  # A's data lands last
+        caching.IndexDataCacheFile._save_data(a, name, data)
+    reader = writer()
+    assert reader.load(("sig-int64",)) == ("code for flex = int64",)
+    assert reader.load(("sig-none",)) in (("code for flex = None",), None)
+
+
+def test_the_save_is_installed():
+    import tetherlab  # noqa: F401
+    from numba.core import caching
+
+    assert caching.IndexDataCacheFile.save.__name__ == "_save_by_key"

@@ -19,6 +19,7 @@ from __future__ import annotations
 import functools
 import hashlib
 import os
+import pickle
 from pathlib import Path
 from typing import Any
 
@@ -92,13 +93,38 @@ def _locator_class() -> type:
     return PackageStampedLocator
 
 
+def _save_by_key(self: Any, key: Any, data: Any) -> None:
+    """``IndexDataCacheFile.save`` with one data file per key, written before the index entry.
+
+    Numba numbers a new entry's data file 1, 2, … from the index it has just read, so two
+    processes compiling two specialisations of one kernel at the same time (a compare's
+    workers, the test run's) both take ``.1.nbc``: one index entry then names the other's
+    machine code, and every later run fails to type the call ("Known signatures: …"). Named by
+    a hash of the key, two keys never share a file; a lost index entry only costs a recompile.
+    """
+    overloads = self._load_index()
+    data_name = overloads.get(key)
+    if data_name is None:  # numba's own naming, with a number no sequential writer takes
+        digest = int(hashlib.sha256(pickle.dumps(key, protocol=4)).hexdigest()[:15], 16)
+        data_name = self._data_name(10**6 + digest % 10**15)
+    self._save_data(data_name, data)
+    if overloads.get(key) != data_name:
+        overloads = self._load_index()  # read again: another process may have added its entries
+        overloads[key] = data_name
+        self._save_index(overloads)
+
+
 def install() -> None:
-    """Put the package-stamped locator first in numba's list (idempotent; a no-op without numba,
-    or when ``NUMBA_CACHE_LOCATOR_CLASSES`` chooses the locators explicitly)."""
+    """Put the package-stamped locator first in numba's list, and give each cache entry its own
+    data file (idempotent; a no-op without numba; the locator is left out when
+    ``NUMBA_CACHE_LOCATOR_CLASSES`` chooses the locators explicitly)."""
     try:
         from numba.core import caching
     except ImportError:  # pragma: no cover - numba is a dependency
         return
+    cache_file = getattr(caching, "IndexDataCacheFile", None)
+    if cache_file is not None and getattr(cache_file.save, "__name__", "") != "_save_by_key":
+        cache_file.save = _save_by_key
     if os.environ.get("NUMBA_CACHE_LOCATOR_CLASSES"):
         return
     impl = _impl_class(caching)
